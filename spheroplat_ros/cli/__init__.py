@@ -1,0 +1,1 @@
+"""The ``spheroplat`` command-line tool and its subcommands."""

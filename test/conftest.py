@@ -1,0 +1,42 @@
+"""Shared test set-up: DDS on loopback, a ROS domain per process group, helpers."""
+
+import itertools
+import os
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+CONFIG_DIR = REPO_ROOT / 'config'
+PLATFORM_YAML = CONFIG_DIR / 'platform.yaml'
+FASTDDS_PROFILE = CONFIG_DIR / 'fastdds_loopback.xml'
+EXTDATA = REPO_ROOT.parent / 'shared' / 'extdata'
+
+# Set before anything imports rclpy: every participant of this process (and of the
+# processes it starts) binds 127.0.0.1 only and lives in a domain of its own.
+os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(FASTDDS_PROFILE)
+os.environ['RMW_IMPLEMENTATION'] = 'rmw_fastrtps_cpp'
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+_BASE_DOMAIN = 100 + (os.getpid() % 50) * 2
+os.environ['ROS_DOMAIN_ID'] = str(_BASE_DOMAIN)
+_domains = itertools.count(1)
+
+
+def fresh_domain_env() -> dict[str, str]:
+    """Return an environment for a new process group, with a ROS domain of its own."""
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str((_BASE_DOMAIN + next(_domains)) % 230)
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+@pytest.fixture
+def ros_env() -> dict[str, str]:
+    """Environment for subprocesses that talk to each other over DDS on loopback."""
+    return fresh_domain_env()
+
+
+@pytest.fixture(scope='session')
+def platform_yaml() -> Path:
+    """Path of the shipped parameters file."""
+    return PLATFORM_YAML
