@@ -16,3 +16,11 @@
     limits:
       tilt: 0.3490658503988659   # α, rad (20°): chair tilt limit
       head_radius: 0.010         # r, m: the head centre must stay inside this sphere
+      # joint limits shared by the cueing node (shaping) and the driver (enforcing)
+      yaw_continuous: false      # true: turntable without end stops (slip ring)
+      yaw_min: -3.14159          # rad, turntable end stop (when not continuous)
+      yaw_max: 3.14159           # rad
+      yaw_velocity: 1.5          # rad/s
+      yaw_acceleration: 3.0      # rad/s²
+      crank_velocity: 1.0        # rad/s, input crank
+      crank_acceleration: 4.0    # rad/s²

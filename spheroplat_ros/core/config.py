@@ -68,7 +68,9 @@ def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
     return flat
 
 
-def load_parameters(path: str | os.PathLike[str] | None = None, node: str = '/**') -> dict[str, Any]:
+def load_parameters(
+    path: str | os.PathLike[str] | None = None, node: str = '/**'
+) -> dict[str, Any]:
     """Return the parameters of ``node`` in a ROS 2 parameters file, as dotted names.
 
     Parameters under ``/**`` apply to every node; a section for ``node`` itself
