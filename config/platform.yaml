@@ -24,3 +24,34 @@
       yaw_acceleration: 3.0      # rad/s²
       crank_velocity: 1.0        # rad/s, input crank
       crank_acceleration: 4.0    # rad/s²
+    # --- CAN bus and the two CiA 402 drives (issue 4) ---------------------------------
+    can:
+      interface: socketcan          # python-can interface: socketcan, or virtual (one process)
+      channel: vcan0                # vcan0 so that nothing reaches a real platform; real: can0
+      cycle_period: 0.004           # s, SYNC/RPDO cycle (4 ms = 250 Hz; 0.001 must work)
+      master_node_id: 127           # the driver's node id (its heartbeat is 0x700 + 127)
+      master_heartbeat_period: 0.1  # s, the driver's heartbeat; drives consume it (0x1016)
+      drive_heartbeat_period: 0.1   # s, each drive's 0x1017; the driver times out at 3x
+      tpdo_missing_cycles: 3        # cycles without a TPDO1 before the driver quick-stops
+    drives:
+      # counts: the motor encoder's, as in 0x607A/0x6064; rad, rad/s at the joint.
+      # max_velocity / max_acceleration: what the drive itself can do (motor speed and
+      # torque limit, seen at the joint); the limits: block above must stay below them.
+      yaw:
+        node_id: 1
+        counts_per_rev: 131072      # counts per motor revolution (17-bit encoder)
+        gear_ratio: 50.0            # motor revolutions per joint revolution
+        direction: 1                # +1/-1: sign of the motor count for a positive angle
+        zero_offset: 0              # counts at joint angle 0
+        following_error_window: 20000  # counts (0x6065), ~0.019 rad at the joint
+        max_velocity: 2.0           # rad/s
+        max_acceleration: 6.0       # rad/s²
+      crank:
+        node_id: 2
+        counts_per_rev: 131072
+        gear_ratio: 100.0
+        direction: -1
+        zero_offset: 0
+        following_error_window: 40000  # counts, ~0.019 rad at the joint
+        max_velocity: 1.5           # rad/s
+        max_acceleration: 8.0       # rad/s²
