@@ -55,3 +55,11 @@
         following_error_window: 40000  # counts, ~0.019 rad at the joint
         max_velocity: 1.5           # rad/s
         max_acceleration: 8.0       # rad/s²
+    # --- state node (issue 5): what the platform really does, from the CAN bus ----------
+    state:
+      publish_rate: 50.0        # Hz: joint_states, platform/head_pose, markers (on new TPDOs)
+      diagnostic_period: 1.0    # s: /diagnostics (drive states, refused frames, head sphere)
+      trail_length: 200         # points of the head trail marker (4 s at 50 Hz; 0: none)
+      velocity_samples: 4       # TPDO1 samples in the least-squares velocity (2: difference)
+      max_sample_gap: 0.5       # s: a longer gap between TPDO1s restarts the velocity window
+      frame_id: base_link       # frame of platform/head_pose and platform/markers
