@@ -30,6 +30,8 @@ shape. Angles the linkage cannot reach raise :class:`UnreachableError`, never Na
 
 from __future__ import annotations
 
+import functools
+import logging
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -37,6 +39,8 @@ from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+logger = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
 Assembly = Literal['above', 'below']
@@ -53,6 +57,10 @@ GEOMETRY_PARAMETERS = {
 #: Largest |cos| of the transmission angle accepted inside the working range; past it
 #: the linkage is so close to a toggle that dθ/dφ1 is ill-conditioned.
 _TOGGLE_MARGIN = 1e-9
+
+#: Samples per side used to bracket the ends of the invertible crank interval (where the
+#: cranks are parallel and dθ/dφ1 = 0) before refining them with bisection.
+_MONOTONE_SAMPLES = 512
 
 
 class LinkageError(ValueError):
@@ -102,9 +110,13 @@ class LinkageGeometry:
         lengths = {name: getattr(self, name) for name in GEOMETRY_PARAMETERS}
         for name, value in lengths.items():
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0.0):
-                raise AssemblyError(f'geometry.{name} must be a positive length in m, got {value!r}')
+                raise AssemblyError(
+                    f'geometry.{name} must be a positive length in m, got {value!r}'
+                )
         if self.assembly not in ('above', 'below'):
-            raise AssemblyError(f"geometry.assembly must be 'above' or 'below', got {self.assembly!r}")
+            raise AssemblyError(
+                f"geometry.assembly must be 'above' or 'below', got {self.assembly!r}"
+            )
         if not math.isfinite(self.rod_centre_height):
             raise AssemblyError('geometry.rod_centre_height must be finite')
         sides = sorted([self.ground_link, self.input_crank, self.coupler, self.output_crank])
@@ -226,6 +238,11 @@ class PlatformKinematics:
             raise AssemblyError('internal: neutral pose does not close')  # pragma: no cover
         self._ik_sign = self._find_ik_sign()
         self._reach = self._reachable_interval()
+        self._full_turn = self._reach == (-math.pi, math.pi)
+        if abs(float(self._parallel_cranks(np.float64(0.0)))) < 1e-12:
+            raise AssemblyError(
+                'the cranks are parallel at neutral: the chair cannot tilt both ways from there'
+            )
 
     # ------------------------------------------------------------------ position
     def forward(self, crank: ArrayLike) -> LinkagePose:
@@ -255,17 +272,26 @@ class PlatformKinematics:
         equation in φ1 whose root on this assembly's branch is returned.
         """
         tilt = _as_array(tilt)
+        (crank_lo, crank_hi), (tilt_lo, tilt_hi) = self._invertible
+        outside = (tilt < tilt_lo - 1e-12) | (tilt > tilt_hi + 1e-12)
+        if np.any(outside):
+            bad = tilt[outside].ravel()[0] if np.ndim(tilt) else float(tilt)
+            raise UnreachableError(
+                f'tilt {float(bad):.6f} rad is outside the reachable tilt range '
+                f'[{tilt_lo:.6f}, {tilt_hi:.6f}] rad'
+            )
         cos_term, alpha = self._ik_terms(tilt)
-        if np.any(np.abs(cos_term) > 1.0):
-            worst = float(np.max(np.abs(tilt)))
-            raise UnreachableError(f'tilt {worst:.6f} rad is beyond the linkage reach')
-        phi1 = alpha + self._ik_sign * np.arccos(cos_term)
-        crank = wrap_angle(phi1 - self.phi1_neutral)
+        phi1 = alpha + self._ik_sign * np.arccos(np.clip(cos_term, -1.0, 1.0))
+        # The representative of φ1 - φ1_neutral (mod 2π) inside the invertible interval,
+        # which is shorter than a turn and may reach past ±π.
+        middle = 0.5 * (crank_lo + crank_hi)
+        crank = middle + wrap_angle(phi1 - self.phi1_neutral - middle)
         self._check_reachable(crank)
         return crank
 
-    def _ik_terms(self, tilt: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def _ik_terms(self, tilt: ArrayLike) -> tuple[FloatArray, FloatArray]:
         g = self.geometry
+        tilt = np.asarray(tilt, dtype=np.float64)
         w = (self.pivot_a - self.pivot_d) + g.coupler * _unit(-tilt)
         rho = np.hypot(w[..., 0], w[..., 1])
         k = (g.output_crank**2 - g.input_crank**2 - rho**2) / (2.0 * g.input_crank)
@@ -314,8 +340,77 @@ class PlatformKinematics:
 
     @property
     def reachable_crank(self) -> tuple[float, float]:
-        """(lowest, highest) crank joint angle (rad) at which the linkage assembles."""
+        """(lowest, highest) crank joint angle (rad) at which the linkage assembles.
+
+        ``(-π, π)`` means a crank that turns fully (then any angle is accepted); otherwise
+        the ends are the toggle positions and the interval may reach past ±π.
+        """
         return self._reach
+
+    @property
+    def invertible_crank(self) -> tuple[float, float]:
+        """(lowest, highest) crank joint angle (rad) on which the tilt is monotonic.
+
+        The interval around neutral that ends where the cranks are parallel (dθ/dcrank = 0,
+        a tilt extremum) or at a toggle; :meth:`crank_from_tilt` returns angles in it.
+        """
+        return self._invertible[0]
+
+    @property
+    def reachable_tilt(self) -> tuple[float, float]:
+        """(lowest, highest) chair tilt θ (rad) that :meth:`crank_from_tilt` accepts.
+
+        The image of :attr:`invertible_crank`: every tilt in it has exactly one crank angle
+        on the neutral pose's monotonic piece of the motion.
+
+        >>> kin = PlatformKinematics(LinkageGeometry(0.9, 0.5, 0.5, 0.5, 1.22))
+        >>> lo, hi = kin.reachable_tilt
+        >>> bool(lo < -0.35 and hi > 0.35)
+        True
+        """
+        return self._invertible[1]
+
+    def _parallel_cranks(self, crank: ArrayLike) -> FloatArray:
+        """sin(φ3 - φ1): zero where the cranks are parallel, i.e. where dθ/dφ1 = 0."""
+        pose = self.forward(crank)
+        return np.sin(pose.phi3 - pose.phi1)
+
+    @functools.cached_property
+    def _invertible(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Crank interval (rad) of the monotonic piece through neutral, and its tilts (rad).
+
+        On each side of neutral: the first zero of sin(φ3 - φ1) before the toggle (or
+        within a turn for a full-turn crank), bracketed on a grid and refined by bisection.
+        A full-turn crank whose cranks are never parallel (a drag link: the coupler turns
+        fully too) gives one turn, (-π, π), for both.
+        """
+        lo, hi = self._reach
+        if self._full_turn:
+            lo, hi = -2.0 * math.pi, 2.0 * math.pi
+        start = float(self._parallel_cranks(np.float64(0.0)))
+        ends = []
+        for end in (hi - 2.0 * _TOGGLE_MARGIN, lo + 2.0 * _TOGGLE_MARGIN):
+            grid = np.linspace(0.0, end, _MONOTONE_SAMPLES + 1)
+            values = self._parallel_cranks(grid)
+            flips = np.flatnonzero(np.sign(values) != np.sign(start))
+            if flips.size == 0:
+                if self._full_turn:  # the coupler turns fully with the crank
+                    return (-math.pi, math.pi), (-math.pi, math.pi)
+                ends.append(end)
+                continue
+            inner, outer = float(grid[flips[0] - 1]), float(grid[flips[0]])
+            for _ in range(60):  # bisection to the last bit of the bracket
+                middle = 0.5 * (inner + outer)
+                if np.sign(float(self._parallel_cranks(np.float64(middle)))) == np.sign(start):
+                    inner = middle
+                else:
+                    outer = middle
+            ends.append(inner)
+        crank_hi, crank_lo = ends
+        tilts = self.tilt(np.array([crank_lo, crank_hi]))
+        logger.debug('invertible crank [%.6f, %.6f] rad, tilt [%.6f, %.6f] rad',
+                     crank_lo, crank_hi, float(np.min(tilts)), float(np.max(tilts)))
+        return (crank_lo, crank_hi), (float(np.min(tilts)), float(np.max(tilts)))
 
     def crank_limits(self, tilt_limit: float) -> tuple[float, float]:
         """(lowest, highest) crank joint angle (rad) that keeps |θ| <= ``tilt_limit`` (rad)."""
@@ -323,6 +418,8 @@ class PlatformKinematics:
         return float(np.min(ends)), float(np.max(ends))
 
     def _check_reachable(self, crank: FloatArray) -> None:
+        if self._full_turn:
+            return
         lo, hi = self._reach
         margin = _TOGGLE_MARGIN
         if np.any((crank < lo + margin) | (crank > hi - margin)):
