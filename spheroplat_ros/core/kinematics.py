@@ -221,6 +221,11 @@ class PlatformKinematics:
                 f'no neutral pose with a horizontal coupler: l0={g.ground_link}, '
                 f'l1={g.input_crank}, l2={g.coupler}, l3={g.output_crank}'
             )
+        if height_sq <= (1e-6 * max(g.ground_link, g.input_crank, g.coupler)) ** 2:
+            raise AssemblyError(
+                'the neutral pose is flat: the ground pivots lie on the coupler line, '
+                'a singular position from which the linkage cannot be driven'
+            )
         y0 = math.sqrt(height_sq) * (1.0 if g.assembly == 'above' else -1.0)
         centre_x = xb + g.coupler / 2.0
         #: Ground pivots A and D in the linkage plane (m).
