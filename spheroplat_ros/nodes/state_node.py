@@ -1,0 +1,346 @@
+"""``ros2 run spheroplat_ros state``: what the platform really does, from the CAN bus.
+
+Listens to the drives' TPDO1 (statusword, position actual) on the bus named by the
+``can.interface`` and ``can.channel`` parameters, decodes them with the driver's
+scaling (``drives.*``) and publishes:
+
+* ``joint_states`` (sensor_msgs/JointState): ``yaw``, ``crank``, ``coupler``,
+  ``output_crank``; positions (rad) and velocities (rad/s), for robot_state_publisher
+  and the URDF of :mod:`spheroplat_ros.core.urdf_model`;
+* ``platform/head_pose`` (geometry_msgs/PoseStamped, frame ``state.frame_id``, default
+  base_link): the operator's head centre (m) and the chair's orientation;
+* ``platform/head_deviation`` (std_msgs/Float64): distance (m) of the head centre from
+  its neutral point. Whether it is inside ``limits.head_radius`` is the level of the
+  ``spheroplat state: head sphere`` status on ``/diagnostics`` (OK inside, WARN
+  outside) and the colour of the head-sphere marker (green / red);
+* ``platform/markers`` (visualization_msgs/MarkerArray): turntable, posts, the four
+  links, chair, operator, the head-centre r-sphere and a trail of the head;
+* ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, every ``state.diagnostic_period``
+  s): the drives' power and NMT states, the frame counts, and the frames on a drive's
+  identifier that were refused (wrong length), which are counted, never trusted.
+
+It needs no driver on the bus (a replayed log works), and ignores traffic it does not
+know (:mod:`spheroplat_ros.core.platform_state`). It publishes only when a new TPDO1
+arrived since the last cycle, stamped with the node's clock.
+
+Threads: the python-can Notifier owns the receive thread and feeds the tracker under a
+lock; nothing of ROS runs on it. The executor only runs the publish and diagnostic
+timers, both in one mutually exclusive callback group so that they never overlap, which
+a single-threaded executor (``rclpy.spin``) already guarantees; the group keeps that
+true should the node be spun by a multi-threaded executor. The lock is held only to feed
+a frame or to take a snapshot, never while publishing.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Mapping
+from typing import Any
+
+import can
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point, PoseStamped
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA, Float64
+from visualization_msgs.msg import Marker, MarkerArray
+
+from spheroplat_ros.core.config import load_parameters
+from spheroplat_ros.core.joint_scaling import SCALING_PARAMETERS
+from spheroplat_ros.core.kinematics import GEOMETRY_PARAMETERS, LinkageError
+from spheroplat_ros.core.platform_markers import (
+    BodyDimensions,
+    HeadTrail,
+    MarkerSpec,
+    Shape,
+    platform_markers,
+)
+from spheroplat_ros.core.platform_state import (
+    ACTIVE_JOINTS,
+    PlatformState,
+    PlatformStateTracker,
+)
+
+_I32 = (-(2**31), 2**31 - 1)
+#: Ranges of the drives' scaling parameters (``direction`` is further checked to be ±1).
+_SCALING_BOUNDS: dict[str, tuple[float, float] | None] = {
+    'counts_per_rev': (1, _I32[1]),
+    'gear_ratio': (1e-6, 1e6),
+    'direction': (-1, 1),
+    'zero_offset': _I32,
+}
+
+#: Parameters the node reads: name -> (description, (low, high) or None, read_only).
+#: Their values (and defaults) come from config/platform.yaml.
+_PARAMETERS: dict[str, tuple[str, tuple[float, float] | None, bool]] = {
+    **{f'geometry.{name}': (f'm, {text}', (1e-3, 10.0), True)
+       for name, text in GEOMETRY_PARAMETERS.items()},
+    'geometry.assembly': ("'above' or 'below': coupler above / hanging below A-D", None, True),
+    'geometry.rod_centre_height': ('m, neutral rod centre above base_link', (-10.0, 10.0),
+                                   True),
+    'limits.head_radius': ('m, radius r of the head-centre sphere', (1e-4, 1.0), False),
+    **{f'drives.{joint}.{name}': (f'{joint} drive: {text}', _SCALING_BOUNDS[name], True)
+       for joint in ACTIVE_JOINTS for name, text in SCALING_PARAMETERS.items()},
+    **{f'drives.{joint}.node_id': (f'{joint} drive: CANopen node id', (1, 127), True)
+       for joint in ACTIVE_JOINTS},
+    'can.interface': ('python-can interface: socketcan, or virtual (one process)', None,
+                      True),
+    'can.channel': ('CAN channel, e.g. vcan0 or can0', None, True),
+    'state.publish_rate': ('Hz, rate of joint_states, head pose and markers', (0.1, 1000.0),
+                           True),
+    'state.diagnostic_period': ('s, period of /diagnostics', (0.05, 60.0), True),
+    'state.trail_length': ('points of the head trail marker (0: none)', (0, 100000), False),
+    'state.velocity_samples': ('TPDO1 samples of the least-squares velocity (2: backward '
+                               'difference)', (2, 100), True),
+    'state.max_sample_gap': ('s, a longer gap between TPDO1s restarts the velocity window',
+                             (1e-4, 60.0), True),
+    'state.frame_id': ('frame of the head pose and the markers', None, True),
+}
+
+_SHAPES = {
+    Shape.CUBE: Marker.CUBE,
+    Shape.SPHERE: Marker.SPHERE,
+    Shape.CYLINDER: Marker.CYLINDER,
+    Shape.LINE_STRIP: Marker.LINE_STRIP,
+}
+
+
+def _descriptor(name: str, default: Any) -> ParameterDescriptor:
+    text, bounds, read_only = _PARAMETERS[name]
+    descriptor = ParameterDescriptor(name=name, description=text, read_only=read_only)
+    if bounds is not None and isinstance(default, float):
+        descriptor.floating_point_range = [
+            FloatingPointRange(from_value=float(bounds[0]), to_value=float(bounds[1]), step=0.0)]
+    elif bounds is not None and isinstance(default, int) and not isinstance(default, bool):
+        descriptor.integer_range = [
+            IntegerRange(from_value=int(bounds[0]), to_value=int(bounds[1]), step=1)]
+    return descriptor
+
+
+class StateNode(Node):
+    """Publishes the platform's measured state; ``bus`` may be injected (tests)."""
+
+    def __init__(self, bus: can.BusABC | None = None, **kwargs: Any) -> None:
+        super().__init__('state', **kwargs)
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        defaults = load_parameters()
+        for name in _PARAMETERS:
+            if name not in defaults:
+                raise KeyError(f'{name} is missing from the shipped config/platform.yaml')
+            self.declare_parameter(name, defaults[name], _descriptor(name, defaults[name]))
+        params = {name: self.get_parameter(name).value for name in _PARAMETERS}
+
+        self._lock = threading.Lock()
+        self._tracker = PlatformStateTracker.from_parameters(params)
+        self._dims = BodyDimensions.from_geometry(self._tracker.kinematics.geometry)
+        self._trail = HeadTrail(int(params['state.trail_length']))
+        self._frame_id = str(params['state.frame_id'])
+        self._samples_published = -1
+        self._malformed_reported = 0
+        self._linkage_error = ''
+
+        self._joint_pub = self.create_publisher(JointState, 'joint_states', 10)
+        self._pose_pub = self.create_publisher(PoseStamped, 'platform/head_pose', 10)
+        self._deviation_pub = self.create_publisher(Float64, 'platform/head_deviation', 10)
+        self._marker_pub = self.create_publisher(MarkerArray, 'platform/markers', 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+
+        self._owns_bus = bus is None
+        self._bus = bus if bus is not None else can.Bus(
+            interface=str(params['can.interface']), channel=str(params['can.channel']))
+        # recv timeout 0.1 s: stop() joins the receive thread within that.
+        self._notifier = can.Notifier(self._bus, [self._on_frame], timeout=0.1)
+
+        group = MutuallyExclusiveCallbackGroup()
+        self.create_timer(1.0 / float(params['state.publish_rate']), self._publish,
+                          callback_group=group)
+        self.create_timer(float(params['state.diagnostic_period']), self._publish_diagnostics,
+                          callback_group=group)
+        self.get_logger().info(
+            f"listening on {params['can.interface']}:{params['can.channel']} for the yaw "
+            f"(node {params['drives.yaw.node_id']}) and crank "
+            f"(node {params['drives.crank.node_id']}) drives")
+
+    # ------------------------------------------------------------------ parameters
+    def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        for parameter in parameters:
+            value = parameter.value
+            if parameter.name == 'geometry.assembly' and value not in ('above', 'below'):
+                return SetParametersResult(successful=False,
+                                           reason="geometry.assembly: 'above' or 'below'")
+            if parameter.name.endswith('.direction') and value not in (1, -1):
+                return SetParametersResult(successful=False,
+                                           reason=f'{parameter.name} must be +1 or -1')
+            if isinstance(value, float) and not math.isfinite(value):
+                return SetParametersResult(successful=False,
+                                           reason=f'{parameter.name} must be finite')
+            if parameter.name in ('can.interface', 'can.channel', 'state.frame_id') \
+                    and not str(value):
+                return SetParametersResult(successful=False,
+                                           reason=f'{parameter.name} must not be empty')
+        # Run-time changes: applied here, once rclpy has checked types and ranges.
+        tracker = getattr(self, '_tracker', None)
+        if tracker is not None:
+            with self._lock:
+                for parameter in parameters:
+                    if parameter.name == 'limits.head_radius':
+                        tracker.head_radius = float(parameter.value)
+                    elif parameter.name == 'state.trail_length':
+                        self._trail.resize(int(parameter.value))
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ CAN side
+    def _on_frame(self, message: can.Message) -> None:
+        """Receive thread: hand the frame to the tracker (it never raises on traffic)."""
+        with self._lock:
+            self._tracker.feed_message(message)
+
+    # ------------------------------------------------------------------ ROS side
+    def _snapshot(self) -> tuple[int, tuple[tuple[float, ...], tuple[float, ...]] | None,
+                                 PlatformState | None, str]:
+        with self._lock:
+            samples = sum(d.tpdo_count for d in self._tracker.drives.values())
+            active = self._tracker.active_joints()
+            try:
+                state = self._tracker.platform_state()
+                error = ''
+            except LinkageError as exc:
+                state, error = None, str(exc)
+            return samples, active, state, error
+
+    def _publish(self) -> None:
+        samples, active, state, error = self._snapshot()
+        if active is None or samples == self._samples_published:
+            return
+        self._samples_published = samples
+        stamp = self.get_clock().now().to_msg()
+        joints = JointState()
+        joints.header.stamp = stamp
+        if state is None:
+            # The crank reads an angle the linkage cannot take: publish what the drives
+            # say, and no made-up pose of the chair or the head.
+            if error != self._linkage_error:
+                self.get_logger().error(f'no linkage pose for the measured crank: {error}')
+            self._linkage_error = error
+            joints.name = list(ACTIVE_JOINTS)
+            joints.position, joints.velocity = list(active[0]), list(active[1])
+            self._joint_pub.publish(joints)
+            return
+        self._linkage_error = ''
+        joints.name = list(state.joint_names)
+        joints.position, joints.velocity = list(state.positions), list(state.velocities)
+        self._joint_pub.publish(joints)
+
+        pose = PoseStamped()
+        pose.header.stamp = stamp
+        pose.header.frame_id = self._frame_id
+        p, q = pose.pose.position, pose.pose.orientation
+        p.x, p.y, p.z = state.head_position
+        q.x, q.y, q.z, q.w = state.chair_orientation
+        self._pose_pub.publish(pose)
+        self._deviation_pub.publish(Float64(data=state.head_deviation))
+
+        yaw, _ = state.joint('yaw')
+        crank, _ = state.joint('crank')
+        with self._lock:
+            self._trail.append(state.head_position)
+            trail = self._trail.points()
+            head_radius = self._tracker.head_radius
+        specs = platform_markers(self._tracker.kinematics, self._dims, yaw, crank,
+                                 head_radius=head_radius, trail=trail)
+        self._marker_pub.publish(MarkerArray(markers=[self._marker(s, stamp) for s in specs]))
+
+    def _marker(self, spec: MarkerSpec, stamp: Any) -> Marker:
+        marker = Marker()
+        marker.header.stamp = stamp
+        marker.header.frame_id = self._frame_id
+        marker.ns, marker.id = spec.namespace, spec.marker_id
+        marker.type, marker.action = _SHAPES[spec.shape], Marker.ADD
+        p, q = marker.pose.position, marker.pose.orientation
+        p.x, p.y, p.z = spec.position
+        q.x, q.y, q.z, q.w = spec.orientation
+        marker.scale.x, marker.scale.y, marker.scale.z = spec.scale
+        r, g, b, a = spec.colour
+        marker.color = ColorRGBA(r=r, g=g, b=b, a=a)
+        marker.points = [Point(x=x, y=y, z=z) for x, y, z in spec.points]
+        return marker
+
+    def _publish_diagnostics(self) -> None:
+        _, active, state, error = self._snapshot()
+        with self._lock:
+            report = self._tracker.report()
+            malformed = self._tracker.counters.malformed
+        receive_error = self._notifier.exception
+        drives = DiagnosticStatus(name='spheroplat state: drives', hardware_id='can')
+        if receive_error is not None:
+            drives.level, drives.message = DiagnosticStatus.ERROR, \
+                f'CAN receive stopped: {receive_error}'
+        elif active is None:
+            drives.level, drives.message = DiagnosticStatus.STALE, 'waiting for both TPDO1s'
+        elif malformed > self._malformed_reported:
+            drives.level = DiagnosticStatus.WARN
+            drives.message = (f'{malformed - self._malformed_reported} frame(s) on a drive '
+                              'identifier refused (wrong length)')
+            self.get_logger().warning(drives.message, throttle_duration_sec=5.0)
+        else:
+            drives.level, drives.message = DiagnosticStatus.OK, 'receiving'
+        self._malformed_reported = malformed
+        drives.values = [KeyValue(key=k, value=v) for k, v in report.items()]
+
+        head = DiagnosticStatus(name='spheroplat state: head sphere', hardware_id='platform')
+        if state is None:
+            head.level = DiagnosticStatus.ERROR if error else DiagnosticStatus.STALE
+            head.message = error or 'no linkage pose yet'
+        else:
+            inside = state.head_within_radius
+            head.level = DiagnosticStatus.OK if inside else DiagnosticStatus.WARN
+            head.message = (f'head {state.head_deviation * 1000.0:.1f} mm from neutral, '
+                            f"{'inside' if inside else 'OUTSIDE'} r = "
+                            f'{state.head_radius * 1000.0:.1f} mm')
+            head.values = [KeyValue(key='head deviation (m)', value=f'{state.head_deviation:.6f}'),
+                           KeyValue(key='tilt (rad)', value=f'{state.tilt:.6f}')]
+        array = DiagnosticArray(status=[drives, head])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(array)
+
+    def tracker_report(self) -> Mapping[str, str]:
+        """Return the tracker's report (frame counts, drive states), taken under the lock."""
+        with self._lock:
+            return self._tracker.report()
+
+    def destroy_node(self) -> None:
+        """Stop the receive thread, release a bus the node opened, then the node."""
+        notifier = getattr(self, '_notifier', None)
+        if notifier is not None:
+            notifier.stop()
+        if getattr(self, '_owns_bus', False):
+            self._bus.shutdown()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point of ``ros2 run spheroplat_ros state``."""
+    rclpy.init(args=args)
+    node = StateNode()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

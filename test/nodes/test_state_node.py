@@ -1,0 +1,212 @@
+"""The state node in-process: a virtual CAN bus injected, a private rclpy context, and a
+listener node that checks what it publishes against the kinematics core."""
+
+import itertools
+import math
+import time
+
+import can
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from visualization_msgs.msg import Marker, MarkerArray
+
+from spheroplat_ros.core.config import load_parameters
+from spheroplat_ros.core.joint_scaling import JointScaling
+from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
+from spheroplat_ros.core.pdo import encode_tpdo1
+from spheroplat_ros.core.platform_state import JOINT_NAMES
+from spheroplat_ros.nodes.state_node import StateNode
+
+PARAMS = load_parameters()
+KIN = PlatformKinematics(LinkageGeometry.from_parameters(PARAMS))
+SCALING = {j: JointScaling.from_parameters(PARAMS, j) for j in ('yaw', 'crank')}
+NODE = {j: int(PARAMS[f'drives.{j}.node_id']) for j in ('yaw', 'crank')}
+_channels = itertools.count()
+DEADLINE = 20.0  # s: a safety net against a hang, not a timing check
+
+
+class Harness:
+    """A StateNode on a private virtual bus and context, with a listener beside it."""
+
+    def __init__(self, context: Context, **overrides) -> None:
+        channel = f'state-node-test-{next(_channels)}'
+        self.node_bus = can.Bus(interface='virtual', channel=channel)
+        # preserve_timestamps: the frames carry the synthesised sample times.
+        self.sender = can.Bus(interface='virtual', channel=channel, preserve_timestamps=True)
+        params = [Parameter(k, value=v) for k, v in overrides.items()]
+        self.node = StateNode(bus=self.node_bus, context=context, parameter_overrides=params)
+        self.listener = rclpy.create_node('state_test_listener', context=context)
+        self.got: dict[str, list] = {'joints': [], 'pose': [], 'deviation': [], 'markers': [],
+                                     'diagnostics': []}
+        for kind, topic, got in (
+                (JointState, 'joint_states', 'joints'),
+                (PoseStamped, 'platform/head_pose', 'pose'),
+                (Float64, 'platform/head_deviation', 'deviation'),
+                (MarkerArray, 'platform/markers', 'markers'),
+                (DiagnosticArray, '/diagnostics', 'diagnostics')):
+            self.listener.create_subscription(kind, topic, self.got[got].append, 50)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.listener)
+
+    def send(self, arbitration_id: int, data: bytes, timestamp: float) -> None:
+        self.sender.send(can.Message(arbitration_id=arbitration_id, data=data,
+                                     is_extended_id=False, timestamp=timestamp))
+
+    def send_pose(self, yaw: float, crank: float, timestamp: float) -> None:
+        for joint, angle in (('yaw', yaw), ('crank', crank)):
+            counts = SCALING[joint].to_counts(angle)
+            self.send(0x180 + NODE[joint], encode_tpdo1(0x1627, counts), timestamp)
+
+    def spin_until(self, condition) -> None:
+        end = time.monotonic() + DEADLINE
+        while not condition():
+            assert time.monotonic() < end, 'the node did not publish what was expected'
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.listener.destroy_node()
+        self.sender.shutdown()
+        self.node_bus.shutdown()
+
+
+@pytest.fixture
+def harness():
+    context = Context()
+    rclpy.init(context=context)
+    made = []
+
+    def make(**overrides) -> Harness:
+        made.append(Harness(context, **overrides))
+        return made[-1]
+
+    try:
+        yield make
+    finally:
+        for h in made:
+            h.close()
+        rclpy.try_shutdown(context=context)
+
+
+def _near(values, expected, tol) -> bool:
+    return len(values) == len(expected) and all(
+        abs(v - e) <= tol for v, e in zip(values, expected, strict=True))
+
+
+def test_publishes_joint_states_head_pose_deviation_and_markers(harness):
+    h = harness(**{'state.publish_rate': 200.0})
+    yaw, crank, rate = 0.8, 0.2, 0.25  # rad, rad, rad/s of the crank
+    t0 = 1000.0
+    # A short constant-rate crank motion at 100 Hz, with foreign traffic between.
+    for k in range(10):
+        t = t0 + 0.01 * k
+        h.send_pose(yaw, crank + rate * (t - t0), t)
+        h.send(0x605, bytes([0x40, 0x00, 0x10, 0x00, 0, 0, 0, 0]), t)  # SDO to node 5
+        h.send(0x000, bytes([0x01, 0x00]), t)  # NMT start all
+    final_crank = crank + rate * 0.09
+    res = SCALING['crank'].resolution_rad
+    coupler, output = (float(v) for v in KIN.passive_joints(final_crank))
+    expected = [yaw, final_crank, coupler, output]
+
+    def final_joints():
+        return h.got['joints'] and _near(h.got['joints'][-1].position, expected, 1e-5)
+
+    h.spin_until(final_joints)
+    h.spin_until(lambda: h.got['markers'] and h.got['pose'] and h.got['deviation'])
+    joints = h.got['joints'][-1]
+    assert list(joints.name) == list(JOINT_NAMES)
+    assert abs(joints.position[0] - yaw) <= SCALING['yaw'].resolution_rad
+    assert abs(joints.position[1] - final_crank) <= res
+    # Velocity: the least-squares slope of the last samples, exact up to quantisation.
+    assert joints.velocity[0] == pytest.approx(0.0, abs=1e-9)
+    assert joints.velocity[1] == pytest.approx(rate, abs=res / 0.01)
+    assert all(math.isfinite(v) for v in (*joints.position, *joints.velocity))
+
+    h.spin_until(lambda: _near(
+        [h.got['pose'][-1].pose.position.x, h.got['pose'][-1].pose.position.y,
+         h.got['pose'][-1].pose.position.z],
+        list(KIN.head_position(yaw, final_crank)), 1e-5))
+    pose = h.got['pose'][-1]
+    assert pose.header.frame_id == 'base_link'
+    q = pose.pose.orientation
+    np.testing.assert_allclose([q.x, q.y, q.z, q.w], KIN.chair_quaternion(yaw, final_crank),
+                               atol=1e-5)
+    assert h.got['deviation'][-1].data == pytest.approx(
+        float(KIN.head_deviation(final_crank)), abs=1e-5)
+
+    markers = h.got['markers'][-1].markers
+    by_ns = {(m.ns, m.id): m for m in markers}
+    assert all(m.header.frame_id == 'base_link' for m in markers)
+    head_marker = by_ns[('head_centre', 0)].pose.position
+    np.testing.assert_allclose([head_marker.x, head_marker.y, head_marker.z],
+                               KIN.head_position(yaw, final_crank), atol=1e-5)
+    sphere = by_ns[('head_sphere', 0)]
+    assert sphere.type == Marker.SPHERE
+    assert sphere.scale.x == pytest.approx(2 * PARAMS['limits.head_radius'])
+    assert by_ns[('coupler', 0)].type == Marker.CYLINDER
+    assert h.node.tracker_report()['malformed frames'] == '0'
+    assert int(h.node.tracker_report()['ignored sdo_rx']) == 10
+
+
+def test_wrong_length_frame_is_counted_and_reported_not_trusted(harness):
+    h = harness(**{'state.publish_rate': 200.0, 'state.diagnostic_period': 0.1})
+    h.send_pose(0.3, 0.1, 5.0)
+    h.spin_until(lambda: h.got['joints'])
+    before = list(h.got['joints'][-1].position)
+    # A TPDO1 on the yaw drive's id with 8 bytes (a foreign I/O module's length).
+    h.send(0x180 + NODE['yaw'], encode_tpdo1(0x1627, 123456) + b'\x00\x00', 5.01)
+
+    def warned():
+        return any(s.level == DiagnosticStatus.WARN and 'refused' in s.message
+                   for array in h.got['diagnostics'] for s in array.status)
+
+    h.spin_until(warned)
+    assert h.node.tracker_report()['malformed frames'] == '1'
+    assert list(h.got['joints'][-1].position) == before
+    drives = next(s for s in h.got['diagnostics'][-1].status if 'drives' in s.name)
+    assert any(kv.key == 'malformed frames' and kv.value == '1' for kv in drives.values)
+
+
+def test_head_radius_can_change_at_run_time_and_bad_values_are_refused(harness):
+    h = harness(**{'state.diagnostic_period': 0.1})
+    _, hi = KIN.crank_limits(PARAMS['limits.tilt'])
+    h.send_pose(0.0, hi, 1.0)
+    deviation = float(KIN.head_deviation(hi))
+
+    def head_status(level):
+        def check():
+            return any(s.level == level and 'head' in s.name
+                       for a in h.got['diagnostics'][-1:] for s in a.status)
+        return check
+
+    ok = h.node.set_parameters([Parameter('limits.head_radius', value=deviation * 2)])
+    assert ok[0].successful
+    h.spin_until(head_status(DiagnosticStatus.OK))
+    ok = h.node.set_parameters([Parameter('limits.head_radius', value=deviation / 2)])
+    assert ok[0].successful
+    h.got['diagnostics'].clear()
+    h.spin_until(head_status(DiagnosticStatus.WARN))
+    refused = h.node.set_parameters([Parameter('limits.head_radius', value=-1.0)])
+    assert not refused[0].successful
+    read_only = h.node.set_parameters([Parameter('geometry.coupler', value=1.0)])
+    assert not read_only[0].successful
+
+
+def test_unreachable_crank_publishes_the_drives_and_no_made_up_pose(harness):
+    h = harness(**{'state.publish_rate': 200.0, 'state.diagnostic_period': 0.1})
+    lo, _ = KIN.reachable_crank
+    h.send_pose(0.0, lo - 0.3, 1.0)
+    h.spin_until(lambda: h.got['joints'] and any(
+        s.level == DiagnosticStatus.ERROR for a in h.got['diagnostics'] for s in a.status))
+    assert list(h.got['joints'][-1].name) == ['yaw', 'crank']
+    assert h.got['pose'] == [] and h.got['markers'] == []
