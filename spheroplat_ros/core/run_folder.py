@@ -339,6 +339,15 @@ class RunFolder:
             )
         return result
 
+    def read_tables(self) -> dict[str, Table]:
+        """Every table by name; one whose file is missing reads as an empty table."""
+        return {
+            table: self.read_table(table)
+            if self.table_path(table).is_file()
+            else Table(columns, np.empty((0, len(columns))))
+            for table, columns in TABLE_COLUMNS.items()
+        }
+
     def has(self, name: str) -> bool:
         """Whether the folder holds the file ``name`` (``'can.log'``, ``'setpoint.csv'``...)."""
         return self.file(name).is_file()

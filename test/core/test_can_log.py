@@ -7,7 +7,6 @@ import time
 import can
 import pytest
 
-from conftest import EXTDATA
 from spheroplat_ros.core.can_log import (
     CanLogRecorder,
     canplayer_command,
@@ -17,6 +16,8 @@ from spheroplat_ros.core.can_log import (
     replay,
     write_can_log,
 )
+
+from conftest import EXTDATA
 
 HILCH = EXTDATA / 'canopen' / 'hilch_traces'
 _channels = itertools.count()
