@@ -1,0 +1,52 @@
+"""The whole platform on simulated drives: platform.launch.py plus ``sim_drive``.
+
+    ros2 launch spheroplat_ros sim.launch.py imu_topic:=/carla/ego/imu
+
+``sim_drive`` puts the two simulated CiA 402 drives (yaw and crank) on the same CAN
+channel the driver and the state node use (vcan0 by default: separate processes need a
+SocketCAN channel; python-can's virtual bus works within one process only). Nothing
+moves a real machine here, so the driver is activated once configured unless
+``activate_driver:=false``. Every other launch argument is platform.launch.py's.
+"""
+
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch.actions import DeclareLaunchArgument, IncludeLaunchDescription
+from launch.launch_description_sources import PythonLaunchDescriptionSource
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+from launch import LaunchDescription
+
+PACKAGE = 'spheroplat_ros'
+
+
+def generate_launch_description():
+    share = get_package_share_directory(PACKAGE)
+    params_file = LaunchConfiguration('params_file')
+    sim_drive = Node(
+        package=PACKAGE, executable='sim_drive', name='sim_drive', output='screen',
+        parameters=[params_file, {'can.interface': LaunchConfiguration('can_interface'),
+                                  'can.channel': LaunchConfiguration('can_channel')}],
+    )
+    platform = IncludeLaunchDescription(
+        PythonLaunchDescriptionSource(os.path.join(share, 'launch', 'platform.launch.py')),
+        launch_arguments={'activate_driver': LaunchConfiguration('activate_driver')}.items(),
+    )
+    return LaunchDescription([
+        DeclareLaunchArgument('activate_driver', default_value='true',
+                              choices=['true', 'false'],
+                              description='true: enable the simulated drives once configured'),
+        # Declared here too (same defaults as platform.launch.py) because sim_drive,
+        # started before the include, reads them.
+        DeclareLaunchArgument('params_file',
+                              default_value=os.path.join(share, 'config', 'platform.yaml'),
+                              description='ROS 2 parameters file for every node'),
+        DeclareLaunchArgument('can_interface', default_value='socketcan',
+                              description='python-can interface of the drives bus'),
+        DeclareLaunchArgument('can_channel', default_value='vcan0',
+                              description='CAN channel of the simulated drives'),
+        sim_drive,
+        platform,
+    ])

@@ -1,0 +1,322 @@
+"""The launch files, without the launch package (it is not on the Python registry).
+
+Small stand-ins for ``launch`` and ``launch_ros`` are put in sys.modules: each API name a
+launch file may use records how it was called, checked against the real Jazzy signature
+(a misspelt keyword or an unknown class fails). The launch files are loaded from an
+install tree laid out from setup.py's data_files, the way ``ros2 launch`` finds them, and
+everything they name is checked: executables against setup.py's console_scripts, files
+against what data_files installs, launch arguments declared with defaults.
+"""
+
+import importlib.util
+import inspect
+import re
+import shutil
+import sys
+import types
+from collections.abc import Iterable
+from pathlib import Path
+
+import pytest
+import setuptools
+
+from conftest import REPO_ROOT
+
+PACKAGE = 'spheroplat_ros'
+OTHER_EXECUTABLES = {('robot_state_publisher', 'robot_state_publisher')}
+
+
+# ---------------------------------------------------------------- real Jazzy signatures
+def _node(*, package=None, executable, name=None, namespace=None, exec_name=None,
+          parameters=None, remappings=None, ros_arguments=None, arguments=None,
+          output='log', condition=None, respawn=False, respawn_delay=None,
+          emulate_tty=False, additional_env=None, prefix=None): ...
+
+
+def _lifecycle_node(*, name, namespace, package=None, executable, exec_name=None,
+                    parameters=None, remappings=None, ros_arguments=None, arguments=None,
+                    output='log', condition=None, respawn=False, respawn_delay=None,
+                    emulate_tty=False, additional_env=None, prefix=None): ...
+
+
+SIGNATURES = {
+    'launch': {
+        'LaunchDescription': lambda initial_entities=None, *, deprecated_reason=None: None,
+    },
+    'launch.actions': {
+        'DeclareLaunchArgument': lambda name, *, default_value=None, description=None,
+        choices=None, condition=None: None,
+        'IncludeLaunchDescription': lambda launch_description_source, *,
+        launch_arguments=None, condition=None: None,
+        'EmitEvent': lambda *, event, condition=None: None,
+        'RegisterEventHandler': lambda event_handler, *, condition=None: None,
+        'LogInfo': lambda *, msg, condition=None: None,
+        'GroupAction': lambda actions, *, scoped=True, forwarding=True,
+        launch_configurations=None, condition=None: None,
+    },
+    'launch.conditions': {
+        'IfCondition': lambda predicate_expression: None,
+        'UnlessCondition': lambda predicate_expression: None,
+    },
+    'launch.events': {
+        'matches_action': lambda target_action: None,
+        'Shutdown': lambda *, reason='reason not given': None,
+    },
+    'launch.substitutions': {
+        'LaunchConfiguration': lambda variable_name, *, default=None: None,
+        'PathJoinSubstitution': lambda substitutions: None,
+        'TextSubstitution': lambda *, text: None,
+    },
+    'launch.launch_description_sources': {
+        'PythonLaunchDescriptionSource': lambda launch_file_path: None,
+    },
+    'launch_ros.actions': {'Node': _node, 'LifecycleNode': _lifecycle_node},
+    'launch_ros.events.lifecycle': {
+        'ChangeState': lambda *, lifecycle_node_matcher, transition_id: None,
+    },
+    'launch_ros.event_handlers': {
+        'OnStateTransition': lambda *, target_lifecycle_node=None, transition=None,
+        start_state=None, goal_state=None, entities=None, matcher=None,
+        handle_once=False: None,
+    },
+    'launch_ros.substitutions': {'FindPackageShare': lambda package: None},
+    'launch_ros.parameter_descriptions': {
+        'ParameterValue': lambda value, *, value_type=None: None,
+    },
+}
+
+
+class Recorded:
+    """A call of a launch API name: ``kind`` and its arguments bound to their names."""
+
+    def __init__(self, kind: str, signature: inspect.Signature, args, kwargs) -> None:
+        self.kind = kind
+        bound = signature.bind(*args, **kwargs)  # TypeError: not the real API
+        bound.apply_defaults()
+        self.arguments = dict(bound.arguments)
+
+    def __getitem__(self, name):
+        return self.arguments[name]
+
+    def __repr__(self) -> str:
+        return f'{self.kind}({self.arguments})'
+
+
+def _stand_in(module: str, name: str, func):
+    signature = inspect.signature(func)
+    return lambda *args, **kwargs: Recorded(name, signature, args, kwargs)
+
+
+def _install_stand_ins(monkeypatch) -> None:
+    for module_name in ['launch_ros.events', *SIGNATURES]:
+        module = types.ModuleType(module_name)
+        module.__path__ = []  # a package, so that submodules import
+        for name, func in SIGNATURES.get(module_name, {}).items():
+            setattr(module, name, _stand_in(module_name, name, func))
+        monkeypatch.setitem(sys.modules, module_name, module)
+    monkeypatch.setitem(sys.modules, 'launch_ros', types.ModuleType('launch_ros'))
+    sys.modules['launch_ros'].__path__ = []
+
+
+# ---------------------------------------------------------------- the package as installed
+def _setup_kwargs(monkeypatch) -> dict:
+    captured = {}
+    monkeypatch.setattr(setuptools, 'setup', lambda **kw: captured.update(kw))
+    monkeypatch.chdir(REPO_ROOT)  # setup.py globs relative paths
+    spec = importlib.util.spec_from_file_location('_setup_under_test', REPO_ROOT / 'setup.py')
+    spec.loader.exec_module(importlib.util.module_from_spec(spec))
+    return captured
+
+
+@pytest.fixture
+def installed(tmp_path, monkeypatch):
+    """(share dir, console scripts): data_files copied to where colcon would put them."""
+    kwargs = _setup_kwargs(monkeypatch)
+    for destination, files in kwargs['data_files']:
+        for name in files:
+            target = tmp_path / destination / Path(name).name
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy(REPO_ROOT / name, target)
+    share = tmp_path / 'share' / PACKAGE
+    scripts = {line.split('=')[0].strip() for line in kwargs['entry_points']['console_scripts']}
+    _install_stand_ins(monkeypatch)
+    from ament_index_python import packages
+
+    def share_directory(package: str) -> str:
+        assert package == PACKAGE, f'a launch file looks up an unknown package {package!r}'
+        return str(share)
+
+    monkeypatch.setattr(packages, 'get_package_share_directory', share_directory)
+    return share, scripts
+
+
+def _load(path: Path):
+    assert path.is_file(), f'{path} is not installed by setup.py data_files'
+    spec = importlib.util.spec_from_file_location(f'_launch_{path.stem.replace(".", "_")}',
+                                                  path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    description = module.generate_launch_description()
+    assert isinstance(description, Recorded) and description.kind == 'LaunchDescription'
+    return description
+
+
+def _walk(value, seen=None):
+    """Every Recorded inside a value (lists, dicts, tuples, Recorded arguments), once."""
+    seen = set() if seen is None else seen
+    if isinstance(value, Recorded):
+        if id(value) in seen:  # the driver is named again by its event handlers
+            return
+        seen.add(id(value))
+        yield value
+        for argument in value.arguments.values():
+            yield from _walk(argument, seen)
+    elif isinstance(value, dict):
+        for item in value.values():
+            yield from _walk(item, seen)
+    elif isinstance(value, Iterable) and not isinstance(value, str | bytes):
+        for item in value:  # lists, tuples, dict items (launch_arguments)
+            yield from _walk(item, seen)
+
+
+class Loaded:
+    """A launch file and every file it includes, with what they record."""
+
+    def __init__(self, path: Path) -> None:
+        self.files = {}
+        self._load(path)
+
+    def _load(self, path: Path) -> None:
+        description = _load(path)
+        records = list(_walk(description))
+        self.files[path.name] = records
+        for include in (r for r in records if r.kind == 'IncludeLaunchDescription'):
+            source = include['launch_description_source']
+            assert source.kind == 'PythonLaunchDescriptionSource'
+            included = Path(source['launch_file_path'])
+            assert included.is_file(), f'{path.name} includes a missing {included}'
+            if included.name not in self.files:
+                self._load(included)
+
+    def of(self, kind: str) -> list[Recorded]:
+        return [r for records in self.files.values() for r in records if r.kind == kind]
+
+    def declared(self) -> dict[str, Recorded]:
+        return {d['name']: d for d in self.of('DeclareLaunchArgument')}
+
+    def resolve(self, value):
+        """A LaunchConfiguration by its declared default; anything else as it is."""
+        if isinstance(value, Recorded) and value.kind == 'LaunchConfiguration':
+            return self.declared()[value['variable_name']]['default_value']
+        return value
+
+    def nodes(self) -> list[Recorded]:
+        return self.of('Node') + self.of('LifecycleNode')
+
+
+LAUNCH_FILES = {
+    'platform.launch.py': {'cueing', 'driver', 'state', 'robot_state_publisher'},
+    'sim.launch.py': {'cueing', 'driver', 'state', 'robot_state_publisher', 'sim_drive'},
+}
+
+
+@pytest.mark.parametrize('launch_file', list(LAUNCH_FILES))
+def test_nodes_are_executables_the_package_installs(installed, launch_file):
+    share, scripts = installed
+    loaded = Loaded(share / 'launch' / launch_file)
+    executables = set()
+    for node in loaded.nodes():
+        key = (node['package'], node['executable'])
+        assert key in OTHER_EXECUTABLES or (key[0] == PACKAGE and key[1] in scripts), key
+        executables.add(node['executable'])
+    assert executables == LAUNCH_FILES[launch_file]
+    names = [n['name'] for n in loaded.nodes()]
+    assert len(names) == len(set(names)), f'two nodes share a name: {names}'
+
+
+@pytest.mark.parametrize('launch_file', list(LAUNCH_FILES))
+def test_every_launch_argument_is_declared_with_a_default(installed, launch_file):
+    share, _ = installed
+    loaded = Loaded(share / 'launch' / launch_file)
+    declared = loaded.declared()
+    for argument in declared.values():
+        assert argument['default_value'] is not None, argument
+        assert argument['description'], argument
+        if argument['choices'] is not None:
+            assert argument['default_value'] in argument['choices'], argument
+    used = {r['variable_name'] for r in loaded.of('LaunchConfiguration')}
+    assert used <= set(declared), f'used but not declared: {used - set(declared)}'
+
+
+@pytest.mark.parametrize('launch_file', list(LAUNCH_FILES))
+def test_parameters_files_and_urdf_are_installed_files(installed, launch_file):
+    share, _ = installed
+    loaded = Loaded(share / 'launch' / launch_file)
+    for node in loaded.nodes():
+        for given in node['parameters'] or []:
+            entry = loaded.resolve(given)
+            if isinstance(entry, dict):
+                continue
+            path = Path(entry)
+            assert path.is_file() and share in path.parents, (node['name'], entry)
+            assert path.suffix == '.yaml'
+        if node['executable'] != 'robot_state_publisher':
+            files = [loaded.resolve(e) for e in node['parameters']]
+            assert str(share / 'config' / 'platform.yaml') in files, node['name']
+    rsp = next(n for n in loaded.nodes() if n['executable'] == 'robot_state_publisher')
+    description = rsp['parameters'][0]['robot_description']
+    assert description == (REPO_ROOT / 'urdf' / 'spheroplat.urdf').read_text()
+
+
+def test_platform_remaps_the_simulator_topics_and_guards_driver_activation(installed):
+    share, _ = installed
+    loaded = Loaded(share / 'launch' / 'platform.launch.py')
+    cueing = next(n for n in loaded.nodes() if n['executable'] == 'cueing')
+    remaps = dict(cueing['remappings'])
+    assert 'imu_topic' in loaded.declared()
+    imu_sources = [s for s, t in remaps.items() if t['variable_name'] == 'imu_topic']
+    assert len(imu_sources) == 1
+    cueing_source = REPO_ROOT / 'spheroplat_ros' / 'nodes' / 'cueing_node.py'
+    if cueing_source.is_file():
+        # The remapped name must be one the cueing node really uses.
+        assert re.search(rf"['\"]{re.escape(imu_sources[0])}['\"]", cueing_source.read_text()), \
+            f'cueing_node.py has no topic {imu_sources[0]!r}'
+    driver = next(n for n in loaded.nodes() if n['executable'] == 'driver')
+    assert driver.kind == 'LifecycleNode'
+    # Hardware: configured at start, activated (drives enabled) only when asked.
+    assert loaded.declared()['activate_driver']['default_value'] == 'false'
+    handler = next(r for r in loaded.of('RegisterEventHandler'))
+    assert handler['condition'].kind == 'IfCondition'
+    assert handler['condition']['predicate_expression']['variable_name'] == 'activate_driver'
+    transitions = [e['event']['transition_id'] for e in loaded.of('EmitEvent')]
+    from lifecycle_msgs.msg import Transition
+    assert sorted(transitions) == sorted([Transition.TRANSITION_CONFIGURE,
+                                          Transition.TRANSITION_ACTIVATE])
+    for node in loaded.nodes():
+        if node['executable'] in ('driver', 'state'):
+            overrides = next(p for p in node['parameters'] if isinstance(p, dict))
+            assert {'can.interface', 'can.channel'} <= set(overrides)
+
+
+def test_sim_activates_by_default_and_shares_the_bus(installed):
+    share, _ = installed
+    loaded = Loaded(share / 'launch' / 'sim.launch.py')
+    sim_args = [r for r in loaded.files['sim.launch.py'] if r.kind == 'DeclareLaunchArgument']
+    assert next(a for a in sim_args if a['name'] == 'activate_driver')['default_value'] == 'true'
+    sim_drive = next(n for n in loaded.nodes() if n['executable'] == 'sim_drive')
+    overrides = next(p for p in sim_drive['parameters'] if isinstance(p, dict))
+    assert overrides['can.channel']['variable_name'] == 'can_channel'
+    # Where sim.launch.py and platform.launch.py both declare an argument, the defaults agree.
+    platform_args = {r['name']: r for r in loaded.files['platform.launch.py']
+                     if r.kind == 'DeclareLaunchArgument'}
+    for argument in sim_args:
+        if argument['name'] in platform_args and argument['name'] != 'activate_driver':
+            assert argument['default_value'] == platform_args[argument['name']]['default_value']
+
+
+def test_a_stand_in_refuses_what_the_real_api_would(installed):
+    from launch_ros.actions import Node
+    with pytest.raises(TypeError):
+        Node(package=PACKAGE, executable='state', paramters=[])  # misspelt keyword
+    with pytest.raises(ImportError):
+        from launch.actions import NoSuchAction  # noqa: F401
