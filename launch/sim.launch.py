@@ -38,15 +38,9 @@ def generate_launch_description():
         DeclareLaunchArgument('activate_driver', default_value='true',
                               choices=['true', 'false'],
                               description='true: enable the simulated drives once configured'),
-        # Declared here too (same defaults as platform.launch.py) because sim_drive,
-        # started before the include, reads them.
-        DeclareLaunchArgument('params_file',
-                              default_value=os.path.join(share, 'config', 'platform.yaml'),
-                              description='ROS 2 parameters file for every node'),
-        DeclareLaunchArgument('can_interface', default_value='socketcan',
-                              description='python-can interface of the drives bus'),
-        DeclareLaunchArgument('can_channel', default_value='vcan0',
-                              description='CAN channel of the simulated drives'),
-        sim_drive,
         platform,
+        # After the include: its DeclareLaunchArguments have set params_file, can_interface
+        # and can_channel in the launch context (an include does not scope them), so
+        # sim_drive reads the same values as the driver and the state node.
+        sim_drive,
     ])

@@ -306,12 +306,11 @@ def test_sim_activates_by_default_and_shares_the_bus(installed):
     sim_drive = next(n for n in loaded.nodes() if n['executable'] == 'sim_drive')
     overrides = next(p for p in sim_drive['parameters'] if isinstance(p, dict))
     assert overrides['can.channel']['variable_name'] == 'can_channel'
-    # Where sim.launch.py and platform.launch.py both declare an argument, the defaults agree.
-    platform_args = {r['name']: r for r in loaded.files['platform.launch.py']
-                     if r.kind == 'DeclareLaunchArgument'}
-    for argument in sim_args:
-        if argument['name'] in platform_args and argument['name'] != 'activate_driver':
-            assert argument['default_value'] == platform_args[argument['name']]['default_value']
+    # sim_drive reads platform.launch.py's arguments: it must come after the include.
+    entities = _load(share / 'launch' / 'sim.launch.py')['initial_entities']
+    order = [e.kind if e.kind != 'Node' else e['executable'] for e in entities]
+    assert order.index('IncludeLaunchDescription') < order.index('sim_drive')
+    assert {a['name'] for a in sim_args} == {'activate_driver'}
 
 
 def test_a_stand_in_refuses_what_the_real_api_would(installed):
