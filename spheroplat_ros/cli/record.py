@@ -1,0 +1,116 @@
+"""``spheroplat record``: record the CAN bus and the ROS side of a run into a run folder.
+
+Run it beside a running platform (``ros2 launch spheroplat_ros sim.launch.py`` on vcan0,
+or the real one on can0): it writes ``can.log`` from its own socket on the bus, the
+vehicle input, setpoints, joint states and head pose to CSVs, the parameters to
+``params.yaml`` and a ``run.json`` manifest, until --duration has passed or Ctrl-C.
+
+Example::
+
+    spheroplat record --out runs/drive1 --channel vcan0 --duration 60
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+from typing import Any
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``spheroplat record``."""
+    parser.add_argument('--out', type=Path, required=True, help='run folder to write')
+    parser.add_argument('--params', type=Path, default=None,
+                        help='parameters file of the platform (default: the shipped one)')
+    parser.add_argument('--interface', default=None,
+                        help='python-can interface (default: can.interface of the params)')
+    parser.add_argument('--channel', default=None,
+                        help='CAN channel (default: can.channel of the params, vcan0)')
+    parser.add_argument('--no-can', action='store_true', help='record the ROS side only')
+    parser.add_argument('--duration', type=float, default=None, metavar='S',
+                        help='stop after S seconds (default: at Ctrl-C)')
+
+
+def bus_kind(interface: str, channel: str) -> str:
+    """Return the manifest's bus type: the channel for SocketCAN (vcan0), else the interface."""
+    return channel if interface == 'socketcan' else interface
+
+
+def spin_recorder(params: dict[str, Any], folder: Any, bus: Any, bus_info: Any,
+                  duration_s: float | None, command: str) -> dict[str, int]:
+    """Spin a recorder node until ``duration_s`` (s) or Ctrl-C; write the manifest."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    from spheroplat_ros.cli.progress import ProgressLine
+    from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
+    from spheroplat_ros.core.run_folder import RunManifest
+    from spheroplat_ros.nodes.recorder_node import RecorderNode
+
+    kinematics = PlatformKinematics(LinkageGeometry.from_parameters(params))
+    start = time.time()
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = RecorderNode(folder, start, kinematics.neutral_head_position().tolist(), bus,
+                        context=context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    bar = ProgressLine('record', duration_s or 1.0)
+    try:
+        while context.ok() and (duration_s is None or time.time() - start < duration_s):
+            executor.spin_once(timeout_sec=0.1)
+            rows = node.rows
+            bar.update(min(time.time() - start, duration_s or 0.0),
+                       f'{time.time() - start:6.1f} s  ' + '  '.join(
+                           f'{k} {v}' for k, v in rows.items()))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.close()
+        counts = node.rows
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    bar.close(f'{time.time() - start:.1f} s recorded')
+    folder.write_manifest(RunManifest(
+        name=folder.name, command=command, start_time_unix_s=start, bus=bus_info,
+        input={'kind': 'ros', 'topics': ['vehicle/imu', 'platform/setpoint', 'joint_states',
+                                         'platform/head_pose']},
+        durations_s={'recorded': time.time() - start}, counts=counts,
+    ))
+    return counts
+
+
+def run(args: argparse.Namespace) -> int:
+    """Record until the duration or Ctrl-C; print where the run folder is."""
+    import sys
+
+    import can
+
+    from spheroplat_ros.core.config import load_parameters, use_loopback_dds
+    from spheroplat_ros.core.run_folder import BusInfo, RunFolder
+
+    use_loopback_dds()
+    params = load_parameters(args.params)
+    folder = RunFolder(args.out)
+    folder.write_parameters(params)
+    interface = args.interface or str(params.get('can.interface', 'socketcan'))
+    channel = args.channel or str(params.get('can.channel', 'vcan0'))
+    bus = None
+    if not args.no_can:
+        try:
+            bus = can.Bus(interface=interface, channel=channel)
+        except (OSError, can.CanError, ValueError) as exc:
+            print(f'spheroplat record: cannot open CAN {interface} {channel}: {exc} '
+                  '(--no-can records the ROS side only)')
+            return 1
+        print(f'recording CAN bus {interface} {channel} to {folder.can_log}')
+    info = BusInfo(bus_kind(interface, channel), interface, channel) if bus else None
+    try:
+        counts = spin_recorder(params, folder, bus, info, args.duration, ' '.join(sys.argv))
+    finally:
+        if bus is not None:
+            bus.shutdown()
+    print(f'run folder: {folder.path} ({", ".join(f"{k} {v}" for k, v in counts.items())})')
+    return 0
