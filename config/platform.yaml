@@ -55,6 +55,15 @@
         following_error_window: 40000  # counts, ~0.019 rad at the joint
         max_velocity: 1.5           # rad/s
         max_acceleration: 8.0       # rad/s²
+    # --- CAN driver (issue 4): the CANopen master's own parameters -----------------------
+    driver:
+      setpoint_timeout: 0.1     # s without a platform/setpoint -> ramp to neutral, then hold
+      use_bcm_sync: true        # SYNC from the kernel's broadcast manager (socketcan only)
+      startup_timeout: 5.0      # s for boot-up, SDO configuration and enabling, each
+      sdo_timeout: 0.3          # s per SDO response (start-up only; SDO never in the cycle)
+      quick_stop_option: 6      # 0x605A: 6 = quick-stop ramp, then stay in quick stop active
+      autostart: false          # true: configure + activate at start (no lifecycle manager)
+      diagnostics_period: 0.5   # s between /diagnostics messages
     # --- state node (issue 5): what the platform really does, from the CAN bus ----------
     state:
       publish_rate: 50.0        # Hz: joint_states, platform/head_pose, markers (on new TPDOs)
@@ -63,3 +72,14 @@
       velocity_samples: 4       # TPDO1 samples in the least-squares velocity (2: difference)
       max_sample_gap: 0.5       # s: a longer gap between TPDO1s restarts the velocity window
       frame_id: base_link       # frame of platform/head_pose and platform/markers
+    # --- simulated drives (issue 4; read by the sim_drive node only) ------------------
+    sim:
+      boot_delay: 0.05              # s, power-on / NMT reset to the boot-up message
+      position_gain: 100.0          # 1/s, the drive's position loop
+      velocity_time_constant: 0.005 # s, lag of the velocity loop
+      velocity_feedforward: 0.9     # 0..1; steady following error (1 - ff)·v / position_gain
+      integration_step: 0.0005      # s, motor model time step
+      yaw:
+        initial_position: 0.0       # rad at the joint: where the simulated encoder starts
+      crank:
+        initial_position: 0.0       # rad
