@@ -74,12 +74,16 @@
       frame_id: base_link       # frame of platform/head_pose and platform/markers
     # --- simulated drives (issue 4; read by the sim_drive node only) ------------------
     sim:
+      joints: [yaw, crank]          # one simulated drive per joint (node ids: drives.*)
       boot_delay: 0.05              # s, power-on / NMT reset to the boot-up message
       position_gain: 100.0          # 1/s, the drive's position loop
       velocity_time_constant: 0.005 # s, lag of the velocity loop
       velocity_feedforward: 0.9     # 0..1; steady following error (1 - ff)·v / position_gain
       integration_step: 0.0005      # s, motor model time step
+      diagnostic_period: 1.0        # s, the sim_drive node's /diagnostics
       yaw:
         initial_position: 0.0       # rad at the joint: where the simulated encoder starts
+        inject_fault: ''            # set at run time to inject a fault (see sim_drive_node)
       crank:
         initial_position: 0.0       # rad
+        inject_fault: ''
