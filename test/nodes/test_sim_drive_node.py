@@ -133,7 +133,7 @@ def test_overrides_and_one_joint(context):
         h.close()
     bus = can.Bus(interface='virtual', channel='unused')
     try:
-        with pytest.raises(rclpy.exceptions.InvalidParameterValueException, match='sim.joints'):
+        with pytest.raises(rclpy.exceptions.InvalidParameterValueException, match=r'sim\.joints'):
             SimDriveNode(bus=bus, context=context,
                          parameter_overrides=[Parameter('sim.joints', value=['pitch'])])
     finally:
