@@ -38,6 +38,7 @@
 #                    `apt-cache depends linux-image-amd64` names)
 #   VCAN_VM_MEMORY   guest memory in MiB (default 2048); VCAN_VM_CPUS (default 2)
 #   VCAN_VM_KVM_PROBE_TIMEOUT  seconds the kvm probe boot may take (default 10)
+#   VCAN_VM_9P       extra 9p mount options for the host's /, e.g. cache=none
 # Exit status: CMD's; 2 usage; 124 timeout; 125 the VM (or the set-up) failed;
 # 127 CMD not found.
 # Details, timings and troubleshooting: docs/vcan.md.
@@ -131,12 +132,13 @@ native_vcan_ready() {
 }
 
 run_native() {
-  local job rc=0
+  local job rc=0 limit="${VCAN_VM_TIMEOUT:-1800}"
   job="$(mktemp)"
   VCAN_VM_GUEST_KIND=native write_job_script "$job" "$@"
-  log "kernel has vcan: running directly on the host's vcan0"
-  bash "$job" || rc=$?
+  log "kernel has vcan: running directly on the host's vcan0 (timeout ${limit} s)"
+  timeout --foreground -k 10 "$limit" bash "$job" || rc=$?
   rm -f "$job"
+  [ "$rc" -eq 124 ] && die "timed out after ${limit} s (VCAN_VM_TIMEOUT)" 124
   return "$rc"
 }
 
@@ -355,7 +357,9 @@ make_initrd() {
 
 # --- the virtual machine ------------------------------------------------------------
 
-# Print qemu's arguments. Usage: qemu_args ACCEL CACHE_DIR JOB_DIR INITRD [APPEND...]
+# Print qemu's arguments, one a line. The first serial port (ttyS0) is this
+# terminal, for CMD; the kernel's console is the second, kept in JOB_DIR/kernel.log.
+# Usage: qemu_args ACCEL CACHE_DIR JOB_DIR INITRD [APPEND...]
 qemu_args() {
   local accel="$1" dir="$2" job="$3" initrd="$4" cpu model
   shift 4
@@ -367,7 +371,7 @@ qemu_args() {
     -chardev stdio,id=console,signal=on -serial chardev:console \
     -serial "file:$job/kernel.log" \
     -kernel "$dir/vmlinuz" -initrd "$initrd" \
-    -append "console=ttyS1 quiet panic=-1 vcan_job=$job $*" \
+    -append "console=ttyS1 panic=-1 vcan_job=$job $*" \
     -virtfs "local,path=/,mount_tag=host,security_model=$model,id=host,multidevs=remap"
 }
 
@@ -460,13 +464,14 @@ run_vm() {
   t0="$(date +%s.%N)"
   boot "$accel" "$dir" "$job" "$limit" ${VCAN_VM_9P:+"vcan_9p=$VCAN_VM_9P"} || rc=$?
   [ -n "$tty_state" ] && stty "$tty_state" 2>/dev/null
+  cp "$job/kernel.log" "$VCAN_VM_CACHE/last-kernel.log" 2>/dev/null || true
   if [ -f "$job/rc" ]; then
     rc="$(cat "$job/rc")"
     log "CMD exited with $rc; VM ran $(elapsed "$t0") s ($accel)"
     return "$rc"
   fi
   if [ -s "$job/kernel.log" ]; then
-    log "guest kernel log (last 30 lines):"
+    log "guest kernel log (last 30 lines; all of it in build/vm/last-kernel.log):"
     tr -d '\r' <"$job/kernel.log" | tail -n 30 >&2
   fi
   if [ "$rc" -eq 124 ] || [ "$rc" -eq 137 ]; then
