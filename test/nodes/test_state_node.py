@@ -210,3 +210,21 @@ def test_unreachable_crank_publishes_the_drives_and_no_made_up_pose(harness):
         s.level == DiagnosticStatus.ERROR for a in h.got['diagnostics'] for s in a.status))
     assert list(h.got['joints'][-1].name) == ['yaw', 'crank']
     assert h.got['pose'] == [] and h.got['markers'] == []
+
+
+@pytest.mark.parametrize('name, value', [('drives.yaw.direction', 0),
+                                         ('geometry.assembly', 'sideways'),
+                                         ('state.publish_rate', 0.0),
+                                         ('drives.crank.node_id', 128)])
+def test_bad_parameters_are_refused_at_start(name, value):
+    from rclpy.exceptions import InvalidParameterValueException
+
+    context = Context()
+    rclpy.init(context=context)
+    bus = can.Bus(interface='virtual', channel=f'state-node-test-{next(_channels)}')
+    try:
+        with pytest.raises(InvalidParameterValueException):
+            StateNode(bus=bus, context=context, parameter_overrides=[Parameter(name, value=value)])
+    finally:
+        bus.shutdown()
+        rclpy.try_shutdown(context=context)
