@@ -80,6 +80,7 @@ class RecorderNode(Node):
         self.create_subscription(JointState, 'joint_states', self._on_joint_states, _QOS)
         self.create_subscription(PoseStamped, 'platform/head_pose', self._on_head_pose, _QOS)
         self._closed = False
+        self._last_joints: dict[str, float] = {}
 
     def _time_s(self, stamp: Any) -> float:
         seconds = stamp.sec + stamp.nanosec * 1e-9
@@ -97,8 +98,13 @@ class RecorderNode(Node):
             [self._time_s(message.header.stamp), *_joint_values(message, SETPOINT_JOINTS)])
 
     def _on_joint_states(self, message: JointState) -> None:
-        self._writers['joint_states'].write_row(
-            [self._time_s(message.header.stamp), *_joint_values(message, MEASURED_JOINTS)])
+        values = _joint_values(message, MEASURED_JOINTS)
+        self._last_joints = dict(zip(MEASURED_JOINTS, values, strict=False))
+        self._writers['joint_states'].write_row([self._time_s(message.header.stamp), *values])
+
+    def last_joint_position(self, joint: str) -> float:
+        """Return the last measured position (rad) of ``joint``; NaN before the first."""
+        return self._last_joints.get(joint, math.nan)
 
     def _on_head_pose(self, message: PoseStamped) -> None:
         p, q = message.pose.position, message.pose.orientation
