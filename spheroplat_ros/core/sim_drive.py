@@ -28,6 +28,19 @@ Each :class:`SimulatedDrive` is a CANopen slave in cyclic synchronous position m
   an EMCY; fault reset (15) sends the EMCY "error reset".
 * **Fault injection**: :meth:`SimulatedDrive.inject_fault` with a :class:`FaultKind`.
 
+What a master must know, as with a real drive:
+
+* Power-on defaults are a factory drive's: 0x6060 = 0 (no mode: CSP targets are ignored
+  until 0x6060 = 8), 0x1017 = 0 (no heartbeat), 0x1016 off, 0x6065 = 0xFFFFFFFF (no
+  following-error monitoring), 0x60C2 = 1 ms: the master configures them by SDO.
+* PDOs are synchronous (transmission type 1): an RPDO1 received between two SYNCs acts
+  at the next SYNC, *after* that SYNC's TPDO1 was sampled, so a controlword shows in the
+  statusword of the TPDO1 two SYNCs after it was sent.
+* 0x6007 (default 1, fault) applies while the motor is powered (operation enabled, quick
+  stop) to: master heartbeat lost, NMT stop, NMT reset node / communication. 0x1029:1
+  (default 0) then sends an operational drive to pre-operational: its TPDO1s stop, its
+  heartbeat says 0x7F; a restart needs fault reset and NMT start again.
+
 Time comes from an injectable clock: host tests step it by hand and call
 :meth:`SimulatedDrives.step`; :meth:`SimulatedDrives.start` runs a thread for real use.
 Positions are motor counts (i32 of 0x6064), velocities counts/s, accelerations counts/s².

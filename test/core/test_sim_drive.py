@@ -10,6 +10,8 @@ import struct
 
 import can
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from spheroplat_ros.core import pdo
 from spheroplat_ros.core.canopen_ids import CobFunction, NmtCommand, NmtState, split_cob_id
@@ -28,6 +30,8 @@ from spheroplat_ros.core.sim_drive import (
     SimDriveConfig,
     SimulatedDrives,
 )
+
+from conftest import EXTDATA
 
 S = Cia402State
 _channels = itertools.count()
@@ -538,3 +542,46 @@ def test_both_drives_from_the_parameters_file(clock, platform_yaml):
         drives.close()
         master.shutdown()
         bus.shutdown()
+
+
+# --------------------------------------------------------------------------- robustness
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 0x7FF), st.binary(max_size=8), st.booleans()),
+                max_size=30),
+       st.floats(0.0, 0.05))
+def test_any_traffic_is_survived(frames, gap):
+    clock = ManualClock()
+    m = Master([SimDriveConfig('yaw', 1, MOTOR, boot_delay=0.0)], clock)
+    try:
+        m.drives.power_on()
+        m.nmt(NmtCommand.START, 1)
+        for arbitration_id, data, remote in frames:
+            m.bus.send(can.Message(arbitration_id=arbitration_id, data=data,
+                                   is_remote_frame=remote, is_extended_id=False,
+                                   dlc=len(data)))
+            m.step(gap)
+        drive = m.drives['yaw']
+        decode_state(drive.statusword)  # always a valid statusword
+        assert math.isfinite(drive.snapshot().velocity_counts)
+    finally:
+        m.close()
+
+
+def test_real_canopen_trace_is_survived(clock):
+    """ixxat1.log addresses node 3 (NMT, SDO, RPDO1): a drive with that id copes."""
+    m = Master([SimDriveConfig('yaw', 3, MOTOR, boot_delay=0.0)], clock)
+    try:
+        m.drives.power_on()
+        m.step(0.001)
+        for msg in can.LogReader(EXTDATA / 'canopen' / 'hilch_traces' / 'ixxat1.log'):
+            m.bus.send(can.Message(arbitration_id=msg.arbitration_id, data=msg.data,
+                                   is_remote_frame=msg.is_remote_frame, dlc=msg.dlc,
+                                   is_extended_id=msg.is_extended_id))
+            m.step(0.001)
+        # The trace's master reset it, started it and read its identity by SDO.
+        answers = m.take(CobFunction.SDO_TX, 3)
+        assert answers and all(len(a.data) == 8 for a in answers)
+        assert b'\x00' in [bytes(h.data) for h in m.take(CobFunction.HEARTBEAT, 3)]
+        assert m.drives['yaw'].nmt_state is NmtState.OPERATIONAL
+    finally:
+        m.close()
