@@ -160,28 +160,30 @@ time.sleep(600)
 def test_bcm_task_dies_with_its_process(record_property):
     """SIGKILL the owner of a BCM task: the kernel removes the task, SYNC stops."""
     rx = open_bus(SYNC_ID)
-    child = subprocess.Popen(
-        [sys.executable, '-c', CHILD_WITH_BCM_TASK], stdout=subprocess.PIPE, text=True
-    )
     try:
-        assert child.stdout is not None
-        assert child.stdout.readline().strip() == 'sending'
-        assert len(collect(rx, 0.2, SYNC_ID)) > 10, 'the child BCM task does not send'
-        killed_at = time.time()
-        child.send_signal(signal.SIGKILL)
-        child.wait(timeout=30)
-        # Every frame still queued for us was sent before the kernel closed the socket.
-        last = None
-        while (msg := rx.recv(timeout=0)) is not None:
-            last = msg.timestamp
-        late = rx.recv(timeout=0.5)
-        assert late is None, 'SYNC still on the bus after its process was killed'
-        if last is not None:
-            record_property('bcm_last_frame_after_sigkill_ms', round(1e3 * (last - killed_at), 3))
+        with subprocess.Popen(
+            [sys.executable, '-c', CHILD_WITH_BCM_TASK], stdout=subprocess.PIPE, text=True
+        ) as child:
+            try:
+                assert child.stdout is not None
+                assert child.stdout.readline().strip() == 'sending', 'child did not start'
+                assert len(collect(rx, 0.2, SYNC_ID)) > 10, 'the child BCM task does not send'
+                killed_at = time.time()
+                child.send_signal(signal.SIGKILL)
+                child.wait(timeout=30)
+                # What is still queued for us was sent before the kernel closed the socket.
+                last = None
+                while (msg := rx.recv(timeout=0)) is not None:
+                    last = msg.timestamp
+                late = rx.recv(timeout=0.5)
+                assert late is None, 'SYNC still on the bus after its process was killed'
+                if last is not None:
+                    after_kill_ms = round(1e3 * (last - killed_at), 3)
+                    record_property('bcm_last_frame_after_sigkill_ms', after_kill_ms)
+            finally:
+                if child.poll() is None:
+                    child.kill()
     finally:
-        if child.poll() is None:
-            child.kill()
-            child.wait(timeout=30)
         rx.shutdown()
 
 
@@ -256,22 +258,21 @@ sys.exit(0 if got else 1)
 
 
 def test_rclpy_talks_across_two_processes(ros_env):
-    talker = subprocess.Popen([sys.executable, '-c', TALKER], env=ros_env)
-    try:
-        listener = subprocess.run(
-            [sys.executable, '-c', LISTENER],
-            check=False,
-            env=ros_env,
-            capture_output=True,
-            text=True,
-            timeout=240,
-        )
-    finally:
-        talker.send_signal(signal.SIGINT)
+    with subprocess.Popen([sys.executable, '-c', TALKER], env=ros_env) as talker:
         try:
-            talker.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            talker.kill()
-            talker.wait(timeout=30)
+            listener = subprocess.run(
+                [sys.executable, '-c', LISTENER],
+                check=False,
+                env=ros_env,
+                capture_output=True,
+                text=True,
+                timeout=240,
+            )
+        finally:
+            talker.send_signal(signal.SIGINT)
+            try:
+                talker.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                talker.kill()
     assert listener.returncode == 0, listener.stdout + listener.stderr
     assert listener.stdout.strip() == 'over loopback DDS'
