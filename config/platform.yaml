@@ -5,11 +5,14 @@
 /**:
   ros__parameters:
     # --- four-bar geometry (issue 2; `spheroplat synth` writes this block) ---------
+    # From `spheroplat synth` (defaults: r = 10 mm, α = 20°, h = 1.22 m, links >= 0.10 m,
+    # lengths rounded to 1 mm): head deviation 9.996 mm over ±20°, envelope
+    # 1.697 m x 1.167 m, holding torque 320 N·m for 120 kg at 0.5 m above the rod centre.
     geometry:
-      ground_link: 0.5        # l0, m: ground pivots A-D
-      input_crank: 0.5        # l1, m: input crank A-B (crank motor)
-      coupler: 0.9            # l2, m: connecting rod B-C, carries the chair
-      output_crank: 0.5       # l3, m: output crank D-C (= l1, equal cranks)
+      ground_link: 0.1        # l0, m: ground pivots A-D
+      input_crank: 1.167      # l1, m: input crank A-B (crank motor)
+      coupler: 0.922          # l2, m: connecting rod B-C, carries the chair
+      output_crank: 1.167     # l3, m: output crank D-C (= l1, equal cranks)
       head_height: 1.22       # h, m: rod centre S to the operator's head centre H
       assembly: below         # 'above' or 'below': coupler above / hanging below A-D
       rod_centre_height: 0.6  # m: neutral rod centre above base_link (turntable top)
