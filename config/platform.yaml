@@ -90,3 +90,44 @@
       crank:
         initial_position: 0.0       # rad
         inject_fault: ''
+    # --- motion cueing (issue 3): vehicle motion -> yaw and crank setpoints --------------
+    # Classical washout (Reid & Nahon); docs/cueing.md has the diagram and the scores.
+    cueing:
+      mode: heading                 # heading | spherical (telexistence, HMD compensates yaw)
+      input_convention: rep103      # rep103 gazebo carla airsim telexistence comma2k19 balzer82
+      accel_includes_gravity: false # vehicle/accel: kinematic acceleration (false) or with g
+      output_rate: 250.0            # Hz, platform/setpoint (1000 works)
+      interpolation: linear         # hold | linear (ramp to each sample over one interval)
+      discretisation: zoh           # zoh | tustin (prewarped)
+      stale_timeout: 0.2            # s without input -> return to neutral
+      stale_return_time: 2.0        # s, shortest fade of the rotational channels
+      stale_yaw_rate: 0.1           # rad/s, turntable speed of the return to neutral
+      max_specific_force: 50.0      # m/s², larger is refused as absurd
+      max_angular_velocity: 20.0    # rad/s, larger is refused as absurd
+      tilt_rate_limit: 0.05235987755982989      # rad/s (3°/s), tilt coordination
+      tilt_acceleration_limit: 0.17453292519943295  # rad/s² (10°/s²)
+      saturation_knee: 0.8          # soft saturation from 80 % of a limit
+      tilt:                         # tilt coordination: low-pass of f_x
+        order: 2
+        frequency: 2.0              # rad/s
+        damping: 1.0
+        gain: 0.6
+      onset:                        # onset: high-pass of f_x, rendered through the tilt
+        order: 2
+        frequency: 1.0              # rad/s
+        damping: 1.0
+        gain: 0.6
+      pitch:                        # rotational channel: high-pass of ω_y -> tilt angle
+        order: 2
+        frequency: 1.0              # rad/s
+        damping: 1.0
+        gain: 0.6
+      yaw:                          # yaw washout: high-pass of ω_z -> turntable angle
+        order: 2
+        frequency: 0.5              # rad/s
+        damping: 1.0
+        gain: 0.6
+      spherical:
+        yaw_rate_limit: 0.020943951023931952      # rad/s (1.2°/s), below the yaw threshold
+        yaw_acceleration_limit: 0.03490658503988659  # rad/s² (2°/s²)
+        deadband: 0.1               # m/s², below it the linkage plane holds its heading
