@@ -87,8 +87,16 @@ def wrap_angle(angle: ArrayLike) -> FloatArray:
     return (np.asarray(angle, dtype=np.float64) + np.pi) % (2.0 * np.pi) - np.pi
 
 
+def _pair(x: FloatArray, y: FloatArray) -> FloatArray:
+    """Stack two same-shape arrays on a new last axis (cheaper than np.stack for scalars)."""
+    out = np.empty((*np.shape(x), 2))
+    out[..., 0] = x
+    out[..., 1] = y
+    return out
+
+
 def _unit(angle: FloatArray) -> FloatArray:
-    return np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+    return _pair(np.cos(angle), np.sin(angle))
 
 
 @dataclass(frozen=True)
@@ -261,7 +269,7 @@ class PlatformKinematics:
         b = self.pivot_a + g.input_crank * _unit(phi1)
         c = b + g.coupler * _unit(phi2)
         s = 0.5 * (b + c)
-        normal = np.stack([-np.sin(phi2), np.cos(phi2)], axis=-1)
+        normal = _pair(-np.sin(phi2), np.cos(phi2))
         head = s + g.head_height * normal
         return LinkagePose(crank, phi1, phi2, phi3, b, c, s, head, -wrap_angle(phi2))
 
