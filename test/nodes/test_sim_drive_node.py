@@ -1,5 +1,6 @@
 """The sim_drive node in-process: a virtual bus injected, a private rclpy context, a
-client node calling its services and a python-can master watching the bus."""
+client node calling its services and a python-can master watching the bus. The private
+rclpy ``context`` fixture is test/nodes/conftest.py's."""
 
 import itertools
 import time
@@ -8,7 +9,6 @@ import can
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
@@ -20,14 +20,6 @@ from spheroplat_ros.nodes.sim_drive_node import SimDriveNode
 
 _channels = itertools.count()
 DEADLINE = 20.0  # s: a safety net against a hang, not a timing check
-
-
-@pytest.fixture
-def context():
-    context = Context()
-    rclpy.init(context=context)
-    yield context
-    rclpy.try_shutdown(context=context)
 
 
 class Harness:
