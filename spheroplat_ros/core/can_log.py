@@ -86,22 +86,6 @@ def read_can_log(path: str | Path) -> list[can.Message]:
         return list(reader)
 
 
-def retime(
-    messages: Sequence[can.Message], start_s: float, channel: str | None = None
-) -> list[can.Message]:
-    """Return copies of ``messages`` shifted so that the first starts at ``start_s`` (s).
-
-    Gaps between frames are kept; ``channel`` replaces each frame's channel when given.
-    """
-    if not messages:
-        return []
-    offset = start_s - messages[0].timestamp
-    return [
-        _copy(m, timestamp=m.timestamp + offset, channel=channel or m.channel)
-        for m in messages
-    ]
-
-
 def _copy(message: can.Message, **changes: Any) -> can.Message:
     fields: dict[str, Any] = {
         'timestamp': message.timestamp,
@@ -132,18 +116,29 @@ def mix_foreign_traffic(
     platform: Sequence[can.Message],
     foreign: Sequence[can.Message],
     channel: str | None = None,
+    speedup: float = 1.0,
 ) -> list[can.Message]:
     """Return the platform's frames with foreign traffic laid over the same time span.
 
     ``foreign`` (e.g. another installation's trace, any time base) is shifted to start
-    with the platform's first frame, cut at its last, and given the platform's channel
+    with the platform's first frame, its gaps divided by ``speedup`` (> 1 packs more of
+    it into the span), cut at the platform's last frame, and given the platform's channel
     (or ``channel``); the merged list is in time order.
     """
+    if not speedup > 0.0:
+        raise ValueError(f'speedup must be positive, got {speedup!r}')
     if not platform:
         return list(foreign)
     first, last = platform[0].timestamp, platform[-1].timestamp
     target = channel or str(platform[0].channel)
-    shifted = [m for m in retime(foreign, first, target) if m.timestamp <= last]
+    shifted = []
+    if foreign:
+        origin = foreign[0].timestamp
+        for message in foreign:
+            stamp = first + (message.timestamp - origin) / speedup
+            if stamp > last:
+                break
+            shifted.append(_copy(message, timestamp=stamp, channel=target))
     return merge_logs(platform, shifted)
 
 

@@ -1,0 +1,146 @@
+"""Does a replay reproduce a run? Compare joint states to the encoder's resolution.
+
+A replay of a run's ``can.log`` feeds the state node the same TPDO1s, so it must publish
+the same joint positions, to the resolution of the encoders: each position is a count
+(:class:`~spheroplat_ros.core.joint_scaling.JointScaling`) turned into rad. It does not
+publish them at the same instants (its publish timer is not in phase with the recorded
+one, and the log is played at the recorded pace), so the comparison is by value: every
+recorded position of a joint must be among the replay's positions of that joint, within
+the tolerance. Replaying with the state node publishing faster than the TPDOs arrive
+(``state.publish_rate`` above the SYNC rate, or the log played slower) makes the replay
+publish every TPDO's position, a superset of the recorded ones.
+
+Joints are compared one by one: the state node may publish between the two drives'
+TPDO1s of a cycle, pairing one drive's new position with the other's previous one, and
+such a pairing depends on timing, not on the data.
+
+A replay on a loaded machine (or in an emulated one) may still skip a cycle now and
+then: its publish timer stalls past two TPDO1s, and the position between them is never
+published. So the verdict (:meth:`JointAgreement.ok`) asks for most recorded positions
+exactly (``min_fraction`` of them within the resolution) and for *every* one within a
+cycle's motion (``gap_tolerances_rad``: the drive's top speed times the cycle period) of
+a replayed one; a decoding error, or a foreign frame taken for a TPDO1, is far beyond
+either.
+
+>>> import numpy as np
+>>> from spheroplat_ros.core.run_folder import TABLE_COLUMNS, Table
+>>> cols = TABLE_COLUMNS['joint_states']
+>>> recorded = Table(cols, np.array([[0.0, 0.1, 0.2] + [np.nan] * 6]))
+>>> replayed = Table(cols, np.array([[5.0, 0.1, 0.2] + [0.0] * 6, [5.1, 0.3, 0.4] + [0.0] * 6]))
+>>> result = joint_state_agreement(recorded, replayed, {'yaw_rad': 1e-6, 'crank_rad': 1e-6})
+>>> [(a.joint, a.matched, a.rows) for a in result.values()]
+[('yaw_rad', 1, 1), ('crank_rad', 1, 1)]
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from spheroplat_ros.core.joint_scaling import JointScaling
+from spheroplat_ros.core.run_folder import Table
+
+logger = logging.getLogger(__name__)
+
+#: Position columns of joint_states.csv and the drive whose encoder each one comes from.
+POSITION_SOURCES = {
+    'yaw_rad': 'yaw',
+    'crank_rad': 'crank',
+    'coupler_rad': 'crank',  # the passive joints are functions of the crank
+    'output_crank_rad': 'crank',
+}
+
+
+@dataclass(frozen=True)
+class JointAgreement:
+    """How well a replay reproduced one joint's recorded positions (rad).
+
+    ``matched`` of ``rows`` recorded positions were found in the replay within
+    ``tolerance_rad``; ``max_error_rad`` is the largest distance from a recorded position
+    to the nearest replayed one.
+    """
+
+    joint: str
+    rows: int
+    matched: int
+    max_error_rad: float
+    tolerance_rad: float
+    within_gap: int = 0
+    gap_tolerance_rad: float = math.inf
+
+    def ok(self, min_fraction: float = 0.9) -> bool:
+        """Whether ``min_fraction`` of the rows matched and all are within a cycle's gap."""
+        return (self.rows > 0 and self.matched >= min_fraction * self.rows
+                and self.within_gap == self.rows)
+
+    def describe(self) -> str:
+        """Return one line for a report, e.g. ``crank_rad: 120/120 within 4.8e-07 rad``."""
+        return (f'{self.joint}: {self.matched}/{self.rows} within {self.tolerance_rad:.2g} rad, '
+                f'{self.within_gap}/{self.rows} within a cycle ({self.gap_tolerance_rad:.2g} '
+                f'rad); worst {self.max_error_rad:.2g} rad')
+
+
+def nearest_distance(values: ArrayLike, reference: ArrayLike) -> NDArray[np.float64]:
+    """Distance from each of ``values`` to the nearest of ``reference`` (same unit).
+
+    >>> nearest_distance([0.0, 1.4], [1.0, -0.5]).tolist()
+    [0.5, 0.3999999999999999]
+    """
+    ref = np.sort(np.asarray(reference, dtype=np.float64))
+    vals = np.asarray(values, dtype=np.float64)
+    if ref.size == 0:
+        return np.full(vals.shape, math.inf)
+    right = np.clip(np.searchsorted(ref, vals), 0, ref.size - 1)
+    left = np.clip(right - 1, 0, ref.size - 1)
+    return np.asarray(np.minimum(np.abs(vals - ref[left]), np.abs(vals - ref[right])))
+
+
+def cycle_tolerances(params: Mapping[str, Any], margin: float = 1.5) -> dict[str, float]:
+    """How far (rad) each position column can move in one cycle, times ``margin``.
+
+    The drive's top speed ``drives.<joint>.max_velocity`` (rad/s) times
+    ``can.cycle_period`` (s); the passive joints move at most about twice the crank.
+    """
+    period = float(params['can.cycle_period'])
+    step = {joint: margin * period * float(params[f'drives.{joint}.max_velocity'])
+            for joint in set(POSITION_SOURCES.values())}
+    return {column: step[joint] * (1.0 if column in ('yaw_rad', 'crank_rad') else 2.0)
+            for column, joint in POSITION_SOURCES.items()}
+
+
+def encoder_tolerances(params: Mapping[str, Any], counts: float = 1.0) -> dict[str, float]:
+    """Tolerance (rad) of each position column: ``counts`` of its encoder's resolution."""
+    resolution = {
+        joint: JointScaling.from_parameters(params, joint).resolution_rad
+        for joint in set(POSITION_SOURCES.values())
+    }
+    return {column: counts * resolution[joint] for column, joint in POSITION_SOURCES.items()}
+
+
+def joint_state_agreement(
+    recorded: Table,
+    replayed: Table,
+    tolerances_rad: Mapping[str, float],
+    gap_tolerances_rad: Mapping[str, float] | None = None,
+) -> dict[str, JointAgreement]:
+    """Compare each column of ``tolerances_rad`` (e.g. ``crank_rad``); NaN rows skipped."""
+    result = {}
+    gaps = gap_tolerances_rad or {}
+    for column, tolerance in tolerances_rad.items():
+        gap = float(gaps.get(column, math.inf))
+        wanted = recorded[column]
+        wanted = wanted[np.isfinite(wanted)]
+        got = replayed[column]
+        got = got[np.isfinite(got)]
+        distance = nearest_distance(wanted, got)
+        result[column] = JointAgreement(
+            column, int(wanted.size), int(np.count_nonzero(distance <= tolerance)),
+            float(distance.max()) if distance.size else math.nan, float(tolerance),
+            int(np.count_nonzero(distance <= gap)), gap)
+    return result

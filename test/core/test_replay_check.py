@@ -1,0 +1,64 @@
+"""Replay agreement: recorded positions found among the replayed ones, by value."""
+
+import math
+
+import numpy as np
+import pytest
+
+from spheroplat_ros.core.config import load_parameters
+from spheroplat_ros.core.joint_scaling import JointScaling
+from spheroplat_ros.core.replay_check import (
+    cycle_tolerances,
+    encoder_tolerances,
+    joint_state_agreement,
+    nearest_distance,
+)
+from spheroplat_ros.core.run_folder import TABLE_COLUMNS, Table
+
+PARAMS = load_parameters()
+COLUMNS = TABLE_COLUMNS['joint_states']
+
+
+def _table(yaw, crank) -> Table:
+    yaw, crank = np.asarray(yaw, float), np.asarray(crank, float)
+    rows = np.full((yaw.size, len(COLUMNS)), math.nan)
+    rows[:, 0] = np.arange(yaw.size) * 0.02
+    rows[:, 1], rows[:, 2] = yaw, crank
+    return Table(COLUMNS, rows)
+
+
+def test_nearest_distance_against_brute_force():
+    rng = np.random.default_rng(3)
+    values, reference = rng.normal(size=50), rng.normal(size=70)
+    brute = np.abs(values[:, None] - reference[None, :]).min(axis=1)
+    np.testing.assert_allclose(nearest_distance(values, reference), brute)
+    assert np.all(np.isinf(nearest_distance([1.0], [])))
+
+
+def test_tolerances_come_from_the_encoders_and_the_cycle():
+    tol = encoder_tolerances(PARAMS)
+    assert tol['yaw_rad'] == JointScaling.from_parameters(PARAMS, 'yaw').resolution_rad
+    assert tol['coupler_rad'] == tol['crank_rad']
+    gap = cycle_tolerances(PARAMS, margin=1.0)
+    assert gap['yaw_rad'] == pytest.approx(
+        PARAMS['can.cycle_period'] * PARAMS['drives.yaw.max_velocity'])
+
+
+def test_a_subsampled_replay_agrees_and_a_shifted_one_does_not():
+    res = JointScaling.from_parameters(PARAMS, 'crank').resolution_rad
+    counts = np.arange(0, 2000, 7)  # a crank ramp, one value per cycle
+    every_cycle = counts * res
+    recorded = _table(np.zeros(every_cycle[::5].size), every_cycle[::5])
+    replayed = _table(np.zeros(every_cycle.size), every_cycle)
+    tol, gap = {'crank_rad': res}, {'crank_rad': 10 * res}
+    good = joint_state_agreement(recorded, replayed, tol, gap)['crank_rad']
+    assert good.ok() and good.matched == good.rows == recorded.data.shape[0]
+    # One skipped cycle: not exact, but within a cycle's motion; still agrees.
+    skipped = _table(np.zeros(every_cycle.size - 1), np.delete(every_cycle, 10))
+    one_gap = joint_state_agreement(recorded, skipped, tol, gap)['crank_rad']
+    assert one_gap.matched == one_gap.rows - 1 and one_gap.ok()
+    # A replay decoded 3 counts off is far from every recorded value.
+    shifted = _table(np.zeros(every_cycle.size), every_cycle + 3.5 * res)
+    bad = joint_state_agreement(recorded, shifted, tol, {'crank_rad': 3 * res})['crank_rad']
+    assert bad.matched == 0 and not bad.ok()
+    assert 'crank_rad: 0/' in bad.describe()

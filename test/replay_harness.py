@@ -1,0 +1,111 @@
+"""Record a short run of the state node on a CAN bus, for the replay tests.
+
+The drives are stood in for by their traffic: every cycle (4 ms, as can.cycle_period)
+a SYNC and both drives' TPDO1 (statusword, position actual) along a smooth motion,
+heartbeats every 0.1 s. The state node and the recorder run in-process, each on a
+socket of its own, so the run folder gets can.log from the bus and joint_states.csv
+from what the state node published: a recorded run, as `spheroplat record` makes one.
+"""
+
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import can
+import numpy as np
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+
+from spheroplat_ros.core.config import load_parameters
+from spheroplat_ros.core.joint_scaling import JointScaling
+from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
+from spheroplat_ros.core.pdo import encode_tpdo1
+from spheroplat_ros.core.run_folder import RunFolder
+from spheroplat_ros.nodes.recorder_node import RecorderNode
+from spheroplat_ros.nodes.state_node import StateNode
+
+#: Real CANopen traffic of other installations (extdata/canopen/hilch_traces/SOURCES.md).
+HILCH = Path(__file__).resolve().parents[2] / 'shared' / 'extdata' / 'canopen' / 'hilch_traces'
+PARAMS = load_parameters()
+KIN = PlatformKinematics(LinkageGeometry.from_parameters(PARAMS))
+SCALING = {j: JointScaling.from_parameters(PARAMS, j) for j in ('yaw', 'crank')}
+NODE = {j: int(PARAMS[f'drives.{j}.node_id']) for j in ('yaw', 'crank')}
+CYCLE_S = float(PARAMS['can.cycle_period'])
+STATUS_ENABLED = 0x1637  # operation enabled, voltage enabled, remote, target reached
+
+
+def motion(t: float) -> tuple[float, float]:
+    """(yaw, crank) in rad at t s: swings inside the joints' ranges and speed limits."""
+    crank_hi = KIN.crank_limits(0.5 * float(PARAMS['limits.tilt']))[1]
+    crank_rate = 0.8 * float(PARAMS['limits.crank_velocity'])  # rad/s, peak
+    yaw_rate = 0.8 * float(PARAMS['limits.yaw_velocity'])
+    w_crank, w_yaw = crank_rate / crank_hi, 2.0 * math.pi * 0.7
+    return (yaw_rate / w_yaw * math.sin(w_yaw * t), crank_hi * math.sin(w_crank * t))
+
+
+def cycle_frames(t: float, cycle: int) -> list[can.Message]:
+    """The frames of one cycle: SYNC, then each drive's TPDO1 (and heartbeats)."""
+    frames = [can.Message(arbitration_id=0x080, data=b'', is_extended_id=False)]
+    for joint, angle in zip(('yaw', 'crank'), motion(t), strict=True):
+        counts = SCALING[joint].to_counts(angle)
+        frames.append(can.Message(arbitration_id=0x180 + NODE[joint], is_extended_id=False,
+                                  data=encode_tpdo1(STATUS_ENABLED, counts)))
+    if cycle % 25 == 0:
+        frames += [can.Message(arbitration_id=0x700 + NODE[j], data=b'\x05',
+                               is_extended_id=False) for j in ('yaw', 'crank')]
+    return frames
+
+
+def record_state_run(path, open_bus: Callable[[], can.BusABC], duration_s: float = 0.8,
+                     context: Context | None = None) -> RunFolder:
+    """Drive the bus for ``duration_s`` at the cycle rate while state + recorder run."""
+    own_context = context is None
+    context = context or Context()
+    if own_context:
+        rclpy.init(context=context)
+    folder = RunFolder(path)
+    folder.write_parameters(PARAMS)
+    buses = [open_bus() for _ in range(3)]
+    start = time.time()
+    state = StateNode(bus=buses[0], context=context)
+    recorder = RecorderNode(folder, start, KIN.neutral_head_position().tolist(), buses[1],
+                            context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(state)
+    executor.add_node(recorder)
+    try:
+        began = time.monotonic()
+        cycle = 0
+        while (t := cycle * CYCLE_S) <= duration_s:
+            for frame in cycle_frames(t, cycle):
+                buses[2].send(frame)
+            cycle += 1
+            while time.monotonic() < began + cycle * CYCLE_S:
+                executor.spin_once(timeout_sec=0.0005)
+        settle = time.monotonic() + 0.2
+        while time.monotonic() < settle:
+            executor.spin_once(timeout_sec=0.01)
+    finally:
+        recorder.close()
+        executor.shutdown()
+        state.destroy_node()
+        recorder.destroy_node()
+        for bus in buses:
+            bus.shutdown()
+        if own_context:
+            rclpy.try_shutdown(context=context)
+    return folder
+
+
+def state_overrides(publish_rate_hz: float) -> list[Parameter]:
+    """Parameters of a state node that publishes at ``publish_rate_hz``."""
+    return [Parameter('state.publish_rate', value=float(publish_rate_hz))]
+
+
+def positions_seen(folder: RunFolder) -> np.ndarray:
+    """The joint positions (rad) recorded in a run folder, rows × (yaw, crank)."""
+    table = folder.read_table('joint_states')
+    return np.column_stack([table['yaw_rad'], table['crank_rad']])
