@@ -30,46 +30,46 @@
     <visual name="turntable">
       <origin xyz="0 0 -0.025" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.675" length="0.05" />
+        <cylinder radius="0.6915" length="0.05" />
       </geometry>
       <material name="turntable" />
     </visual>
     <visual name="post_a">
-      <origin xyz="-0.25 0 0.529128784748" rpy="0 0 0" />
+      <origin xyz="-0.05 0 0.846115372426" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.02" length="1.0582575695" />
+        <cylinder radius="0.02" length="1.69223074485" />
       </geometry>
       <material name="post" />
     </visual>
     <visual name="post_d">
-      <origin xyz="0.25 0 0.529128784748" rpy="0 0 0" />
+      <origin xyz="0.05 0 0.846115372426" rpy="0 0 0" />
       <geometry>
-        <cylinder radius="0.02" length="1.0582575695" />
+        <cylinder radius="0.02" length="1.69223074485" />
       </geometry>
       <material name="post" />
     </visual>
     <visual name="ground_link">
-      <origin xyz="0 0 1.0582575695" rpy="0 1.57079632679 0" />
+      <origin xyz="0 0 1.69223074485" rpy="0 1.57079632679 0" />
       <geometry>
-        <cylinder radius="0.02" length="0.5" />
+        <cylinder radius="0.02" length="0.1" />
       </geometry>
       <material name="ground_link" />
     </visual>
   </link>
   <link name="input_crank_link">
     <visual name="input_crank">
-      <origin xyz="0.25 0 0" rpy="0 1.57079632679 0" />
+      <origin xyz="0.5835 0 0" rpy="0 1.57079632679 0" />
       <geometry>
-        <cylinder radius="0.02" length="0.5" />
+        <cylinder radius="0.02" length="1.167" />
       </geometry>
       <material name="input_crank" />
     </visual>
   </link>
   <link name="coupler_link">
     <visual name="coupler">
-      <origin xyz="0.45 0 0" rpy="0 1.57079632679 0" />
+      <origin xyz="0.461 0 0" rpy="0 1.57079632679 0" />
       <geometry>
-        <cylinder radius="0.02" length="0.9" />
+        <cylinder radius="0.02" length="0.922" />
       </geometry>
       <material name="coupler" />
     </visual>
@@ -108,9 +108,9 @@
   </link>
   <link name="output_crank_link">
     <visual name="output_crank">
-      <origin xyz="0.25 0 0" rpy="0 1.57079632679 0" />
+      <origin xyz="0.5835 0 0" rpy="0 1.57079632679 0" />
       <geometry>
-        <cylinder radius="0.02" length="0.5" />
+        <cylinder radius="0.02" length="1.167" />
       </geometry>
       <material name="output_crank" />
     </visual>
@@ -123,20 +123,20 @@
     <limit lower="-3.14159" upper="3.14159" effort="0" velocity="1.5" />
   </joint>
   <joint name="crank" type="revolute">
-    <origin xyz="-0.25 0 1.0582575695" rpy="0 1.98231317286 0" />
+    <origin xyz="-0.05 0 1.69223074485" rpy="0 1.93070107943 0" />
     <parent link="turntable_link" />
     <child link="input_crank_link" />
     <axis xyz="0 -1 0" />
-    <limit lower="-0.797210810998" upper="0.657715867094" effort="0" velocity="1" />
+    <limit lower="-0.393433390345" upper="0.387261871686" effort="0" velocity="1" />
   </joint>
   <joint name="coupler" type="continuous">
-    <origin xyz="0.5 0 0" rpy="0 -1.98231317286 0" />
+    <origin xyz="1.167 0 0" rpy="0 -1.93070107943 0" />
     <parent link="input_crank_link" />
     <child link="coupler_link" />
     <axis xyz="0 -1 0" />
   </joint>
   <joint name="chair_mount" type="fixed">
-    <origin xyz="0.45 0 0" rpy="0 0 0" />
+    <origin xyz="0.461 0 0" rpy="0 0 0" />
     <parent link="coupler_link" />
     <child link="chair_link" />
   </joint>
@@ -146,7 +146,7 @@
     <child link="head_link" />
   </joint>
   <joint name="output_crank" type="continuous">
-    <origin xyz="0.25 0 1.0582575695" rpy="0 1.15927948073 0" />
+    <origin xyz="0.05 0 1.69223074485" rpy="0 1.21089157416 0" />
     <parent link="turntable_link" />
     <child link="output_crank_link" />
     <axis xyz="0 -1 0" />
