@@ -40,3 +40,15 @@ def ros_env() -> dict[str, str]:
 def platform_yaml() -> Path:
     """Path of the shipped parameters file."""
     return PLATFORM_YAML
+
+
+@pytest.fixture
+def context():
+    """A private rclpy context: an in-process node test's DDS participants live and die with it."""
+    import rclpy
+    from rclpy.context import Context
+
+    private = Context()
+    rclpy.init(context=private)
+    yield private
+    rclpy.try_shutdown(context=private)

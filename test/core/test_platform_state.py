@@ -273,9 +273,16 @@ def test_unknown_statusword_keeps_the_position_and_is_counted():
     assert tr.drives['yaw'].position == pytest.approx(0.25, abs=SCALING['yaw'].resolution_rad)
 
 
+# A linkage with limited crank travel (the shipped drag link turns a full circle).
+LIMITED_TRAVEL = {'geometry.ground_link': 0.5, 'geometry.input_crank': 0.5,
+                  'geometry.coupler': 0.9, 'geometry.output_crank': 0.5}
+
+
 def test_a_crank_the_linkage_cannot_take_raises_rather_than_inventing_a_pose():
-    tr = tracker()
-    lo, _ = KIN.reachable_crank
+    tr = tracker(**LIMITED_TRAVEL)
+    kin = PlatformKinematics(LinkageGeometry.from_parameters({**PARAMS, **LIMITED_TRAVEL}))
+    lo, hi = kin.reachable_crank
+    assert hi - lo < 2 * math.pi  # limited travel
     feed_pose(tr, 0.0, lo - 0.2, 0.0)
     assert tr.active_joints() is not None
     with pytest.raises(UnreachableError):

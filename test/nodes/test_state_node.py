@@ -203,8 +203,13 @@ def test_head_radius_can_change_at_run_time_and_bad_values_are_refused(harness):
 
 
 def test_unreachable_crank_publishes_the_drives_and_no_made_up_pose(harness):
-    h = harness(**{'state.publish_rate': 200.0, 'state.diagnostic_period': 0.1})
-    lo, _ = KIN.reachable_crank
+    # A linkage with limited crank travel (the shipped drag link turns a full circle).
+    limited = {'geometry.ground_link': 0.5, 'geometry.input_crank': 0.5,
+               'geometry.coupler': 0.9, 'geometry.output_crank': 0.5}
+    h = harness(**{'state.publish_rate': 200.0, 'state.diagnostic_period': 0.1, **limited})
+    kin = PlatformKinematics(LinkageGeometry.from_parameters({**PARAMS, **limited}))
+    lo, hi = kin.reachable_crank
+    assert hi - lo < 2 * math.pi  # limited travel
     h.send_pose(0.0, lo - 0.3, 1.0)
     h.spin_until(lambda: h.got['joints'] and any(
         s.level == DiagnosticStatus.ERROR for a in h.got['diagnostics'] for s in a.status))
