@@ -76,7 +76,7 @@ import can
 import canopen
 from canopen.objectdictionary import ObjectDictionary
 from canopen.sdo import SdoClient
-from canopen.sdo.exceptions import SdoError
+from canopen.sdo.exceptions import SdoCommunicationError, SdoError
 
 from spheroplat_ros.core.canopen_ids import (
     NMT_COB_ID,
@@ -381,7 +381,10 @@ class _Drive:
     sdo: SdoClient
     last_controlword: int = 0
     last_target_counts: int = 0
-    enable_mark: int = 0  #: tpdo_count when enabling began: a stale statusword never counts
+    #: SYNC index of the first 'enable operation' RPDO of this enabling (None: none sent
+    #: yet); only a TPDO1 answering a later SYNC than it can confirm operation enabled.
+    enable_sync: int | None = None
+    last_tpdo_sync: int = -1  #: SYNC index when the last TPDO1 arrived
     demands: deque[tuple[int, int]] = field(default_factory=lambda: deque(maxlen=8))
 
 
@@ -510,6 +513,7 @@ class DriveMaster:
         obs.last_tpdo = now
         obs.tpdo_count += 1
         obs.syncs_since_tpdo = 0
+        drive.last_tpdo_sync = self._syncs
         demand = self._demand_at(drive, self._syncs - DEMAND_LAG_CYCLES)
         if demand is not None and self.phase is MasterPhase.ENABLED:
             obs.following_error_counts = tpdo.position_counts - demand
@@ -602,6 +606,7 @@ class DriveMaster:
                        f'{drive.config.name} (node {drive.config.node_id}): no boot-up '
                        f'after reset communication')
         for drive in self._drives:
+            self._wait_for_sdo(drive, deadline)
             self._configure_drive(drive)
         for drive in self._drives:
             self._send_nmt(NmtCommand.START, drive.config.node_id)
@@ -626,6 +631,25 @@ class DriveMaster:
                 if left <= 0.0:
                     raise MasterError(f'{what} within {self.config.startup_timeout} s')
                 self._changed.wait(min(left, 0.05))
+
+    def _wait_for_sdo(self, drive: _Drive, deadline: float) -> None:
+        """Read 0x1000 until the drive answers: a boot-up seen may be an earlier one.
+
+        A drive that was still booting from power-on ignores the reset communication and
+        sends its power-on boot-up; one that was up reboots and is deaf for its boot time.
+        Either way, the first SDO answer says that its SDO server is listening.
+        """
+        while True:
+            try:
+                drive.sdo.upload(ObjectIndex.DEVICE_TYPE, 0)
+                return
+            except SdoCommunicationError as exc:
+                if time.monotonic() >= deadline:
+                    raise MasterError(f'{drive.config.name} (node {drive.config.node_id}): '
+                                      f'no SDO answer after boot-up: {exc}') from exc
+            except (SdoError, can.CanError) as exc:
+                raise MasterError(f'{drive.config.name} (node {drive.config.node_id}): SDO '
+                                  f'read of the device type 0x1000 failed: {exc}') from exc
 
     def _configure_drive(self, drive: _Drive) -> None:
         cfg, c = drive.config, self.config
@@ -751,6 +775,9 @@ class DriveMaster:
                 drive.obs.syncs_since_tpdo += 1
         for drive, (controlword, counts) in zip(self._drives, frames, strict=True):
             drive.last_controlword, drive.last_target_counts = controlword, counts
+            if controlword == Cia402Command.ENABLE_OPERATION and drive.enable_sync is None \
+                    and self.phase is MasterPhase.ENABLING:
+                drive.enable_sync = self._syncs
             drive.demands.append((self._syncs, counts))
             if not self._send(cob_id(CobFunction.RPDO1, drive.config.node_id),
                               encode_rpdo1(controlword, counts)):
@@ -859,8 +886,12 @@ class DriveMaster:
                                   f'{drive.obs.position_counts} counts outside '
                                   f'{drive.config.counts_range}: not enabling', self.clock(),
                                   drive.config.node_id))
-            confirmed = all(s is Cia402State.OPERATION_ENABLED and d.obs.tpdo_count > d.enable_mark
-                            for s, d in zip(states, self._drives, strict=True))
+            # The RPDO tagged k is applied at SYNC k + 1; the TPDO1 answering SYNC k + 2 is
+            # the first to show its effect (a drive samples before it applies).
+            confirmed = all(
+                s is Cia402State.OPERATION_ENABLED and d.enable_sync is not None
+                and d.last_tpdo_sync >= d.enable_sync + 2
+                for s, d in zip(states, self._drives, strict=True))
             if outside or not confirmed:
                 return
             self.phase = MasterPhase.ENABLED
@@ -873,7 +904,7 @@ class DriveMaster:
             self._armed = CYCLE_RULES
             self._changed.notify_all()
         elif self.phase is MasterPhase.DISABLING and all(
-                s is Cia402State.SWITCH_ON_DISABLED for s in states):
+                s in (Cia402State.SWITCH_ON_DISABLED, Cia402State.FAULT) for s in states):
             self.phase = MasterPhase.CONFIGURED
             self._changed.notify_all()
 
@@ -905,8 +936,10 @@ class DriveMaster:
         logger.error('FAULT %s%s', fault, ': quick stop of both drives' if first else '')
         if self.phase in (MasterPhase.ENABLED, MasterPhase.STOPPING):
             # Motion is over: the motion rules would only report the quick stop itself.
-            self.phase = MasterPhase.ENABLING if self.phase is MasterPhase.ENABLED \
-                else MasterPhase.DISABLING
+            if self.phase is MasterPhase.ENABLED:
+                self._enter_enabling()
+            else:
+                self.phase = MasterPhase.DISABLING
             self._armed = CYCLE_RULES
         self._changed.notify_all()
 
@@ -930,9 +963,12 @@ class DriveMaster:
                 raise MasterError('enable needs the cycle running (start_cycle)')
             if self.phase in (MasterPhase.CONFIGURED, MasterPhase.DISABLING,
                               MasterPhase.STOPPING, MasterPhase.ENABLING):
-                self.phase = MasterPhase.ENABLING
-                for drive in self._drives:
-                    drive.enable_mark = drive.obs.tpdo_count
+                self._enter_enabling()
+
+    def _enter_enabling(self) -> None:
+        self.phase = MasterPhase.ENABLING
+        for drive in self._drives:
+            drive.enable_sync = None
 
     def enable(self, timeout: float | None = None) -> None:
         """Bring both drives to operation enabled (blocking; needs cycle and tick running)."""
@@ -1014,7 +1050,7 @@ class DriveMaster:
             self.start_up()
         with self._lock:
             if self.phase is MasterPhase.ENABLED:
-                self.phase = MasterPhase.ENABLING
+                self._enter_enabling()
         if was_cycling:
             self.start_cycle()
         self.tick()

@@ -1,0 +1,512 @@
+"""``ros2 run spheroplat_ros driver``: the CANopen master of the yaw and crank drives.
+
+    ros2 run spheroplat_ros driver --ros-args --params-file config/platform.yaml
+    ros2 lifecycle set /driver configure && ros2 lifecycle set /driver activate
+
+A lifecycle node (rclpy.lifecycle) around :class:`~spheroplat_ros.core.drive_master.DriveMaster`:
+
+* **configure** opens the bus (``can.interface`` / ``can.channel``, vcan0 by default) and
+  runs the start-up: NMT reset communication, boot-up, SDO configuration, NMT start;
+  the control timer starts (the master's heartbeat, supervision).
+* **activate** starts the SYNC/RPDO cycle and enables both drives (0x06, 0x07, 0x0F).
+* **deactivate** brakes the joints to rest within their limits and disables the drives.
+* **cleanup** / **shutdown** release the bus and everything on it.
+
+Without a lifecycle manager, ``driver.autostart:=true`` configures and activates at start.
+
+Topics and services:
+
+* ``platform/setpoint`` (sensor_msgs/JointState, in): joints by name (``yaw``, ``crank``),
+  position (rad) and optional velocity (rad/s). Malformed messages (missing joints,
+  lengths, NaN/inf) are refused with a throttled warning. Every target goes through the
+  motion limiter; no setpoint for ``driver.setpoint_timeout`` s ramps to neutral.
+* ``driver/init``, ``driver/halt`` (quick stop, latched), ``driver/recover`` (fault reset,
+  re-enable): std_srvs/Trigger, named as ros2_canopen names them.
+* ``diagnostics`` (diagnostic_msgs/DiagnosticArray, out): each drive's NMT state, CiA 402
+  state, statusword, position, following error and faults, and the bus state.
+
+The drives' measured joint states are published by the state node (it decodes the
+TPDO1s itself), so the driver publishes none.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+from typing import Any
+
+import can
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.parameter import Parameter
+from rclpy.timer import Timer
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from spheroplat_ros.core.canopen_ids import NmtState
+from spheroplat_ros.core.cia402 import Cia402State
+from spheroplat_ros.core.config import load_parameters
+from spheroplat_ros.core.drive_master import (
+    DRIVEN_JOINTS,
+    DRIVER_PARAMETERS,
+    MAX_TICK_PERIOD,
+    CycleRunner,
+    DriveMaster,
+    MasterConfig,
+    MasterError,
+    MasterPhase,
+    MasterStatus,
+    SetpointError,
+    parse_setpoint,
+)
+from spheroplat_ros.core.supervision import Fault
+
+_I32 = (-(2**31), 2**31 - 1)
+#: Warnings about refused setpoints at most this often (s).
+SETPOINT_WARNING_PERIOD = 1.0
+
+
+def _floats(low: float, high: float) -> dict[str, Any]:
+    return {'floating_point_range': [FloatingPointRange(from_value=low, to_value=high)]}
+
+
+def _ints(low: int, high: int) -> dict[str, Any]:
+    return {'integer_range': [IntegerRange(from_value=low, to_value=high, step=1)]}
+
+
+def _drive_parameters(joint: str) -> dict[str, tuple[str, dict[str, Any], bool]]:
+    p = f'drives.{joint}.'
+    return {
+        p + 'node_id': (f'CANopen node id of the {joint} drive', _ints(1, 127), True),
+        p + 'counts_per_rev': ('motor encoder counts per motor revolution',
+                               _ints(1, _I32[1]), True),
+        p + 'gear_ratio': ('motor revolutions per joint revolution', _floats(1e-6, 1e6), True),
+        p + 'direction': ('+1 or -1: sign of the motor count for a positive joint angle',
+                          _ints(-1, 1), True),
+        p + 'zero_offset': ('drive position (counts) at joint angle 0', _ints(*_I32), True),
+        p + 'following_error_window': ('counts (0x6065); beyond it the driver quick-stops',
+                                       _ints(0, _I32[1]), True),
+    }
+
+
+#: Every parameter the driver reads: name -> (description, ranges, read_only). Values and
+#: defaults come from config/platform.yaml. Geometry, limits, bus and drives are read-only:
+#: changing them under a moving platform makes no sense (cleanup, edit, configure).
+PARAMETERS: dict[str, tuple[str, dict[str, Any], bool]] = {
+    'geometry.ground_link': ('l0, m: ground pivots A-D', _floats(1e-3, 10.0), True),
+    'geometry.input_crank': ('l1, m: input crank A-B', _floats(1e-3, 10.0), True),
+    'geometry.coupler': ('l2, m: coupler B-C', _floats(1e-3, 10.0), True),
+    'geometry.output_crank': ('l3, m: output crank D-C', _floats(1e-3, 10.0), True),
+    'geometry.head_height': ('h, m: rod centre to head centre', _floats(1e-3, 10.0), True),
+    'geometry.assembly': ("'above' or 'below'", {}, True),
+    'geometry.rod_centre_height': ('m, neutral rod centre above base_link',
+                                   _floats(-10.0, 10.0), True),
+    'limits.tilt': ('rad, chair tilt limit (the crank range follows)', _floats(1e-3, 1.5), True),
+    'limits.yaw_continuous': ('true: turntable without end stops', {}, True),
+    'limits.yaw_min': ('rad, lowest turntable angle', _floats(-100.0, 0.0), True),
+    'limits.yaw_max': ('rad, highest turntable angle', _floats(0.0, 100.0), True),
+    'limits.yaw_velocity': ('rad/s, turntable speed limit', _floats(1e-3, 100.0), True),
+    'limits.yaw_acceleration': ('rad/s², turntable acceleration limit', _floats(1e-3, 1e3),
+                                True),
+    'limits.crank_velocity': ('rad/s, input crank speed limit', _floats(1e-3, 100.0), True),
+    'limits.crank_acceleration': ('rad/s², input crank acceleration limit',
+                                  _floats(1e-3, 1e3), True),
+    'can.interface': ('python-can interface: socketcan, or virtual (in-process only)', {},
+                      True),
+    'can.channel': ('CAN channel: vcan0 (default, nothing real) or can0', {}, True),
+    'can.cycle_period': ('s, SYNC/RPDO cycle (0.004; 0.001 works)', _floats(0.0005, 0.1), True),
+    'can.master_node_id': ("the driver's node id (heartbeat 0x700 + id)", _ints(1, 127), True),
+    'can.master_heartbeat_period': ("s, the driver's heartbeat", _floats(0.01, 10.0), True),
+    'can.drive_heartbeat_period': ("s, the drives' heartbeat (0x1017); lost after 3x",
+                                   _floats(0.01, 10.0), True),
+    'can.tpdo_missing_cycles': ('SYNC cycles without TPDO1 before a quick stop',
+                                _ints(1, 1000), True),
+    **{name: spec for joint in DRIVEN_JOINTS for name, spec in _drive_parameters(joint).items()},
+    'driver.setpoint_timeout': (DRIVER_PARAMETERS['driver.setpoint_timeout'][1],
+                                _floats(0.001, 10.0), False),
+    'driver.use_bcm_sync': (DRIVER_PARAMETERS['driver.use_bcm_sync'][1], {}, True),
+    'driver.startup_timeout': (DRIVER_PARAMETERS['driver.startup_timeout'][1],
+                               _floats(0.1, 600.0), True),
+    'driver.sdo_timeout': (DRIVER_PARAMETERS['driver.sdo_timeout'][1], _floats(0.01, 60.0),
+                           True),
+    'driver.quick_stop_option': (DRIVER_PARAMETERS['driver.quick_stop_option'][1],
+                                 _ints(0, 8), True),
+    'driver.autostart': (DRIVER_PARAMETERS['driver.autostart'][1], {}, True),
+    'driver.diagnostics_period': (DRIVER_PARAMETERS['driver.diagnostics_period'][1],
+                                  _floats(0.01, 60.0), True),
+}
+
+
+class DriverNode(LifecycleNode):
+    """The driver's lifecycle node; ``bus`` may be injected (tests), else built in configure."""
+
+    def __init__(self, bus: can.BusABC | None = None, **kwargs: Any) -> None:
+        super().__init__('driver', **kwargs)
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        defaults = load_parameters()
+        for name, (text, ranges, read_only) in PARAMETERS.items():
+            default = defaults.get(name, DRIVER_PARAMETERS.get(name, (None,))[0])
+            if default is None:
+                raise KeyError(f'{name} is missing from the shipped config/platform.yaml')
+            self.declare_parameter(name, default, ParameterDescriptor(
+                name=name, description=text, read_only=read_only, **ranges))
+        self._injected_bus = bus
+        self._bus: can.BusABC | None = None
+        self.master: DriveMaster | None = None
+        self._control_timer: Timer | None = None
+
+        # Callback groups, each mutually exclusive (as in ros2/examples callback_group.py),
+        # on a MultiThreadedExecutor:
+        # * control: the cycle/heartbeat timer. Exclusive so that two cycles never overlap
+        #   (one SYNC/RPDO set at a time); alone in its group so that a blocking service or
+        #   lifecycle transition (SDO start-up, waiting for operation enabled) never holds
+        #   it up: enabling *needs* the cycle to run meanwhile.
+        # * setpoint: the platform/setpoint subscription. Exclusive so setpoints are taken
+        #   in order; apart from the control group so a burst of them never delays a cycle.
+        # * services: driver/init, driver/halt, driver/recover and the diagnostics timer.
+        #   Exclusive so the requests never interleave (recover and init both restart the
+        #   drives); they block for seconds, so they get their own thread.
+        # The lifecycle transitions run in the node's default group (rclpy's choice).
+        # CAN receive is not an executor callback: rclpy cannot wait on a CAN socket, so
+        # python-can's Notifier thread reads the bus and records each frame in the master
+        # (under its lock); in BCM mode each SYNC seen there runs the cycle's RPDOs.
+        self._control_group = MutuallyExclusiveCallbackGroup()
+        self._setpoint_group = MutuallyExclusiveCallbackGroup()
+        self._service_group = MutuallyExclusiveCallbackGroup()
+
+        self.create_subscription(JointState, 'platform/setpoint', self._on_setpoint, 10,
+                                 callback_group=self._setpoint_group)
+        for name, handler in (('driver/init', self._on_init), ('driver/halt', self._on_halt),
+                              ('driver/recover', self._on_recover)):
+            self.create_service(Trigger, name, handler, callback_group=self._service_group)
+        self._diagnostics = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
+        self.create_timer(float(self._param('driver.diagnostics_period')),
+                          self._publish_diagnostics, callback_group=self._service_group)
+        self._autostart: Timer | None = None
+        if self._param('driver.autostart'):
+            self._autostart = self.create_timer(0.0, self._run_autostart,
+                                                callback_group=self._service_group)
+
+    # ------------------------------------------------------------------ parameters
+    def _param(self, name: str) -> Any:
+        return self.get_parameter(name).value
+
+    def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        for parameter in parameters:
+            name, value = parameter.name, parameter.value
+            if isinstance(value, float) and not math.isfinite(value):
+                return SetParametersResult(successful=False, reason=f'{name} must be finite')
+            if name.endswith('.direction') and value not in (1, -1):
+                return SetParametersResult(successful=False, reason=f'{name} must be +1 or -1')
+            if name == 'geometry.assembly' and value not in ('above', 'below'):
+                return SetParametersResult(successful=False,
+                                           reason="geometry.assembly: 'above' or 'below'")
+            if name in ('can.interface', 'can.channel') and not str(value):
+                return SetParametersResult(successful=False, reason=f'{name} must not be empty')
+            if name == 'driver.setpoint_timeout' and self.has_parameter('can.cycle_period') \
+                    and value < self._param('can.cycle_period'):
+                return SetParametersResult(
+                    successful=False, reason='driver.setpoint_timeout must be >= can.cycle_period')
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters: list[Parameter]) -> None:
+        master = getattr(self, 'master', None)
+        for parameter in parameters:
+            if parameter.name == 'driver.setpoint_timeout' and master is not None:
+                master.config = replace(master.config, setpoint_timeout=float(parameter.value))
+
+    def _parameter_values(self) -> dict[str, Any]:
+        return {name: self._param(name) for name in PARAMETERS}
+
+    # ------------------------------------------------------------------ lifecycle
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Open the bus, start the receive thread and the control timer, start the drives up."""
+        params = self._parameter_values()
+        try:
+            config = MasterConfig.from_parameters(params)
+        except (ValueError, KeyError) as exc:
+            self.get_logger().error(f'configure: invalid parameters: {exc}')
+            return TransitionCallbackReturn.FAILURE
+        interface = str(params['can.interface'])
+        try:
+            # The kernel's BCM frames reach our raw socket by themselves; python-can's
+            # thread-based periodic sender (other interfaces) only with our own messages.
+            self._bus = self._injected_bus or can.Bus(
+                interface=interface, channel=str(params['can.channel']),
+                receive_own_messages=config.use_bcm_sync and interface != 'socketcan')
+        except (can.CanError, OSError, ValueError) as exc:
+            self.get_logger().error(f"configure: cannot open {interface}:{params['can.channel']}:"
+                                    f' {exc}')
+            return TransitionCallbackReturn.FAILURE
+        self.master = DriveMaster(self._bus, config, on_fault=self._on_fault)
+        self.master.open()
+        period = config.cycle_period if not config.use_bcm_sync \
+            else min(MAX_TICK_PERIOD, 2.5 * config.cycle_period)
+        self._control_timer = self.create_timer(period, self._on_control_timer,
+                                                callback_group=self._control_group)
+        try:
+            self.master.start_up()
+        except MasterError as exc:
+            self.get_logger().error(f'configure: start-up failed: {exc}')
+            self._release()
+            return TransitionCallbackReturn.FAILURE
+        self.get_logger().info(
+            f"configured {', '.join(f'{d.name} (node {d.node_id})' for d in config.drives)} on "
+            f"{interface}:{params['can.channel']}, cycle {config.cycle_period * 1e3:g} ms, "
+            f"SYNC from {'the kernel (BCM)' if config.use_bcm_sync else 'the control timer'}")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Start the cycle and enable both drives (operation enabled)."""
+        master = self.master
+        assert master is not None
+        try:
+            master.start_cycle()
+            master.enable()
+        except MasterError as exc:
+            self.get_logger().error(f'activate: {exc}')
+            master.halt()
+            return TransitionCallbackReturn.FAILURE
+        self.get_logger().info('active: both drives in operation enabled, following '
+                               'platform/setpoint')
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Brake to rest within the limits, then disable both drives and stop the cycle."""
+        master = self.master
+        assert master is not None
+        try:
+            master.disable()
+        except MasterError as exc:
+            self.get_logger().error(f'deactivate: {exc}; quick stop')
+            master.halt()
+        master.stop_cycle()
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Release the master, the timer and the bus."""
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Bring the drives to rest (if enabled) and release everything."""
+        self._release(graceful=True)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Quick-stop, release everything and go back to unconfigured."""
+        if self.master is not None:
+            self.master.halt()
+        self._release()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _release(self, graceful: bool = False) -> None:
+        master, self.master = self.master, None
+        if master is not None:
+            if graceful and master.cycling:
+                self._stop_outside_the_executor(master)
+            master.close()
+        if self._control_timer is not None:
+            self.destroy_timer(self._control_timer)
+            self._control_timer = None
+        bus, self._bus = self._bus, None
+        if bus is not None and bus is not self._injected_bus:
+            bus.shutdown()
+
+    def _stop_outside_the_executor(self, master: DriveMaster) -> None:
+        """Brake and disable with a core thread as the cycle (the executor may be gone)."""
+        runner = CycleRunner(master).start()
+        try:
+            master.disable()
+        except MasterError as exc:
+            self.get_logger().error(f'shutdown: {exc}; quick stop')
+            master.halt()
+            time.sleep(0.2)  # a few cycles of quick stop commands
+        finally:
+            runner.stop()
+
+    def _run_autostart(self) -> None:
+        if self._autostart is not None:
+            self.destroy_timer(self._autostart)
+            self._autostart = None
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            self.get_logger().error('autostart: configure failed; staying unconfigured')
+            return
+        if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+            self.get_logger().error('autostart: activate failed; staying inactive')
+
+    # ------------------------------------------------------------------ callbacks
+    def _on_control_timer(self) -> None:
+        master = self.master
+        if master is not None:
+            master.cycle()
+            master.tick()
+
+    def _on_setpoint(self, msg: JointState) -> None:
+        master = self.master
+        if master is None:
+            return
+        try:
+            setpoint = parse_setpoint(msg.name, msg.position, msg.velocity, master.clock())
+        except SetpointError as exc:
+            self.get_logger().warning(f'platform/setpoint refused: {exc}',
+                                      throttle_duration_sec=SETPOINT_WARNING_PERIOD)
+            return
+        master.set_setpoint(setpoint)
+
+    def _on_fault(self, fault: Fault) -> None:
+        self.get_logger().error(f'FAULT {fault}: both drives quick-stopped; '
+                                'driver/recover clears it')
+
+    def _on_init(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        master = self.master
+        response.success, response.message = False, ''
+        if master is None:
+            response.message = 'not configured: configure (or driver.autostart) first'
+        elif master.faults:
+            response.message = f'faults latched ({master.faults[0]}): call driver/recover'
+        elif master.phase is MasterPhase.ENABLED:
+            response.success, response.message = True, 'already initialised: operation enabled'
+        else:
+            cycling = master.cycling
+            try:
+                master.stop_cycle()
+                master.start_up()
+                if cycling:
+                    master.start_cycle()
+                    master.enable()
+                response.success = True
+                response.message = 'drives started up' + (' and enabled' if cycling else '')
+            except MasterError as exc:
+                response.message = str(exc)
+        return response
+
+    def _on_halt(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        master = self.master
+        if master is None:
+            response.success, response.message = False, 'not configured'
+            return response
+        master.halt()
+        response.success = True
+        response.message = 'quick stop of both drives; driver/recover to resume'
+        return response
+
+    def _on_recover(self, _request: Trigger.Request,
+                    response: Trigger.Response) -> Trigger.Response:
+        master = self.master
+        if master is None:
+            response.success, response.message = False, 'not configured'
+            return response
+        cleared = [str(f) for f in master.faults]
+        try:
+            master.recover()
+        except MasterError as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        response.success = True
+        response.message = f"recovered from {'; '.join(cleared) or 'no fault'}: " \
+            f'{master.phase.value}'
+        return response
+
+    # ------------------------------------------------------------------ diagnostics
+    def _publish_diagnostics(self) -> None:
+        master = self.master
+        array = DiagnosticArray(status=diagnostic_statuses(
+            None if master is None else master.status(), str(self._param('can.interface')),
+            str(self._param('can.channel'))))
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics.publish(array)
+
+    def destroy_node(self) -> None:
+        """Bring the drives to rest and release the bus, then destroy the node."""
+        self._release(graceful=True)
+        super().destroy_node()
+
+
+def _text(value: NmtState | Cia402State | None) -> str:
+    if value is None:
+        return '-'
+    if isinstance(value, NmtState):
+        return value.name.lower().replace('_', '-')
+    return value.value
+
+
+def diagnostic_statuses(status: MasterStatus | None, interface: str,
+                        channel: str) -> list[DiagnosticStatus]:
+    """One DiagnosticStatus for the bus and one per drive."""
+    bus = DiagnosticStatus(name='driver: bus', hardware_id=f'{interface}:{channel}')
+    if status is None:
+        bus.level, bus.message = DiagnosticStatus.STALE, 'unconfigured'
+        return [bus]
+    bus.level = DiagnosticStatus.ERROR if status.faults or status.bus_state != 'active' \
+        else DiagnosticStatus.OK
+    bus.message = f'{status.bus_state}, {status.phase.value}'
+    bus.values = [
+        KeyValue(key='bus state', value=status.bus_state),
+        KeyValue(key='phase', value=status.phase.value),
+        KeyValue(key='cycling', value=str(status.cycling)),
+        KeyValue(key='setpoint', value='fresh' if status.setpoint_fresh
+                 else 'stale: holding neutral'),
+        KeyValue(key='cycles', value=str(status.cycles)),
+        KeyValue(key='SYNCs', value=str(status.syncs)),
+        KeyValue(key='faults', value='; '.join(str(f) for f in status.faults) or '-'),
+    ]
+    out = [bus]
+    for drive in status.drives:
+        entry = DiagnosticStatus(name=f'driver: {drive.name}', hardware_id=f'node {drive.node_id}')
+        if drive.faults:
+            entry.level = DiagnosticStatus.ERROR
+        elif status.phase is MasterPhase.ENABLED \
+                and drive.cia402_state is not Cia402State.OPERATION_ENABLED:
+            entry.level = DiagnosticStatus.WARN
+        else:
+            entry.level = DiagnosticStatus.OK
+        entry.message = _text(drive.cia402_state)
+        entry.values = [
+            KeyValue(key='NMT state', value=_text(drive.nmt_state)),
+            KeyValue(key='CiA 402 state', value=_text(drive.cia402_state)),
+            KeyValue(key='statusword', value='-' if drive.statusword is None
+                     else f'0x{drive.statusword:04X}'),
+            KeyValue(key='position (rad)', value='-' if drive.position is None
+                     else f'{drive.position:.6f}'),
+            KeyValue(key='target (rad)', value=f'{drive.target:.6f}'),
+            KeyValue(key='following error (counts)', value=str(drive.following_error_counts)),
+            KeyValue(key='following error (rad)', value=f'{drive.following_error:.6f}'),
+            KeyValue(key='fault', value='; '.join(str(f) for f in drive.faults) or '-'),
+            KeyValue(key='last EMCY', value=drive.last_emcy or '-'),
+            KeyValue(key='TPDO1 received', value=str(drive.tpdo_count)),
+            KeyValue(key='frames refused', value=str(drive.malformed)),
+        ]
+        out.append(entry)
+    return out
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point of ``ros2 run spheroplat_ros driver``."""
+    rclpy.init(args=args)
+    node = DriverNode()
+    executor = MultiThreadedExecutor(num_threads=4)
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
