@@ -427,6 +427,18 @@ def test_disable_brakes_then_switches_off(enabled):
 
 
 # ---------------------------------------------------------------------------- real threads
+def relaxed_params():
+    """Timing a loaded 2-core host can keep with Python SYNC and in-process drives.
+
+    The threaded tests check the real threads' plumbing; the rules' timing is checked
+    deterministically above.
+    """
+    return platform_params(can__tpdo_missing_cycles=25, can__master_heartbeat_period=0.3,
+                           can__drive_heartbeat_period=0.3,
+                           drives__yaw__following_error_window=200000,
+                           drives__crank__following_error_window=400000)
+
+
 def threaded(params, **changes):
     channel = f'threaded-{time.monotonic_ns()}'
     sim_bus = can.Bus(interface='virtual', channel=channel)
@@ -440,7 +452,7 @@ def threaded(params, **changes):
 
 @pytest.mark.parametrize('use_bcm_sync', [False, True], ids=['python-sync', 'periodic-sync'])
 def test_threaded_start_up_follow_and_disable(use_bcm_sync):
-    sim_bus, master_bus, drives, master = threaded(platform_params(),
+    sim_bus, master_bus, drives, master = threaded(relaxed_params(),
                                                    use_bcm_sync=use_bcm_sync)
     runner = CycleRunner(master, period=master.config.cycle_period)
     try:
@@ -450,15 +462,17 @@ def test_threaded_start_up_follow_and_disable(use_bcm_sync):
         master.start_up()
         master.start_cycle()
         master.enable(timeout=3.0)
-        deadline = time.monotonic() + 0.8
-        while time.monotonic() < deadline:
+        deadline = time.monotonic() + 20.0  # a guard against a hang, not a timing
+        while True:
             master.set_setpoint(parse_setpoint(['yaw', 'crank'], [0.2, -0.1], [],
                                                master.clock()))
+            status = master.status()
+            if abs(status.drives[0].position - 0.2) < 0.005 \
+                    and abs(status.drives[1].position + 0.1) < 0.005:
+                break
+            assert time.monotonic() < deadline, status
             time.sleep(0.01)
-        status = master.status()
         assert status.faults == ()
-        assert abs(status.drives[0].position - 0.2) < 0.01
-        assert abs(status.drives[1].position + 0.1) < 0.01
         master.disable(timeout=3.0)
         assert drives['yaw'].state is Cia402State.SWITCH_ON_DISABLED
     finally:
@@ -470,7 +484,7 @@ def test_threaded_start_up_follow_and_disable(use_bcm_sync):
 
 
 def test_periodic_sync_that_stops_is_missed():
-    sim_bus, master_bus, drives, master = threaded(platform_params(), use_bcm_sync=True)
+    sim_bus, master_bus, drives, master = threaded(relaxed_params(), use_bcm_sync=True)
     runner = CycleRunner(master, period=0.004)
     try:
         drives.start()
