@@ -105,7 +105,7 @@
       max_specific_force: 50.0      # m/s², larger is refused as absurd
       max_angular_velocity: 20.0    # rad/s, larger is refused as absurd
       tilt_rate_limit: 0.05235987755982989      # rad/s (3°/s), tilt coordination
-      tilt_acceleration_limit: 0.17453292519943295  # rad/s² (10°/s²)
+      tilt_acceleration_limit: 0.3490658503988659   # rad/s² (20°/s²)
       saturation_knee: 0.8          # soft saturation from 80 % of a limit
       tilt:                         # tilt coordination: low-pass of f_x
         order: 2
@@ -113,8 +113,8 @@
         damping: 1.0
         gain: 0.6
       onset:                        # onset: high-pass of f_x, rendered through the tilt
-        order: 2
-        frequency: 1.0              # rad/s
+        order: 1                    # first order at the low-pass's ω: never above the
+        frequency: 2.0              # rad/s   sustained tilt (LP + HP = 1 - 2ωt·e^-ωt)
         damping: 1.0
         gain: 0.6
       pitch:                        # rotational channel: high-pass of ω_y -> tilt angle
@@ -124,9 +124,9 @@
         gain: 0.6
       yaw:                          # yaw washout: high-pass of ω_z -> turntable angle
         order: 2
-        frequency: 0.5              # rad/s
-        damping: 1.0
-        gain: 0.6
+        frequency: 0.05             # rad/s (a 20 s washout: the turntable has ±π)
+        damping: 0.7
+        gain: 0.8
       spherical:
         yaw_rate_limit: 0.020943951023931952      # rad/s (1.2°/s), below the yaw threshold
         yaw_acceleration_limit: 0.03490658503988659  # rad/s² (2°/s²)

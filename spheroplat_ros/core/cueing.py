@@ -27,8 +27,9 @@ has the block diagram.
 ``spherical`` mode (telexistence with a head-mounted display compensating the heading):
 the horizontal force vector F = (F_x, F_y) is rendered by turning the linkage plane
 toward it (the turntable, rate limited below the yaw threshold,
-``spherical.yaw_rate_limit``) and tilting by the component along the plane,
-θ = -asin(F·e(ψ)/g).
+``spherical.yaw_rate_limit``) and tilting by the component along the plane weighted by
+the alignment, θ = -asin((F·e(ψ))³/|F|²/g): a plane still turning renders no force
+across F. Rotations are left to the HMD (no rotational channels).
 
 The final tilt is soft-saturated below ``limits.tilt``, mapped to the crank through the
 inverse kinematics, and both joints pass a :class:`MotionLimiter` with the joint limits,
@@ -158,18 +159,18 @@ CUEING_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('cueing.tilt_rate_limit', math.radians(3.0),
                   'tilt-coordination rate limit, below the perception threshold, rad/s',
                   0.001, 1.0),
-    ParameterSpec('cueing.tilt_acceleration_limit', math.radians(10.0),
+    ParameterSpec('cueing.tilt_acceleration_limit', math.radians(20.0),
                   'tilt-coordination acceleration limit, rad/s²', 0.001, 20.0),
     ParameterSpec('cueing.saturation_knee', 0.8,
                   'soft saturation starts at this fraction of a limit', 0.1, 0.99),
     *_filter_parameters('cueing.tilt', 'tilt coordination low-pass of f_x', 2, 2.0, 1.0,
                         0.6, 'dimensionless (rendered / vehicle force)'),
-    *_filter_parameters('cueing.onset', 'onset high-pass of f_x', 2, 1.0, 1.0, 0.6,
+    *_filter_parameters('cueing.onset', 'onset high-pass of f_x', 1, 2.0, 1.0, 0.6,
                         'dimensionless'),
     *_filter_parameters('cueing.pitch', 'rotational high-pass of the pitch rate', 2, 1.0,
                         1.0, 0.6, 'rad of tilt per rad of vehicle pitch'),
-    *_filter_parameters('cueing.yaw', 'yaw washout high-pass of the yaw rate', 2, 0.5,
-                        1.0, 0.6, 'rad of turntable per rad of vehicle yaw'),
+    *_filter_parameters('cueing.yaw', 'yaw washout high-pass of the yaw rate', 2, 0.05,
+                        0.7, 0.8, 'rad of turntable per rad of vehicle yaw'),
     ParameterSpec('cueing.spherical.yaw_rate_limit', math.radians(1.2),
                   'spherical mode: turntable rate limit, below the yaw threshold, rad/s',
                   0.001, 1.5),
@@ -463,12 +464,35 @@ class Fade:
     @classmethod
     def of(cls, now: float, position: float, velocity: float, min_duration: float,
            max_rate: float) -> Fade:
-        """Return a fade from (position, velocity) that keeps 1.5·|p|/T within ``max_rate``.
+        """Return a fade from (position, velocity) whose rate stays within ``max_rate``.
 
-        1.5·|position|/duration is the peak rate of the Hermite from rest (rad/s).
+        The rate never exceeds ``max_rate`` (rad/s), or the starting ``velocity`` if that
+        is already faster: the duration grows until the Hermite's peak rate fits.
         """
+        ceiling = max(max_rate, abs(velocity))
         duration = max(min_duration, 1.5 * abs(position) / max_rate)
-        return cls(now, position, velocity, duration)
+        fade = cls(now, position, velocity, duration)
+        for _ in range(30):
+            peak = fade.peak_rate()
+            if peak <= ceiling * (1.0 + 1e-9):
+                break
+            fade.duration *= 1.05 * peak / ceiling
+        return fade
+
+    def peak_rate(self) -> float:
+        """Largest |rate| of the fade, rad/s.
+
+        The rate times T is the quadratic (6p0 + 3m0)s² - (6p0 + 4m0)s + m0 in s ∈ [0, 1]
+        (m0 = v0·T): its extreme lies at an end or at the vertex.
+        """
+        if self.duration <= 0.0:
+            return 0.0
+        p0, m0 = self.position, self.velocity * self.duration
+        a, b, c = 6.0 * p0 + 3.0 * m0, -(6.0 * p0 + 4.0 * m0), m0
+        candidates = [0.0, 1.0]
+        if a != 0.0 and 0.0 < -b / (2.0 * a) < 1.0:
+            candidates.append(-b / (2.0 * a))
+        return max(abs(a * x * x + b * x + c) for x in candidates) / self.duration
 
 
 @dataclass(frozen=True)
@@ -506,16 +530,25 @@ def _steppers(config: CueingConfig) -> _Channels:
                      make(config.onset), make(config.pitch), make(config.yaw))
 
 
-def _start(stepper: FilterStepper, u: float) -> None:
-    """Resume a filter without a kick.
+def _aligned_component(fx: float, fy: float, fx_rate: float, fy_rate: float, psi: float,
+                       psi_rate: float) -> tuple[float, float]:
+    """Force (m/s²) to render along the linkage plane at ψ, and its rate, in spherical mode.
 
-    High-passes start at their equilibrium for ``u`` (output 0), filters with a DC gain
-    (low-passes) from rest (output 0, rising smoothly).
+    The plain projection a = F·e(ψ) would, while the plane is still turning toward F,
+    render a force along the plane, that is partly in a direction F does not have (a
+    false cue across F). Weighting it by cos²Δ (Δ: plane to F) keeps that cross term
+    below |F|·cos³Δ·sin Δ: a = (F·e)³ / |F|², the full projection once aligned.
     """
-    if stepper.filter.continuous.dc_gain == 0.0:
-        stepper.reset_to_equilibrium(u)
-    else:
-        stepper.reset()
+    c, s = math.cos(psi), math.sin(psi)
+    dot = fx * c + fy * s
+    dot_rate = fx_rate * c + fy_rate * s + (fy * c - fx * s) * psi_rate
+    norm2 = fx * fx + fy * fy
+    if norm2 < 1e-12:
+        return 0.0, 0.0
+    norm2_rate = 2.0 * (fx * fx_rate + fy * fy_rate)
+    value = dot**3 / norm2
+    rate = (3.0 * dot * dot * dot_rate * norm2 - dot**3 * norm2_rate) / (norm2 * norm2)
+    return value, rate
 
 
 def _track(limiter: MotionLimiter, target: float, rate: float, dt: float) -> JointMotion:
@@ -645,14 +678,12 @@ class ClassicalWashout:
         ch.last_pitch = ch.last_yaw = (0.0, 0.0)
 
     def _resume(self, now: float) -> None:
+        # Every filter starts from rest: the first sample is taken as the onset of what
+        # it shows (a vehicle that starts braking or turning), never as a state held
+        # forever (which would turn into a large false cue the moment it ends).
         ch = self._channels
-        f, w = self._input.value(now)
-        _start(ch.tilt_x, f[0])
-        _start(ch.onset_x, f[0])
-        _start(ch.tilt_y, f[1])
-        _start(ch.onset_y, f[1])
-        _start(ch.pitch, w[1])
-        _start(ch.yaw, w[2])
+        for stepper in (ch.tilt_x, ch.onset_x, ch.tilt_y, ch.onset_y, ch.pitch, ch.yaw):
+            stepper.reset()
         self._plane = self._carry(self._plane, self._make_plane_limiter(self.config, False))
         self._stale = False
         logger.info('cueing input fresh: cueing resumes')
@@ -663,7 +694,8 @@ class ClassicalWashout:
 
         The mode, the input convention and the output rate are fixed at construction.
         The tilt low-pass restarts at the equilibrium that reproduces its current output;
-        the high-passes restart at their equilibrium; the rotational angles fade out.
+        the high-passes restart at their equilibrium for the current input (output 0;
+        filters with a DC gain from rest); the rotational angles fade out.
         """
         old = self.config
         for name in ('mode', 'input_convention', 'output_rate'):
@@ -685,15 +717,13 @@ class ClassicalWashout:
         self._channels = _steppers(config)
         if not self._stale:
             ch = self._channels
-            for stepper, y, u in ((ch.tilt_x, lp_out[0], f[0]), (ch.tilt_y, lp_out[1], f[1])):
+            for stepper, y in ((ch.tilt_x, lp_out[0]), (ch.tilt_y, lp_out[1])):
                 if stepper.filter.continuous.dc_gain != 0.0:
                     stepper.reset_to_output(y)
-                else:
-                    _start(stepper, u)
-            _start(ch.onset_x, f[0])
-            _start(ch.onset_y, f[1])
-            _start(ch.pitch, w[1])
-            _start(ch.yaw, w[2])
+            for stepper, u in ((ch.onset_x, f[0]), (ch.onset_y, f[1]), (ch.pitch, w[1]),
+                               (ch.yaw, w[2])):
+                if stepper.filter.continuous.dc_gain == 0.0:
+                    stepper.reset_to_equilibrium(u)  # output 0: no kick from the change
         self._tilt_limiter = self._carry(self._tilt_limiter, self._make_tilt_limiter(config))
         self._plane = self._carry(self._plane, self._make_plane_limiter(config, self._stale))
 
@@ -763,9 +793,7 @@ class ClassicalWashout:
             hpy, hpy_rate = ch.onset_y.step(f[1])
             fx, fy = lpx + hpx, lpy + hpy
             fx_rate, fy_rate = lpx_rate + hpx_rate, lpy_rate + hpy_rate
-            c, s = math.cos(psi), math.sin(psi)
-            along = fx * c + fy * s
-            along_rate = fx_rate * c + fy_rate * s + (fy * c - fx * s) * psi_rate
+            along, along_rate = _aligned_component(fx, fy, fx_rate, fy_rate, psi, psi_rate)
             target, target_rate = self._tilt_for_force(along, along_rate)
             if math.hypot(fx, fy) > self.config.spherical_deadband:
                 plane_target = self._plane_target(math.atan2(fy, fx), psi)

@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from spheroplat_ros.core.filters import TransferFunction
+from spheroplat_ros.core.input_conventions import STANDARD_GRAVITY as GRAVITY
 
 logger = logging.getLogger(__name__)
 
@@ -82,25 +83,29 @@ THRESHOLDS: dict[str, float] = {
 }
 
 
-def perceived_specific_force(f: ArrayLike, dt: float) -> NDArray[np.float64]:
-    """Perceived specific force (m/s²) of a series ``f`` (N, 3) sampled every ``dt`` s."""
-    return _filter_columns(OTOLITH.transfer_function(), f, dt)
+def perceived_specific_force(f: ArrayLike, dt: float,
+                              adapted_to: tuple[float, float, float] = (0.0, 0.0, GRAVITY),
+                              ) -> NDArray[np.float64]:
+    """Perceived specific force (m/s²) of a series ``f`` (N, 3) sampled every ``dt`` s.
+
+    The otoliths start adapted to ``adapted_to`` (default: sitting still, 1 g up), as if
+    it had been felt forever before the first sample.
+    """
+    return _filter_columns(OTOLITH.transfer_function(), f, dt, adapted_to)
 
 
 def perceived_angular_velocity(w: ArrayLike, dt: float) -> NDArray[np.float64]:
-    """Perceived angular velocity (rad/s) of a series ``w`` (N, 3) sampled every ``dt`` s."""
-    return _filter_columns(CANAL.transfer_function(), w, dt)
+    """Perceived angular velocity (rad/s) of a series ``w`` (N, 3), from rest."""
+    return _filter_columns(CANAL.transfer_function(), w, dt, (0.0, 0.0, 0.0))
 
 
-def _filter_columns(tf: TransferFunction, x: ArrayLike, dt: float) -> NDArray[np.float64]:
-    """Filter each column from its initial value at equilibrium (as if held before t = 0).
-
-    Starting at rest would make a series that begins at 1 g perceive a spurious onset;
-    the models instead start adapted to the first sample.
-    """
+def _filter_columns(tf: TransferFunction, x: ArrayLike, dt: float,
+                    adapted_to: tuple[float, float, float]) -> NDArray[np.float64]:
+    """Filter each column, starting at equilibrium for ``adapted_to``."""
     series = np.asarray(x, dtype=np.float64)
     out = np.empty_like(series)
     for j in range(series.shape[1]):
         # linear: the response from equilibrium at x0 = response of (x - x0) from rest + K·x0
-        out[:, j] = tf.filter_series(series[:, j] - series[0, j], dt) + tf.dc_gain * series[0, j]
+        x0 = adapted_to[j]
+        out[:, j] = tf.filter_series(series[:, j] - x0, dt) + tf.dc_gain * x0
     return out

@@ -84,37 +84,41 @@ def test_sustained_forward_force_tilts_back_at_the_rate_limit_and_returns(rate):
 
 def test_stale_returns_to_neutral_smoothly_and_resumes_smoothly():
     w = washout()
-    gap = (6.0, 9.0)
+    gap = (6.0, 20.0)
 
     def source(t):
         if gap[0] <= t < gap[1]:
             return None
         return (2.0, 0.0, GRAVITY), (0.0, 0.0, 0.15)
 
-    times, out = drive(w, source, 16.0)
+    times, out = drive(w, source, 30.0)
     theta = tilts(w, out)
     yaw = np.array([o.yaw.position for o in out])
     stale = np.array([o.stale for o in out])
     assert not stale[times < gap[0]].any()
     assert stale[(times > gap[0] + 0.25) & (times < gap[1])].all()
     assert not stale[times > gap[1] + 0.05].any()
-    # returned to neutral during the gap
+    # the turntable had turned with the vehicle; back at neutral before the input returns
+    assert yaw[np.searchsorted(times, gap[0]) - 1] > 0.3
     assert abs(theta[np.searchsorted(times, gap[1]) - 1]) < 1e-6
-    assert abs(yaw[np.searchsorted(times, gap[1]) - 1]) < 1e-3
+    assert abs(yaw[np.searchsorted(times, gap[1]) - 1]) < 1e-6
+    # the return to neutral stays below the return rates (C¹ fades, no step)
+    returning = (times > gap[0]) & (times < gap[1])
+    dt = w.config.dt
+    assert np.max(np.abs(np.diff(yaw[returning]))) / dt <= w.config.stale_yaw_rate
     # resumed toward the same tilt as before, at no more than the rate limit
     assert theta[-1] == pytest.approx(theta[np.searchsorted(times, gap[0]) - 1], abs=1e-3)
-    dt = w.config.dt
     assert np.max(np.abs(np.diff(theta))) / dt <= w.config.tilt_rate_limit * (1 + 1e-6)
     _assert_envelope(w, out)
 
 
 def test_a_left_turn_turns_the_turntable_left_then_washes_out():
     w = washout()
-    times, out = drive(w, lambda t: (AT_REST, (0.0, 0.0, 0.3 if t >= 1.0 else 0.0)), 40.0)
+    times, out = drive(w, lambda t: (AT_REST, (0.0, 0.0, 0.3 if t >= 1.0 else 0.0)), 300.0)
     yaw = np.array([o.yaw.position for o in out])
-    assert yaw[np.searchsorted(times, 3.0)] > 0.05  # left: positive about z up
+    assert yaw[np.searchsorted(times, 3.0)] > 0.4  # left: positive about z up
+    assert np.max(yaw) < w.limits['yaw'].range.upper  # squeezed, never at the end stop
     assert abs(yaw[-1]) < 0.02  # washed back under the sustained turn
-    assert np.max(yaw) < 0.3 * 0.6 * 4  # far from the end stops
 
 
 def test_braking_tilts_forward_and_lateral_force_is_not_rendered_in_heading_mode():

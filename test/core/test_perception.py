@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
+from spheroplat_ros.core.input_conventions import STANDARD_GRAVITY
 from spheroplat_ros.core.perception import (
     CANAL,
     OTOLITH,
@@ -45,9 +46,9 @@ def test_canal_sees_a_step_of_rate_decay_with_the_cupula_time_constant():
 
 
 def test_series_that_start_at_one_g_perceive_no_onset():
-    f = np.tile([0.0, 0.0, 9.81], (500, 1))
+    f = np.tile([0.0, 0.0, STANDARD_GRAVITY], (500, 1))
     perceived = perceived_specific_force(f, DT)
-    np.testing.assert_allclose(perceived[:, 2], 0.4 * 9.81, rtol=1e-9)
+    np.testing.assert_allclose(perceived[:, 2], 0.4 * STANDARD_GRAVITY, rtol=1e-12)
 
 
 def test_thresholds_are_benson_values():
