@@ -131,3 +131,14 @@
         yaw_rate_limit: 0.020943951023931952      # rad/s (1.2°/s), below the yaw threshold
         yaw_acceleration_limit: 0.03490658503988659  # rad/s² (2°/s²)
         deadband: 0.1               # m/s², below it the linkage plane holds its heading
+    # --- spheroplat demo (issue 5): the whole chain in one Python process --------------
+    demo:
+      # Every node of the demo shares one interpreter, and a busy machine stalls it for
+      # tens to hundreds of ms now and then; the demo's run therefore supervises with
+      # these (written into its params.yaml), the platform's own values above stay strict.
+      tpdo_missing_cycles: 250      # -> can.tpdo_missing_cycles: 1 s at the 4 ms cycle
+      heartbeat_period: 0.5         # s -> can.master_/drive_heartbeat_period (lost at 1.5 s)
+      setpoint_timeout: 0.5         # s -> driver.setpoint_timeout
+      switch_interval: 0.001        # s, sys.setswitchinterval: the lock changes hands sooner
+      startup_limit: 20.0           # s for the platform to come up before the drive starts
+      tail: 1.0                     # s recorded after the drive's last sample
