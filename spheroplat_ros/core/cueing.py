@@ -415,6 +415,8 @@ class TiltToCrank:
         self._h = float(grid[1] - grid[0])
         self._lo = float(grid[0])
         self._crank = [float(v) for v in crank]
+        if points % 2:  # the middle point is the neutral: exactly 0 (not rounding's 1e-15)
+            self._crank[points // 2] = 0.0
         self._slope = [float(v) for v in 1.0 / gain]
         self._last = points - 2
 
@@ -575,19 +577,14 @@ class ClassicalWashout:
         self.kinematics = kinematics
         self.limits = dict(limits)
         self.tilt_limit = float(tilt_limit)
-        yaw = self.limits['yaw']
-        if config.spherical_yaw_rate_limit > yaw.max_velocity:
-            raise CueingError('cueing.spherical.yaw_rate_limit exceeds limits.yaw_velocity')
-        if config.spherical_yaw_acceleration_limit > yaw.max_acceleration:
-            raise CueingError(
-                'cueing.spherical.yaw_acceleration_limit exceeds limits.yaw_acceleration')
+        self._check_against_limits(config)
         self.config = config
         self._dt = config.dt
         self._ik = TiltToCrank(kinematics, self.tilt_limit)
         self._input = HeldInput(config.interpolation, config.dt, config.stale_timeout)
         self._channels = _steppers(config)
         self._crank_limiter = MotionLimiter.for_joint(self.limits['crank'])
-        self._yaw_limiter = MotionLimiter.for_joint(yaw)
+        self._yaw_limiter = MotionLimiter.for_joint(self.limits['yaw'])
         self._tilt_limiter = self._make_tilt_limiter(config)
         self._plane = self._make_plane_limiter(config, returning=True)
         self._plane_choice = 0
@@ -689,6 +686,21 @@ class ClassicalWashout:
         logger.info('cueing input fresh: cueing resumes')
 
     # ------------------------------------------------------------------ reconfiguration
+    def check_reconfigure(self, config: CueingConfig) -> None:
+        """Raise :class:`CueingError` (with the reason) if :meth:`reconfigure` would refuse."""
+        for name in ('mode', 'input_convention', 'output_rate'):
+            if getattr(config, name) != getattr(self.config, name):
+                raise CueingError(f'cueing.{name} cannot change at run time')
+        self._check_against_limits(config)
+
+    def _check_against_limits(self, config: CueingConfig) -> None:
+        yaw = self.limits['yaw']
+        if config.spherical_yaw_rate_limit > yaw.max_velocity:
+            raise CueingError('cueing.spherical.yaw_rate_limit exceeds limits.yaw_velocity')
+        if config.spherical_yaw_acceleration_limit > yaw.max_acceleration:
+            raise CueingError(
+                'cueing.spherical.yaw_acceleration_limit exceeds limits.yaw_acceleration')
+
     def reconfigure(self, config: CueingConfig) -> None:
         """Take new settings at run time without a jump in the setpoints.
 
@@ -697,14 +709,7 @@ class ClassicalWashout:
         the high-passes restart at their equilibrium for the current input (output 0;
         filters with a DC gain from rest); the rotational angles fade out.
         """
-        old = self.config
-        for name in ('mode', 'input_convention', 'output_rate'):
-            if getattr(config, name) != getattr(old, name):
-                raise CueingError(f'cueing.{name} cannot change at run time')
-        yaw = self.limits['yaw']
-        if (config.spherical_yaw_rate_limit > yaw.max_velocity
-                or config.spherical_yaw_acceleration_limit > yaw.max_acceleration):
-            raise CueingError('cueing.spherical limits exceed the turntable limits')
+        self.check_reconfigure(config)
         now = self._input.time if self._input.time is not None else 0.0
         f, w = self._input.value(now)
         previous = self._channels

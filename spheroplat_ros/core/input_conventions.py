@@ -150,3 +150,61 @@ def convention(name: str) -> InputConvention:
         raise ConventionError(
             f'unknown input convention {name!r}; known: {", ".join(PRESETS)}'
         ) from None
+
+
+def _vector(v: tuple[float, float, float]) -> Vector:
+    return float(v[0]), float(v[1]), float(v[2])
+
+
+class OdometryToSpecificForce:
+    """Specific force from odometry's body velocity, without a noisy derivative.
+
+    nav_msgs/Odometry carries the body-frame velocity v and angular velocity ω (REP 103)
+    but no acceleration. The specific force is f = dv/dt + ω × v + g·ẑ (level vehicle).
+    dv/dt is taken for the velocity linear between samples (exact for each interval),
+    then low-passed with time constant ``time_constant`` (s), discretised exactly for
+    each interval (α = e^(-Δt/τ)), so that velocity quantisation does not come through
+    as spikes.
+
+    >>> odo = OdometryToSpecificForce(time_constant=0.05)
+    >>> _ = odo.update(0.0, (10.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    >>> for k in range(1, 100):
+    ...     f = odo.update(0.01 * k, (10.0 - 0.02 * k, 0.0, 0.0), (0.0, 0.0, 0.0))
+    >>> round(f[0], 6), round(f[2], 5)
+    (-2.0, 9.80665)
+    """
+
+    def __init__(self, time_constant: float = 0.05) -> None:
+        if not (math.isfinite(time_constant) and time_constant > 0.0):
+            raise ConventionError('the odometry time constant must be positive')
+        self.time_constant = time_constant
+        self._time: float | None = None
+        self._velocity: Vector = (0.0, 0.0, 0.0)
+        self._accel = [0.0, 0.0, 0.0]
+
+    def reset(self) -> None:
+        """Forget the history (after a gap): the next sample starts afresh."""
+        self._time = None
+        self._accel = [0.0, 0.0, 0.0]
+
+    def update(self, time: float, velocity: Vector, angular_velocity: Vector) -> Vector | None:
+        """Take one odometry sample (s, m/s, rad/s); return f (m/s²), or None for the first.
+
+        A sample whose time does not increase is ignored (None).
+        """
+        if self._time is None:
+            self._time, self._velocity = time, _vector(velocity)
+            return None
+        dt = time - self._time
+        if not dt > 0.0:
+            return None
+        alpha = math.exp(-dt / self.time_constant)
+        for i in range(3):
+            slope = (velocity[i] - self._velocity[i]) / dt
+            self._accel[i] = alpha * self._accel[i] + (1.0 - alpha) * slope
+        self._time, self._velocity = time, _vector(velocity)
+        vx, vy, vz = velocity
+        wx, wy, wz = angular_velocity
+        cross = (wy * vz - wz * vy, wz * vx - wx * vz, wx * vy - wy * vx)
+        a = self._accel
+        return (a[0] + cross[0], a[1] + cross[1], a[2] + cross[2] + STANDARD_GRAVITY)

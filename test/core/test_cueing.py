@@ -196,6 +196,12 @@ def test_reconfiguring_the_gain_at_run_time_moves_smoothly_to_the_new_tilt():
         w.reconfigure(dataclasses.replace(w.config, mode='spherical'))
 
 
+def test_spherical_limits_beyond_the_turntable_are_refused():
+    slow = {**PARAMS, 'limits.yaw_velocity': 0.01}
+    with pytest.raises(CueingError, match='yaw_rate_limit'):
+        ClassicalWashout.from_parameters(slow)
+
+
 def test_out_of_range_parameters_are_refused_with_a_reason():
     for name, value in [('cueing.tilt_rate_limit', -1.0), ('cueing.mode', 'sideways'),
                         ('cueing.tilt.order', 3), ('cueing.yaw.gain', math.nan),

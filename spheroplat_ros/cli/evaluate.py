@@ -1,0 +1,137 @@
+r"""``spheroplat evaluate``: score the motion cueing with a vestibular perception model.
+
+Runs the cueing of the parameters file over built-in manoeuvres and/or recorded drives
+and reports, per motion, how the perceived platform motion compares with the perceived
+vehicle motion (``spheroplat_ros.core.evaluation``). Exit status 1 if any run left the
+workspace, 2 if an input could not be read.
+
+Examples (from the repository root)::
+
+    spheroplat evaluate --manoeuvre all --table
+    spheroplat evaluate --input ../shared/extdata/vehicle_motion/comma2k19_example/imu_100hz.csv \\
+        --json runs/evaluate/comma.json --plot runs/evaluate/comma.png
+    spheroplat evaluate --input drive.csv --convention airsim --mode spherical
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+#: Columns of the Markdown table (docs/cueing.md embeds it; a test re-computes it).
+TABLE_COLUMNS = (
+    'motion', 'mode', 'f_x nRMSE', 'f_x r', 'f_x delay s', 'ω_y nRMSE', 'ω_z nRMSE', 'ω_z r',
+    'false cues', 'false cue s', 'tilt %', 'yaw °', 'in workspace',
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Declare the subcommand's options."""
+    parser.add_argument('--manoeuvre', metavar='NAME',
+                        help="a built-in manoeuvre, or 'all' (the default without --input)")
+    parser.add_argument('--input', metavar='CSV', action='append', default=[],
+                        help='a recorded drive (comma2k19, balzer82 or generic CSV); repeatable')
+    parser.add_argument('--convention', metavar='PRESET',
+                        help='input convention of a generic CSV (default rep103)')
+    parser.add_argument('--mode', choices=('heading', 'spherical'),
+                        help='override cueing.mode of the parameters file')
+    parser.add_argument('--params', metavar='YAML',
+                        help='parameters file (default: the shipped config/platform.yaml)')
+    parser.add_argument('--json', metavar='PATH', help="write the scores as JSON ('-': stdout)")
+    parser.add_argument('--plot', metavar='PNG',
+                        help='plot vehicle vs platform (several motions: PNG_<name>.png)')
+    parser.add_argument('--table', action='store_true', help='print a Markdown table')
+
+
+def _fmt(value: Any, digits: int = 2) -> str:
+    return '–' if value is None else f'{value:.{digits}f}'
+
+
+def table_row(summary: dict[str, Any]) -> list[str]:
+    """Return one Markdown table row (see :data:`TABLE_COLUMNS`) of an evaluation summary."""
+    c = summary['channels']
+    fx, wy, wz = c['specific_force_x'], c['angular_velocity_y'], c['angular_velocity_z']
+    ws = summary['workspace']
+    false_s = sum(ch['false_cue_s'] for ch in c.values())
+    return [
+        summary['manoeuvre'], summary['mode'],
+        _fmt(fx['normalised_rms_error']), _fmt(fx['correlation']), _fmt(fx['delay_s']),
+        _fmt(wy['normalised_rms_error']), _fmt(wz['normalised_rms_error']),
+        _fmt(wz['correlation']), str(summary['false_cues']), _fmt(false_s, 1),
+        f'{100.0 * ws["tilt_fraction"]:.0f}', f'{ws["max_yaw_deg"]:.0f}',
+        'yes' if summary['within_workspace'] else 'NO',
+    ]
+
+
+def markdown_table(summaries: list[dict[str, Any]]) -> str:
+    """Return the Markdown table of several evaluation summaries."""
+    lines = ['| ' + ' | '.join(TABLE_COLUMNS) + ' |',
+             '|' + '|'.join('---' for _ in TABLE_COLUMNS) + '|']
+    lines += ['| ' + ' | '.join(table_row(s)) + ' |' for s in summaries]
+    return '\n'.join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Evaluate and report; see the module docstring for the exit status."""
+    import dataclasses
+
+    from spheroplat_ros.core.config import ConfigError, load_parameters
+    from spheroplat_ros.core.cueing import CueingConfig, CueingError
+    from spheroplat_ros.core.evaluation import evaluate, plot
+    from spheroplat_ros.core.input_conventions import ConventionError
+    from spheroplat_ros.core.manoeuvres import MANOEUVRES, DriveFormatError, load_drive, manoeuvre
+
+    try:
+        params = load_parameters(args.params)
+        config = CueingConfig.from_parameters(params)
+    except (ConfigError, CueingError) as exc:
+        print(f'spheroplat evaluate: {exc}', file=sys.stderr)
+        return 2
+    if args.mode:
+        config = dataclasses.replace(config, mode=args.mode)
+    names: list[str] = []
+    if args.manoeuvre == 'all' or (args.manoeuvre is None and not args.input):
+        names = list(MANOEUVRES)
+    elif args.manoeuvre:
+        if args.manoeuvre not in MANOEUVRES:
+            print(f'spheroplat evaluate: unknown manoeuvre {args.manoeuvre!r}; known: '
+                  f'{", ".join(MANOEUVRES)}, all', file=sys.stderr)
+            return 2
+        names = [args.manoeuvre]
+    try:
+        motions = [manoeuvre(n) for n in names]
+        motions += [load_drive(path, args.convention) for path in args.input]
+    except (OSError, DriveFormatError, ConventionError) as exc:
+        print(f'spheroplat evaluate: {exc}', file=sys.stderr)
+        return 2
+    summaries = []
+    for motion in motions:
+        evaluation = evaluate(params, motion, config)
+        s = evaluation.summary
+        summaries.append(s)
+        if args.plot:
+            target = Path(args.plot)
+            if len(motions) > 1:
+                target = target.with_name(f'{target.stem}_{motion.name}{target.suffix or ".png"}')
+            plot(evaluation, target)
+            s['plot'] = str(target)
+        if args.json != '-' and not args.table:
+            fx = s['channels']['specific_force_x']
+            print(f'{s["manoeuvre"]:14s} {s["mode"]:9s} f_x r {_fmt(fx["correlation"])} '
+                  f'nRMSE {_fmt(fx["normalised_rms_error"])}  false cues {s["false_cues"]:4d}  '
+                  f'tilt {100 * s["workspace"]["tilt_fraction"]:3.0f} %  '
+                  f'{"in" if s["within_workspace"] else "OUTSIDE"} the workspace')
+    if args.table:
+        print(markdown_table(summaries))
+    if args.json:
+        text = json.dumps(summaries if len(summaries) > 1 else summaries[0], indent=2)
+        if args.json == '-':
+            print(text)
+        else:
+            out = Path(args.json)
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_text(text + '\n')
+    return 0 if all(s['within_workspace'] for s in summaries) else 1

@@ -1,0 +1,249 @@
+"""``ros2 run spheroplat_ros cueing``: vehicle or telexistence motion to platform setpoints.
+
+Inputs (each optional and remappable; the first fresh one in this order is used):
+
+* ``vehicle/imu`` (sensor_msgs/Imu): ``linear_acceleration`` is the specific force with
+  gravity (REP 145), ``angular_velocity`` the body rates, in the frame and signs that
+  ``cueing.input_convention`` names (default REP 103);
+* ``vehicle/accel`` (geometry_msgs/AccelStamped): ``accel.linear`` as kinematic
+  acceleration (``cueing.accel_includes_gravity`` false, the default) or specific
+  force; it carries no angular velocity, so the rotational channels rest;
+* ``vehicle/odom`` (nav_msgs/Odometry): the body twist (REP 103); the specific force is
+  derived from it without a noisy derivative (:class:`OdometryToSpecificForce`).
+
+Output: ``platform/setpoint`` (sensor_msgs/JointState), names ``["yaw", "crank"]``,
+position (rad) and velocity (rad/s), stamped with the node's clock, at
+``cueing.output_rate`` (default 250 Hz; 1 kHz works) whatever the input rate.
+
+The algorithm is :class:`spheroplat_ros.core.cueing.ClassicalWashout`; this node only
+turns messages into samples and setpoints into messages. Refused samples (NaN, inf,
+absurd) are logged at most once a second with the reason. Parameters are declared with
+descriptors from :data:`CUEING_PARAMETERS` (the values come from
+``--params-file config/platform.yaml``) and validated when set; geometry and limits are
+read-only here (shared with the driver).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import rclpy
+from geometry_msgs.msg import AccelStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import Imu, JointState
+
+from spheroplat_ros.core.config import load_parameters
+from spheroplat_ros.core.cueing import (
+    CUEING_PARAMETERS,
+    ClassicalWashout,
+    CueingConfig,
+    CueingError,
+    ParameterSpec,
+    VehicleSample,
+)
+from spheroplat_ros.core.input_conventions import (
+    InputConvention,
+    OdometryToSpecificForce,
+    convention,
+)
+from spheroplat_ros.core.kinematics import GEOMETRY_PARAMETERS
+from spheroplat_ros.core.limits import LIMIT_PARAMETERS
+
+#: Input topics in priority order.
+SOURCES = ('imu', 'accel', 'odom')
+JOINT_NAMES = ['yaw', 'crank']
+#: Shared platform parameters the cueing reads (read-only here): name -> description.
+_PLATFORM_PARAMETERS = {
+    **{f'geometry.{name}': f'm, {text}' for name, text in GEOMETRY_PARAMETERS.items()},
+    'geometry.assembly': "'above' or 'below': coupler above / hanging below A-D",
+    'geometry.rod_centre_height': 'm, neutral rod centre above base_link',
+    **{name: text for name, text in LIMIT_PARAMETERS.items() if name != 'limits.head_radius'},
+}
+
+
+def _descriptor(spec: ParameterSpec) -> ParameterDescriptor:
+    text = spec.description
+    if spec.choices:
+        text += f' ({" | ".join(spec.choices)})'
+    descriptor = ParameterDescriptor(name=spec.name, description=text,
+                                     read_only=spec.read_only)
+    if spec.choices:
+        descriptor.additional_constraints = 'one of: ' + ', '.join(spec.choices)
+    if spec.low is not None and spec.high is not None and not isinstance(spec.default, bool):
+        if isinstance(spec.default, int):
+            descriptor.integer_range = [IntegerRange(from_value=int(spec.low),
+                                                     to_value=int(spec.high), step=1)]
+        elif isinstance(spec.default, float):
+            descriptor.floating_point_range = [FloatingPointRange(
+                from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
+    return descriptor
+
+
+def _seconds(stamp: Any) -> float:
+    return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+
+
+class CueingNode(Node):
+    """Subscribes to the vehicle's motion, publishes ``platform/setpoint`` at a fixed rate."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('cueing', **kwargs)
+        shipped = load_parameters()
+        for name, text in _PLATFORM_PARAMETERS.items():
+            self.declare_parameter(name, shipped[name], ParameterDescriptor(
+                name=name, description=text, read_only=True))
+        for spec in CUEING_PARAMETERS:
+            self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+        params = self._values()
+        self._washout = ClassicalWashout.from_parameters(params)  # raises with the reason
+        config = self._washout.config
+        self._convention: InputConvention = convention(config.input_convention)
+        self._odometry = OdometryToSpecificForce()
+        self._odometry_time: float | None = None
+        self._last_seen: dict[str, float] = {}
+        self._pending: CueingConfig | None = None
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+
+        self._publisher = self.create_publisher(JointState, 'platform/setpoint', 10)
+        self.create_subscription(Imu, 'vehicle/imu', self._on_imu, qos_profile_sensor_data)
+        self.create_subscription(AccelStamped, 'vehicle/accel', self._on_accel,
+                                 qos_profile_sensor_data)
+        self.create_subscription(Odometry, 'vehicle/odom', self._on_odom,
+                                 qos_profile_sensor_data)
+        self._timer = self.create_timer(config.dt, self._on_timer)
+        self.published = 0
+        self.get_logger().info(
+            f'cueing in {config.mode} mode, {config.input_convention} input, setpoints at '
+            f'{config.output_rate:g} Hz')
+
+    # ------------------------------------------------------------------ parameters
+    def _values(self, changes: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        names = [*_PLATFORM_PARAMETERS, *(spec.name for spec in CUEING_PARAMETERS)]
+        values = {name: self.get_parameter(name).value for name in names}
+        values.update(changes or {})
+        return values
+
+    def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Refuse a change that the cueing cannot take, saying why; nothing changes then."""
+        washout = getattr(self, '_washout', None)
+        if washout is None:  # declaration time: checked by from_parameters in __init__
+            return SetParametersResult(successful=True)
+        changes = {p.name: p.value for p in parameters}
+        for name, value in changes.items():
+            if isinstance(value, float) and not math.isfinite(value):
+                return SetParametersResult(successful=False, reason=f'{name} must be finite')
+        try:
+            config = CueingConfig.from_parameters(self._values(changes))
+            washout.check_reconfigure(config)
+        except CueingError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._pending = config
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters: list[Parameter]) -> None:
+        if self._pending is not None:
+            self._washout.reconfigure(self._pending)
+            self._pending = None
+            self.get_logger().info(
+                'cueing reconfigured: ' + ', '.join(f'{p.name}={p.value}' for p in parameters))
+
+    # ------------------------------------------------------------------ inputs
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _preferred(self, source: str, now: float) -> bool:
+        """Whether ``source`` drives the cueing: no higher-priority source is fresh."""
+        self._last_seen[source] = now
+        timeout = self._washout.config.stale_timeout
+        for better in SOURCES[:SOURCES.index(source)]:
+            seen = self._last_seen.get(better)
+            if seen is not None and now - seen <= timeout:
+                return False
+        return True
+
+    def _submit(self, sample: VehicleSample, source: str) -> None:
+        reason = self._washout.submit(sample)
+        if reason is not None:
+            self.get_logger().warning(f'vehicle/{source} refused: {reason}',
+                                      throttle_duration_sec=1.0)
+
+    def _on_imu(self, message: Imu) -> None:
+        now = self._now()
+        if not self._preferred('imu', now):
+            return
+        a, w = message.linear_acceleration, message.angular_velocity
+        f, rates = self._convention.to_flu((a.x, a.y, a.z), (w.x, w.y, w.z))
+        self._submit(VehicleSample(now, f, rates), 'imu')
+
+    def _on_accel(self, message: AccelStamped) -> None:
+        now = self._now()
+        if not self._preferred('accel', now):
+            return
+        a = message.accel.linear
+        f, _ = self._convention.to_flu((a.x, a.y, a.z), None,
+                                       gravity_included=self._washout.config
+                                       .accel_includes_gravity)
+        self._submit(VehicleSample(now, f, None), 'accel')
+
+    def _on_odom(self, message: Odometry) -> None:
+        now = self._now()
+        if not self._preferred('odom', now):
+            self._odometry.reset()
+            return
+        v, w = message.twist.twist.linear, message.twist.twist.angular
+        stamp = _seconds(message.header.stamp)
+        if self._odometry_time is not None and now - self._odometry_time > \
+                self._washout.config.stale_timeout:
+            self._odometry.reset()
+        self._odometry_time = now
+        rates = (w.x, w.y, w.z)
+        f = self._odometry.update(stamp if stamp > 0.0 else now, (v.x, v.y, v.z), rates)
+        if f is not None:
+            self._submit(VehicleSample(now, f, rates), 'odom')
+
+    # ------------------------------------------------------------------ output
+    def _on_timer(self) -> None:
+        clock = self.get_clock().now()
+        out = self._washout.step(clock.nanoseconds * 1e-9)
+        message = JointState()
+        message.header.stamp = clock.to_msg()
+        message.name = JOINT_NAMES
+        message.position = [out.yaw.position, out.crank.position]
+        message.velocity = [out.yaw.velocity, out.crank.velocity]
+        self._publisher.publish(message)
+        self.published += 1
+
+    @property
+    def washout(self) -> ClassicalWashout:
+        """The cueing core (tests read its state)."""
+        return self._washout
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point of ``ros2 run spheroplat_ros cueing``."""
+    rclpy.init(args=args)
+    node = CueingNode()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

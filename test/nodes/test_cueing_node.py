@@ -1,0 +1,162 @@
+"""The cueing node in-process, with a private rclpy Context: topics, parameters, refusals."""
+
+import math
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import AccelStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.srv import SetParameters
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Imu, JointState
+
+from spheroplat_ros.core.input_conventions import STANDARD_GRAVITY
+from spheroplat_ros.nodes.cueing_node import CueingNode
+
+DEADLINE = 20.0  # s: a guard against a hang, not a timing check
+G = STANDARD_GRAVITY
+
+
+@pytest.fixture
+def rig():
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = CueingNode(context=ctx)
+    peer = rclpy.create_node('cueing_test_peer', context=ctx)
+    got: list[JointState] = []
+    peer.create_subscription(JointState, 'platform/setpoint', got.append, 100)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    executor.add_node(peer)
+    yield node, peer, executor, got
+    executor.shutdown()
+    node.destroy_node()
+    peer.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+
+
+def _spin(executor, seconds, tick=None, period=0.02):
+    end = time.monotonic() + seconds
+    next_tick = time.monotonic()
+    while time.monotonic() < end:
+        if tick is not None and time.monotonic() >= next_tick:
+            tick()
+            next_tick += period
+        executor.spin_once(timeout_sec=0.005)
+
+
+def _imu(fx=0.0, fy=0.0, wz=0.0, fz=G):
+    m = Imu()
+    m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z = fx, fy, fz
+    m.angular_velocity.z = wz
+    return m
+
+
+def _tilt(node, message):
+    return float(node.washout.kinematics.tilt(message.position[1]))
+
+
+def test_publishes_named_stamped_setpoints_at_its_rate_without_input(rig):
+    node, _, executor, got = rig
+    _spin(executor, 1.0)
+    assert len(got) > 50  # 250 Hz nominal; the executor on a shared machine is slower
+    m = got[-1]
+    assert list(m.name) == ['yaw', 'crank']
+    assert np.allclose(m.position, [0.0, 0.0], atol=1e-12)  # neutral
+    assert np.allclose(m.velocity, [0.0, 0.0], atol=1e-12)
+    stamps = [s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec for s in got]
+    assert np.all(np.diff(stamps) > 0)
+    assert node.washout.stale
+
+
+def test_forward_force_on_vehicle_imu_tilts_back_and_nan_is_refused(rig):
+    node, peer, executor, got = rig
+    pub = peer.create_publisher(Imu, 'vehicle/imu', 10)
+    count = [0]
+
+    def tick():
+        count[0] += 1
+        pub.publish(_imu(fx=math.nan if count[0] % 3 == 0 else 2.0))
+
+    _spin(executor, 1.5, tick)
+    assert node.washout.refused > 0
+    tilts = [_tilt(node, m) for m in got]
+    assert all(math.isfinite(t) for t in tilts)
+    assert tilts[-1] < -math.radians(0.5)  # leaning back, on its way
+    dt = node.washout.config.dt
+    rates = np.diff(tilts) / dt  # per published period (one step each)
+    assert np.max(np.abs(rates)) <= node.washout.config.tilt_rate_limit * (1 + 1e-6)
+
+
+def test_lower_priority_sources_drive_only_while_the_imu_is_silent(rig):
+    node, peer, executor, got = rig
+    accel = peer.create_publisher(AccelStamped, 'vehicle/accel', 10)
+    imu = peer.create_publisher(Imu, 'vehicle/imu', 10)
+
+    def braking():
+        m = AccelStamped()
+        m.accel.linear.x = -3.0  # kinematic deceleration: gravity added by the node
+        accel.publish(m)
+
+    def both():
+        braking()
+        imu.publish(_imu(fx=2.0))  # accelerating: the imu wins
+
+    _spin(executor, 1.5, both)
+    assert _tilt(node, got[-1]) < -math.radians(0.5)  # back: the imu's forward force
+    _spin(executor, 3.0, braking)  # the imu falls silent: the accel topic takes over
+    assert _tilt(node, got[-1]) > math.radians(0.5)  # braking: forward
+
+
+def test_odometry_deceleration_tilts_forward(rig):
+    node, peer, executor, got = rig
+    odom = peer.create_publisher(Odometry, 'vehicle/odom', 10)
+    start = time.monotonic()
+
+    def decelerating():
+        m = Odometry()
+        t = time.monotonic() - start
+        m.header.stamp.sec, m.header.stamp.nanosec = 1000 + int(t), int((t % 1.0) * 1e9)
+        m.twist.twist.linear.x = 20.0 - 3.0 * t
+        odom.publish(m)
+
+    _spin(executor, 1.5, decelerating)
+    assert _tilt(node, got[-1]) > math.radians(0.5)
+
+
+def _set(node, executor, peer, **values):
+    client = peer.create_client(SetParameters, '/cueing/set_parameters')
+    assert client.wait_for_service(timeout_sec=5.0)
+    request = SetParameters.Request()
+    request.parameters = [Parameter(k.replace('__', '.'), value=v).to_parameter_msg()
+                          for k, v in values.items()]
+    future = client.call_async(request)
+    end = time.monotonic() + DEADLINE
+    while not future.done():
+        assert time.monotonic() < end
+        executor.spin_once(timeout_sec=0.01)
+    return future.result().results
+
+
+def test_parameters_are_validated_on_set_with_a_reason(rig):
+    node, peer, executor, _ = rig
+    [bad] = _set(node, executor, peer, cueing__tilt_rate_limit=-1.0)
+    assert not bad.successful and bad.reason
+    [read_only] = _set(node, executor, peer, cueing__mode='spherical')
+    assert not read_only.successful
+    [bad_choice] = _set(node, executor, peer, cueing__interpolation='cubic')
+    assert not bad_choice.successful and 'interpolation' in bad_choice.reason
+    [not_finite] = _set(node, executor, peer, cueing__yaw__gain=math.nan)
+    assert not not_finite.successful
+    [bad_order] = _set(node, executor, peer, cueing__tilt__order=3)
+    assert not bad_order.successful
+    assert node.washout.config.tilt.order == 2  # nothing changed
+    assert node.washout.config.interpolation == 'linear'
+    [good] = _set(node, executor, peer, cueing__tilt__gain=0.3)
+    assert good.successful
+    assert node.washout.config.tilt.gain == pytest.approx(0.3)
+    assert node.get_parameter('cueing.tilt.gain').value == pytest.approx(0.3)
