@@ -64,6 +64,8 @@ FloatArray = NDArray[np.float64]
 #: progress(frames done, frames in all)
 Progress = Callable[[int, int], None]
 
+#: Smallest joint motion (rad) between two ghosts of the swept envelope.
+GHOST_STEP_RAD = math.radians(0.5)
 #: Frame size of the MP4 (px); both divisible by 16 for H.264's macro blocks.
 FRAME_SIZE_PX = (1280, 720)
 _DPI = 100
@@ -252,17 +254,26 @@ class PlatformScene:
         }
         period = max(1, round(envelope_every_s / max(np.diff(times).mean(), 1e-9))) \
             if times.size > 1 else 1
-        self.ghost_every = period
-        self.ghost_segments = [
-            self._ghost(yaw[i], crank[i]) for i in range(0, times.size, period)
-        ]
+        # A ghost every ``period`` frames, unless the linkage has hardly moved since the
+        # last one (resting poses would stack up into a dark smear): ghost_upto[i] is how
+        # many ghosts frame i shows.
+        self.ghost_segments: list[list[FloatArray]] = []
+        self.ghost_upto = np.zeros(times.size, dtype=int)
+        last: tuple[float, float] | None = None
+        for i in range(times.size):
+            pose = (float(yaw[i]), float(crank[i]))
+            if i % period == 0 and (last is None or max(abs(pose[0] - last[0]),
+                                                        abs(pose[1] - last[1])) > GHOST_STEP_RAD):
+                self.ghost_segments.append(self._ghost(*pose))
+                last = pose
+            self.ghost_upto[i] = len(self.ghost_segments)
         self._path_lines = {
             name: ax.plot([], [], [], lw=0.9, alpha=0.55, color=colour,
                           zorder=ZORDER['paths'])[0]
             for name, colour in (('B', (0.85, 0.3, 0.1)), ('C', (0.2, 0.45, 0.85)),
                                  ('H', (0.6, 0.1, 0.8)))
         }
-        self._ghosts = Line3DCollection([], colors=[(0.3, 0.3, 0.3, 0.10)], linewidths=1.0,
+        self._ghosts = Line3DCollection([], colors=[(0.3, 0.3, 0.3, 0.08)], linewidths=1.0,
                                         zorder=ZORDER['ghosts'])
         ax.add_collection3d(self._ghosts, autolim=False)
         self._limbs = [ax.plot([], [], [], lw=5.0, color=(0.25, 0.35, 0.6),
@@ -371,7 +382,7 @@ class PlatformScene:
         for name, line in self._path_lines.items():
             path = self.paths[name][: index + 1]
             line.set_data_3d(path[:, 0], path[:, 1], path[:, 2])
-        ghosts = self.ghost_segments[: index // self.ghost_every + 1]
+        ghosts = self.ghost_segments[: self.ghost_upto[index]]
         self._ghosts.set_segments([segment for pair in ghosts for segment in pair])
 
 
