@@ -13,11 +13,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 import can
-import numpy as np
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.parameter import Parameter
 
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.joint_scaling import JointScaling
@@ -98,14 +96,3 @@ def record_state_run(path, open_bus: Callable[[], can.BusABC], duration_s: float
         if own_context:
             rclpy.try_shutdown(context=context)
     return folder
-
-
-def state_overrides(publish_rate_hz: float) -> list[Parameter]:
-    """Parameters of a state node that publishes at ``publish_rate_hz``."""
-    return [Parameter('state.publish_rate', value=float(publish_rate_hz))]
-
-
-def positions_seen(folder: RunFolder) -> np.ndarray:
-    """The joint positions (rad) recorded in a run folder, rows × (yaw, crank)."""
-    table = folder.read_table('joint_states')
-    return np.column_stack([table['yaw_rad'], table['crank_rad']])

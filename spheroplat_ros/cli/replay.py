@@ -7,10 +7,18 @@ can-utils' ``canplayer`` instead. ``--mix FILE`` lays another installation's tra
 (a candump log, e.g. ../shared/extdata/canopen/hilch_traces/pcan1.log) over the same
 time span, to check that a listener ignores what it does not know.
 
-Example, with the state node listening on vcan0::
+``--check`` runs a state node in this process on the bus, plays the log to it and
+compares the joint states it publishes with the run's ``joint_states.csv``, to the
+encoders' resolution (:mod:`spheroplat_ros.core.replay_check`); what it published goes
+to ``RUN/replay_check/``. It plays at a quarter of the pace unless ``--speed`` says
+otherwise, so that the node publishes every TPDO1. ``--start``/``--duration`` replay a
+window of the run (s since its start).
+
+Examples::
 
     ros2 run spheroplat_ros state --ros-args --params-file runs/demo/params.yaml &
     spheroplat replay runs/demo --channel vcan0
+    spheroplat replay runs/demo --check --start 42 --duration 4
 """
 
 from __future__ import annotations
@@ -32,12 +40,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--interface', default='socketcan',
                         help='python-can interface to play on (default socketcan)')
     parser.add_argument('--channel', default='vcan0', help='CAN channel (default vcan0)')
-    parser.add_argument('--speed', type=float, default=1.0,
-                        help='playback speed, 2 = twice as fast (default 1)')
+    parser.add_argument('--speed', type=float, default=None,
+                        help='playback speed, 2 = twice as fast (default 1; 0.25 with --check)')
+    parser.add_argument('--start', type=float, default=None, metavar='S',
+                        help='replay from S s after the run started (default: from its start)')
+    parser.add_argument('--duration', type=float, default=None, metavar='S',
+                        help='replay S s of the run (default: to its end)')
     parser.add_argument('--mix', type=Path, action='append', default=[], metavar='FILE',
                         help='candump log of foreign traffic to mix in (repeatable)')
+    parser.add_argument('--mix-speedup', type=float, default=1.0, metavar='K',
+                        help='pack the foreign traffic K times denser (default 1)')
     parser.add_argument('--canplayer', action='store_true',
                         help="play with can-utils' canplayer (SocketCAN only)")
+    parser.add_argument('--check', action='store_true',
+                        help='replay to a state node here and compare with joint_states.csv'
+                             ' (--interface virtual where there is no vcan0)')
 
 
 def log_path(target: Path) -> Path:
@@ -47,26 +64,88 @@ def log_path(target: Path) -> Path:
     return target / CAN_LOG_FILE if target.is_dir() else target
 
 
-def prepare_messages(target: Path, mix: list[Path]) -> list[can.Message]:
-    """Return the frames to play: the run's log with each ``mix`` log laid over its span."""
-    from spheroplat_ros.core.can_log import mix_foreign_traffic, read_can_log
+def run_start_s(target: Path, messages: list[can.Message]) -> float:
+    """Return the run's start (Unix time, s): run.json's, else the log's first frame."""
+    from spheroplat_ros.core.run_folder import RunFolder, RunFolderError
+
+    if target.is_dir():
+        try:
+            return RunFolder(target, create=False).read_manifest().start_time_unix_s
+        except RunFolderError:
+            pass
+    return messages[0].timestamp if messages else 0.0
+
+
+def prepare_messages(target: Path, mix: list[Path], start_s: float | None = None,
+                     duration_s: float | None = None,
+                     mix_speedup: float = 1.0) -> list[can.Message]:
+    """Return the frames to play: the run's log (a window of it), ``mix`` logs laid over."""
+    from spheroplat_ros.core.can_log import frames_between, mix_foreign_traffic, read_can_log
 
     messages = read_can_log(log_path(target))
+    if messages and (start_s is not None or duration_s is not None):
+        origin = run_start_s(target, messages) + (start_s or 0.0)
+        end = origin + duration_s if duration_s is not None else float('inf')
+        messages = frames_between(messages, origin, end)
     for foreign in mix:
-        messages = mix_foreign_traffic(messages, read_can_log(foreign))
+        messages = mix_foreign_traffic(messages, read_can_log(foreign), speedup=mix_speedup)
     return messages
 
 
-def play_with_canplayer(messages: list[can.Message], channel: str) -> int:
-    """Write ``messages`` to a temporary log and play it with canplayer on ``channel``."""
-    from spheroplat_ros.core.can_log import canplayer_command, log_channels, write_can_log
+def check(target: Path, messages: list[can.Message], args: argparse.Namespace) -> int:
+    """Replay to a state node in this process; compare with the run's joint states."""
+    from spheroplat_ros.cli.progress import ProgressLine
+    from spheroplat_ros.core.replay_check import (
+        cycle_tolerances,
+        encoder_tolerances,
+        joint_state_agreement,
+    )
+    from spheroplat_ros.core.run_folder import PARAMS_FILE, RunFolder
+    from spheroplat_ros.nodes.state_replay import replay_into_state_node
+
+    if not target.is_dir():
+        print('spheroplat replay: --check needs a run folder (with joint_states.csv)')
+        return 1
+    import can
+
+    folder = RunFolder(target, create=False)
+    params = folder.read_parameters()
+    speed = args.speed or 0.25
+    bar = ProgressLine('replay', len(messages))
+    replayed, stats = replay_into_state_node(
+        messages, lambda: can.Bus(interface=args.interface, channel=args.channel), folder.file(
+            'replay_check'), params, params_file=folder.file(PARAMS_FILE), speed=speed,
+        on_frame=lambda i, _m: bar.update(i + 1, f'frame {i + 1}'))
+    bar.close(f'{stats.frames} frames in {stats.wall_s:.1f} s')
+    start = run_start_s(target, messages)
+    first, last = messages[0].timestamp - start, messages[-1].timestamp - start
+    # Joint states in the first cycles of a window may come from TPDO1s before it.
+    recorded = folder.read_table('joint_states').between(first + 0.05, last)
+    agreement = joint_state_agreement(recorded, replayed.read_table('joint_states'),
+                                      encoder_tolerances(params), cycle_tolerances(params))
+    for item in agreement.values():
+        print(('ok    ' if item.ok() else 'DIFFER ') + item.describe())
+    good = all(item.ok() for item in agreement.values())
+    print(f'replay {"reproduces" if good else "does NOT reproduce"} the recorded joint states '
+          f'({len(recorded)} rows, {first:.2f}-{last:.2f} s); replayed in {replayed.path}')
+    return 0 if good else 1
+
+
+def play_with_canplayer(messages: list[can.Message], channel: str, speed: float = 1.0) -> int:
+    """Write ``messages`` (gaps / ``speed``) to a temporary log; canplayer plays it."""
+    from spheroplat_ros.core.can_log import (
+        canplayer_command,
+        log_channels,
+        time_scaled,
+        write_can_log,
+    )
 
     if shutil.which('canplayer') is None:
         print('spheroplat replay: canplayer not found (apt install can-utils)')
         return 1
     with tempfile.TemporaryDirectory() as scratch:
         path = Path(scratch) / 'replay.log'
-        write_can_log(path, messages)
+        write_can_log(path, time_scaled(messages, speed))
         command = canplayer_command(path, channel, log_channels(messages))
         print('running', ' '.join(command))
         return subprocess.run(command, check=False).returncode
@@ -81,7 +160,8 @@ def run(args: argparse.Namespace) -> int:
     from spheroplat_ros.core.run_folder import RunFolderError
 
     try:
-        messages = prepare_messages(args.run, args.mix)
+        messages = prepare_messages(args.run, args.mix, args.start, args.duration,
+                                    args.mix_speedup)
     except (OSError, ValueError, RunFolderError) as exc:
         print(f'spheroplat replay: cannot read the log: {exc}')
         return 1
@@ -90,9 +170,11 @@ def run(args: argparse.Namespace) -> int:
         return 1
     span = messages[-1].timestamp - messages[0].timestamp
     print(f'replaying {len(messages)} frames ({span:.1f} s of log) on '
-          f'{args.interface} {args.channel} at speed {args.speed:g}')
+          f'{args.interface} {args.channel}')
+    if args.check:
+        return check(args.run, messages, args)
     if args.canplayer:
-        return play_with_canplayer(messages, args.channel)
+        return play_with_canplayer(messages, args.channel, args.speed or 1.0)
     try:
         bus = can.Bus(interface=args.interface, channel=args.channel)
     except (OSError, can.CanError, ValueError) as exc:
@@ -101,7 +183,7 @@ def run(args: argparse.Namespace) -> int:
     bar = ProgressLine('replay', len(messages))
     first = messages[0].timestamp
     try:
-        stats = replay(messages, bus, speed=args.speed,
+        stats = replay(messages, bus, speed=args.speed or 1.0,
                        on_frame=lambda i, m: bar.update(i + 1, f'{m.timestamp - first:7.2f} s'))
     except KeyboardInterrupt:
         print()

@@ -105,6 +105,13 @@ def _copy(message: can.Message, **changes: Any) -> can.Message:
     return can.Message(**fields)
 
 
+def frames_between(
+    messages: Sequence[can.Message], start_s: float, end_s: float
+) -> list[can.Message]:
+    """Return the frames whose timestamp (s, the log's time base) is in [start_s, end_s]."""
+    return [m for m in messages if start_s <= m.timestamp <= end_s]
+
+
 def merge_logs(*logs: Sequence[can.Message]) -> list[can.Message]:
     """Merge frame sequences by timestamp; a stable sort keeps each log's own order."""
     merged = [m for log in logs for m in log]
@@ -151,7 +158,8 @@ class ReplayStats:
     wall_s: float
 
 
-def _scaled(messages: Iterable[can.Message], speed: float) -> Iterator[can.Message]:
+def time_scaled(messages: Iterable[can.Message], speed: float) -> Iterator[can.Message]:
+    """Yield the frames with their gaps divided by ``speed`` (the first one's time kept)."""
     start: float | None = None
     for message in messages:
         if start is None:
@@ -181,7 +189,7 @@ def replay(
     count = 0
     first = last = None
     started = time.perf_counter()
-    for message in can.MessageSync(_scaled(messages, speed), timestamps=True):
+    for message in can.MessageSync(time_scaled(messages, speed), timestamps=True):
         if stop is not None and stop.is_set():
             break
         outgoing = replace_channel(message, None)

@@ -122,6 +122,11 @@ class Table:
         """The first column, seconds since the run's start."""
         return self['time_s']
 
+    def between(self, start_s: float, end_s: float) -> Table:
+        """Return the rows whose time lies in [start_s, end_s] (s since the run's start)."""
+        keep = (self.time_s >= start_s) & (self.time_s <= end_s)
+        return Table(self.columns, self.data[keep])
+
 
 def format_value(value: float) -> str:
     """Format a number for a CSV cell: 12 significant digits, ``nan`` for a missing one."""
