@@ -1,0 +1,363 @@
+"""``spheroplat demo``: the whole chain on a drive, into a run folder you can look at.
+
+A built-in vehicle (:func:`spheroplat_ros.core.manoeuvres.demo_drive`: pull away, lane
+change, slalom, braking stop; or a recorded drive with ``--input FILE.csv``) is published
+as sensor_msgs/Imu on ``vehicle/imu`` the way a simulator bridge would (REP 145, FLU,
+gravity included) -> ``cueing`` -> ``driver`` -> two simulated CiA 402 drives on a CAN
+bus -> ``state``, with a recorder beside them. The bus is SocketCAN ``vcan0`` where the
+kernel has it and python-can's in-process virtual bus otherwise; a line says which. All
+nodes run in this process on one executor, each with its own socket on the bus.
+
+It leaves in ``--out`` (default ``runs/demo``): can.log, the CSVs, params.yaml, run.json,
+evaluation.json (the cueing scores of the recorded input against the measured joints),
+plot.png (vehicle signals against setpoints and measured joints) and the animation
+(animation.mp4, animation.gif). See docs/run_folder.md.
+
+Examples::
+
+    spheroplat demo                                   # 60 s built-in drive
+    spheroplat demo --duration 10 --out runs/short
+    spheroplat demo --input ../shared/extdata/vehicle_motion/comma2k19_example/imu_100hz.csv
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+#: The demo: block of platform.yaml -> the parameters of the run it overrides.
+DEMO_OVERRIDES = {
+    'demo.tpdo_missing_cycles': ('can.tpdo_missing_cycles',),
+    'demo.heartbeat_period': ('can.master_heartbeat_period', 'can.drive_heartbeat_period'),
+    'demo.setpoint_timeout': ('driver.setpoint_timeout',),
+}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``spheroplat demo``."""
+    parser.add_argument('--out', type=Path, default=Path('runs/demo'),
+                        help='run folder to write (default runs/demo)')
+    parser.add_argument('--input', type=Path, default=None, metavar='FILE.csv',
+                        help='a recorded drive instead of the built-in one')
+    parser.add_argument('--convention', default=None, metavar='PRESET',
+                        help='input convention of --input (default: detected from its '
+                             'columns, rep103 for a generic CSV)')
+    parser.add_argument('--duration', type=float, default=None, metavar='S',
+                        help='play only the first S seconds of the drive')
+    parser.add_argument('--params', type=Path, default=None,
+                        help='parameters file (default: the shipped config/platform.yaml)')
+    parser.add_argument('--bus', choices=('auto', 'vcan0', 'virtual'), default='auto',
+                        help='CAN bus: vcan0 when it opens, else virtual (default auto)')
+    parser.add_argument('--fps', type=float, default=12.0,
+                        help='animation frames per second (default 12)')
+    parser.add_argument('--no-animation', action='store_true',
+                        help='skip the MP4/GIF (the rest of the run folder is written)')
+
+
+# ---------------------------------------------------------------------- the CAN bus
+@dataclass(frozen=True)
+class DemoBus:
+    """Which bus the demo runs on; :meth:`open` gives each node a socket of its own."""
+
+    kind: str  #: 'vcan0' or 'virtual'
+    interface: str
+    channel: str
+    why: str
+
+    def open(self, receive_own_messages: bool = False) -> Any:
+        """Open a new bus instance on the demo's channel."""
+        import can
+
+        return can.Bus(interface=self.interface, channel=self.channel,
+                       receive_own_messages=receive_own_messages)
+
+    def describe(self) -> str:
+        """Return the line the demo prints about its bus."""
+        if self.kind == 'vcan0':
+            return 'CAN bus: SocketCAN vcan0 (the kernel has it; `candump vcan0` shows it)'
+        return (f'CAN bus: python-can virtual bus {self.channel!r}, in this process only '
+                f'({self.why})')
+
+
+def choose_bus(wanted: str = 'auto') -> DemoBus:
+    """Try SocketCAN vcan0 (unless ``wanted`` is 'virtual'); fall back to the virtual bus."""
+    import can
+
+    virtual = f'spheroplat-demo-{os.getpid()}-{time.monotonic_ns()}'
+    if wanted == 'virtual':
+        return DemoBus('virtual', 'virtual', virtual, '--bus virtual')
+    try:
+        probe = can.Bus(interface='socketcan', channel='vcan0')
+    except (OSError, can.CanError, ValueError, ImportError) as exc:
+        if wanted == 'vcan0':
+            raise SystemExit(
+                f'spheroplat demo: --bus vcan0 but vcan0 does not open: {exc}') from exc
+        return DemoBus('virtual', 'virtual', virtual, f'no SocketCAN vcan0 here: {exc}')
+    probe.shutdown()
+    return DemoBus('vcan0', 'socketcan', 'vcan0', 'vcan0 opened')
+
+
+# ---------------------------------------------------------------------- the drive
+def load_motion(args: argparse.Namespace) -> Any:
+    """Return the drive to play: built-in demo_drive() or --input, cut to --duration."""
+    from spheroplat_ros.core import manoeuvres
+
+    motion = (manoeuvres.load_drive(args.input, args.convention) if args.input
+              else manoeuvres.demo_drive())
+    if args.duration is not None:
+        keep = motion.time <= args.duration + 1e-9
+        if not keep.any():
+            raise SystemExit('spheroplat demo: --duration leaves no sample of the drive')
+        motion = type(motion)(motion.name, motion.description, motion.time[keep],
+                              motion.specific_force[keep], motion.angular_velocity[keep],
+                              motion.source, dict(motion.notes))
+    return motion
+
+
+def effective_parameters(args: argparse.Namespace, bus: DemoBus) -> dict[str, Any]:
+    """Return the parameters with the demo's choices: its bus, a driver that starts."""
+    from spheroplat_ros.core.config import load_parameters
+
+    params = load_parameters(args.params)
+    for name, targets in DEMO_OVERRIDES.items():
+        for target in targets:
+            params[target] = params[name]
+    params['can.interface'] = bus.interface
+    params['can.channel'] = bus.channel
+    params['driver.autostart'] = True
+    return params
+
+
+# ---------------------------------------------------------------------- the run
+class DemoRun:
+    """The nodes of one demo on one executor, their buses, and the spin loop."""
+
+    def __init__(self, folder: Any, params: dict[str, Any], demo_bus: DemoBus,
+                 motion: Any) -> None:
+        import numpy as np
+        import rclpy
+        from rclpy.executors import MultiThreadedExecutor
+
+        from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
+        from spheroplat_ros.nodes.cueing_node import CueingNode
+        from spheroplat_ros.nodes.drive_publisher_node import DrivePublisherNode
+        from spheroplat_ros.nodes.driver_node import DriverNode
+        from spheroplat_ros.nodes.recorder_node import RecorderNode
+        from spheroplat_ros.nodes.sim_drive_node import SimDriveNode
+        from spheroplat_ros.nodes.state_node import StateNode
+
+        self.folder = folder
+        self.motion = motion
+        self.kinematics = PlatformKinematics(LinkageGeometry.from_parameters(params))
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, args=[
+            'spheroplat_demo', '--ros-args', '--params-file', str(folder.file('params.yaml')),
+            '--log-level', 'warn'])
+        self.buses: list[Any] = []
+        self.nodes: list[Any] = []
+        self.start_time_unix_s = time.time()
+
+        def bus(receive_own_messages: bool = False) -> Any:
+            self.buses.append(demo_bus.open(receive_own_messages))
+            return self.buses[-1]
+
+        ctx: dict[str, Any] = {'context': self.context}
+        self.recorder = RecorderNode(folder, self.start_time_unix_s,
+                                     self.kinematics.neutral_head_position().tolist(),
+                                     bus(), **ctx)
+        self.sim = SimDriveNode(bus=bus(), **ctx)
+        self.state = StateNode(bus=bus(), **ctx)
+        # Off SocketCAN, the driver's periodic SYNC (python-can's thread) reaches its own
+        # receive path only as its own message (see driver_node.on_configure).
+        self.driver = DriverNode(bus=bus(bool(params['driver.use_bcm_sync'])
+                                         and demo_bus.interface != 'socketcan'), **ctx)
+        self.cueing = CueingNode(**ctx)
+        # The drive starts once the platform is enabled (see wait_until_ready).
+        sample_period = float(np.median(np.diff(motion.time))) if motion.time.size > 1 else 0.01
+        self.drive = DrivePublisherNode(motion.time, motion.specific_force,
+                                        motion.angular_velocity, start_time_unix_s=math.inf,
+                                        period_s=min(max(sample_period, 0.002), 0.02), **ctx)
+        self.nodes = [self.recorder, self.sim, self.state, self.driver, self.cueing,
+                      self.drive]
+        # Several threads: the driver's lifecycle start-up blocks while its cycle timer,
+        # in a callback group of its own, must keep running (driver_node).
+        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        for node in self.nodes:
+            self.executor.add_node(node)
+
+    def platform_ready(self) -> bool:
+        """Whether the driver has both drives enabled and joint states flow."""
+        from spheroplat_ros.core.drive_master import MasterPhase
+
+        master = self.driver.master
+        return (master is not None and master.phase is MasterPhase.ENABLED
+                and self.recorder.rows['joint_states'] > 0)
+
+    def spin_for(self, seconds: float, until: Any = None) -> bool:
+        """Spin until ``seconds`` pass or ``until()`` is true; returns whether it was."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            if until is not None and until():
+                return True
+            self.executor.spin_once(timeout_sec=0.02)
+        return bool(until is not None and until())
+
+    def latest_joints(self) -> tuple[float, float]:
+        """Last measured (yaw, tilt) in rad, from the recorder."""
+        return self.recorder.last_joint_position('yaw'), self._tilt(
+            self.recorder.last_joint_position('crank'))
+
+    def _tilt(self, crank: float) -> float:
+        if not math.isfinite(crank):
+            return math.nan
+        try:
+            return float(self.kinematics.tilt(crank))
+        except ValueError:
+            return math.nan
+
+    def close(self) -> None:
+        """Stop recording, destroy the nodes, close the buses and the context."""
+        import rclpy
+
+        self.recorder.close()
+        self.executor.shutdown()
+        for node in reversed(self.nodes):
+            node.destroy_node()
+        for bus in self.buses:
+            bus.shutdown()
+        rclpy.try_shutdown(context=self.context)
+
+
+def play(run: DemoRun, motion: Any, startup_limit_s: float, tail_s: float) -> dict[str, float]:
+    """Boot the platform, play the drive with a progress line, record ``tail_s`` more."""
+    from spheroplat_ros.cli.progress import ProgressLine
+
+    boot_started = time.monotonic()
+    if not run.spin_for(startup_limit_s, run.platform_ready):
+        raise RuntimeError(f'the platform did not come up within {startup_limit_s:.0f} s '
+                           '(driver not enabled or no joint states)')
+    boot_s = time.monotonic() - boot_started
+    run.drive.start_time_unix_s = time.time()
+    duration = float(motion.time[-1])
+    bar = ProgressLine('demo', duration + tail_s)
+    started = time.monotonic()
+    while True:
+        run.executor.spin_once(timeout_sec=0.01)
+        elapsed = run.drive.elapsed_s()
+        yaw, tilt = run.latest_joints()
+        bar.update(min(elapsed, duration + tail_s),
+                   f'{min(elapsed, duration):5.1f}/{duration:.1f} s'
+                   f'  tilt {math.degrees(tilt):+5.1f}°  yaw {math.degrees(yaw):+6.1f}°')
+        if run.drive.finished and elapsed >= duration + tail_s:
+            break
+    bar.close(f'{duration:.1f} s driven')
+    return {'startup': boot_s, 'drive': duration, 'played': time.monotonic() - started}
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the chain, then write the scores, the plot and the animation."""
+    from spheroplat_ros.core.config import use_loopback_dds
+    from spheroplat_ros.core.run_folder import BusInfo, RunFolder, RunManifest
+
+    use_loopback_dds()
+    wall_started = time.monotonic()
+    motion = load_motion(args)
+    bus = choose_bus(args.bus)
+    print(bus.describe(), flush=True)
+    folder = RunFolder(args.out)
+    params = effective_parameters(args, bus)
+    folder.write_parameters(params)
+    source = str(args.input) if args.input else 'spheroplat_ros.core.manoeuvres.demo_drive()'
+    print(f'drive: {motion.description} ({float(motion.time[-1]):.1f} s, {source})', flush=True)
+
+    switch_interval = sys.getswitchinterval()
+    sys.setswitchinterval(float(params['demo.switch_interval']))
+    demo = DemoRun(folder, params, bus, motion)
+    try:
+        durations = play(demo, motion, float(params['demo.startup_limit']),
+                         float(params['demo.tail']))
+        faults = [str(f) for f in (demo.driver.master.faults if demo.driver.master else ())]
+    except RuntimeError as exc:
+        print(f'spheroplat demo: {exc}')
+        return 1
+    except KeyboardInterrupt:
+        print('\nspheroplat demo: interrupted; the run folder holds what was recorded')
+        return 130
+    finally:
+        demo.close()
+        sys.setswitchinterval(switch_interval)
+    if faults:
+        print('spheroplat demo: the driver reported faults during the run: ' + '; '.join(faults))
+    manifest = RunManifest(
+        name=folder.name, command=' '.join(['spheroplat', *sys.argv[1:]]),
+        start_time_unix_s=demo.start_time_unix_s,
+        bus=BusInfo(bus.kind, bus.interface, bus.channel),
+        input={'kind': 'csv' if args.input else 'built-in', 'source': source,
+               'name': motion.name, 'convention': args.convention or ''},
+        durations_s=durations, counts=folder.count_rows(),
+        extra={'demo_overrides': {t: params[t] for ts in DEMO_OVERRIDES.values() for t in ts},
+               'driver_faults': faults},
+    )
+    folder.write_manifest(manifest)
+    scores = finish(folder, manifest, args)
+    manifest.durations_s['wall'] = time.monotonic() - wall_started
+    folder.write_manifest(manifest)
+    for line in score_lines(scores):
+        print(line)
+    print(f'run folder: {folder.path}')
+    return 0
+
+
+def score_lines(scores: dict[str, Any]) -> list[str]:
+    """Return a few readable lines of evaluation.json for the terminal."""
+    lines = []
+    tracking = scores.get('tracking') or {}
+    parts = [f'{joint} rms {t["rms_deg"]:.3f}° max {t["max_abs_deg"]:.3f}°'
+             for joint, t in tracking.items() if t.get('rms_deg') is not None]
+    if parts:
+        lines.append('tracking (measured - setpoint): ' + ', '.join(parts))
+    measured = scores.get('measured') or {}
+    if measured.get('max_head_deviation_mm') is not None:
+        verdict = 'inside' if measured['head_inside_sphere'] else 'OUTSIDE'
+        lines.append(f"measured: tilt up to {measured['max_tilt_deg']:.1f}°, yaw up to "
+                     f"{measured['max_yaw_deg']:.1f}°, head "
+                     f"{measured['max_head_deviation_mm']:.1f} mm from neutral "
+                     f"({verdict} r = {measured['head_radius_mm']:.0f} mm)")
+    cueing = scores.get('cueing') or {}
+    for name in cueing.get('rendered_channels', []):
+        channel = cueing['channels'][name]
+        correlation = channel.get('correlation')
+        if correlation is not None:
+            lines.append(f'cueing {name}: perceived correlation {correlation:.2f}, '
+                         f"false cues {channel.get('false_cues')}")
+    return lines
+
+
+def finish(folder: Any, manifest: Any, args: argparse.Namespace) -> dict[str, Any]:
+    """Write the evaluation, the plot and the animation; return the scores."""
+    from spheroplat_ros.core.run_evaluation import evaluate_run
+    from spheroplat_ros.core.run_folder import PLOT_FILE
+    from spheroplat_ros.viz.run_plot import RunSeries, plot_run, summary
+
+    scores = evaluate_run(folder)
+    folder.write_evaluation(scores)
+    series = RunSeries.from_folder(folder)
+    plot_run(series, folder.file(PLOT_FILE), title=f'spheroplat demo: {folder.name}')
+    manifest.extra['summary'] = dict(summary(series))
+    if not args.no_animation:
+        from spheroplat_ros.cli.animate import render
+
+        started = time.monotonic()
+        animate_args = argparse.Namespace(fps=args.fps, start=0.0, duration=None, gif_every=2,
+                                          gif_width=640, mp4=None, gif=None, no_gif=False)
+        result = render(folder.path, animate_args, title=f'spheroplat demo: {folder.name}')
+        manifest.durations_s['animation'] = time.monotonic() - started
+        manifest.counts['animation_frames'] = result.frames
+        manifest.counts['gif_frames'] = result.gif_frames
+    return scores
