@@ -17,7 +17,7 @@ vcan0/can0, python-can's ``virtual`` in host tests), a monotonic clock (s) and a
    and a target from its :class:`~.limits.MotionLimiter`, SYNC (0x080) and RPDO1
    (0x200 + id: controlword, target counts). The drives apply an RPDO at the next SYNC and
    answer each SYNC with TPDO1 (statusword, position actual).
-3. **Housekeeping** (:meth:`tick`, called at least every 10 ms): the master's heartbeat
+3. **Housekeeping** (:meth:`tick`, every :attr:`MasterConfig.tick_period`): the master's heartbeat
    every ``master_heartbeat_period`` (100 ms) and the time-based supervision.
 
 Where the SYNC comes from (``use_bcm_sync``):
@@ -139,8 +139,8 @@ HEARTBEAT_TIMEOUT_FACTOR = 3
 #: Cycles from an RPDO to the TPDO1 that shows its target reached: the RPDO sent after
 #: SYNC k is applied at SYNC k + 1 and its position is sampled at SYNC k + 2.
 DEMAND_LAG_CYCLES = 2
-#: Longest period of :meth:`DriveMaster.tick` the supervision assumes (s).
-MAX_TICK_PERIOD = 0.01
+#: :meth:`DriveMaster.tick` runs at least this many times per master heartbeat period.
+TICKS_PER_HEARTBEAT = 4
 
 #: ``driver.*`` parameters: name -> (default, description). The node declares them.
 DRIVER_PARAMETERS: dict[str, tuple[Any, str]] = {
@@ -236,6 +236,18 @@ class MasterConfig:
     def heartbeat_timeout(self) -> float:
         """Time (s) without a drive's heartbeat before it counts as lost."""
         return HEARTBEAT_TIMEOUT_FACTOR * self.drive_heartbeat_period
+
+    @property
+    def tick_period(self) -> float:
+        """Period (s) of :meth:`DriveMaster.tick` (and, with Python SYNC, of the cycle).
+
+        With the kernel's SYNC the cycle runs on each SYNC seen; the tick only sends the
+        heartbeat and supervises times of hundreds of ms, so it need not run every cycle
+        (and every wake-up of a Python executor costs CPU the cycle may need).
+        """
+        if not self.use_bcm_sync:
+            return self.cycle_period
+        return max(self.cycle_period, self.master_heartbeat_period / TICKS_PER_HEARTBEAT)
 
     @property
     def sync_timeout(self) -> float:
@@ -1154,7 +1166,7 @@ class CycleRunner:
 
     def __init__(self, master: DriveMaster, period: float | None = None) -> None:
         self.master = master
-        self.period = master.config.cycle_period if period is None else period
+        self.period = master.config.tick_period if period is None else period
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name='drive-cycle', daemon=True)
         self.late_cycles = 0  #: cycles that started more than one period late

@@ -59,7 +59,6 @@ from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.drive_master import (
     DRIVEN_JOINTS,
     DRIVER_PARAMETERS,
-    MAX_TICK_PERIOD,
     CycleRunner,
     DriveMaster,
     MasterConfig,
@@ -251,9 +250,7 @@ class DriverNode(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         self.master = DriveMaster(self._bus, config, on_fault=self._on_fault)
         self.master.open()
-        period = config.cycle_period if not config.use_bcm_sync \
-            else min(MAX_TICK_PERIOD, 2.5 * config.cycle_period)
-        self._control_timer = self.create_timer(period, self._on_control_timer,
+        self._control_timer = self.create_timer(config.tick_period, self._on_control_timer,
                                                 callback_group=self._control_group)
         try:
             self.master.start_up()
