@@ -128,6 +128,10 @@ def effective_parameters(args: argparse.Namespace, bus: DemoBus) -> dict[str, An
     for name, targets in DEMO_OVERRIDES.items():
         for target in targets:
             params[target] = params[name]
+    scale = float(params['demo.following_error_scale'])
+    for joint in ('yaw', 'crank'):
+        window = f'drives.{joint}.following_error_window'
+        params[window] = round(scale * int(params[window]))
     params['can.interface'] = bus.interface
     params['can.channel'] = bus.channel
     params['driver.autostart'] = True
@@ -183,8 +187,16 @@ class DemoRun:
         self.drive = DrivePublisherNode(motion.time, motion.specific_force,
                                         motion.angular_velocity, start_time_unix_s=math.inf,
                                         period_s=min(max(sample_period, 0.002), 0.02), **ctx)
+        # The demo's operator: asks the driver to recover after a fault (driver/recover).
+        from std_srvs.srv import Trigger
+
+        self.operator = rclpy.create_node('demo_operator', **ctx)
+        self.recover_client = self.operator.create_client(Trigger, 'driver/recover')
+        self.max_recoveries = int(params['demo.max_recoveries'])
+        self.recoveries: list[str] = []
+        self._recovery: Any = None
         self.nodes = [self.recorder, self.sim, self.state, self.driver, self.cueing,
-                      self.drive]
+                      self.drive, self.operator]
         # Several threads: the driver's lifecycle start-up blocks while its cycle timer,
         # in a callback group of its own, must keep running (driver_node).
         self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
@@ -207,6 +219,24 @@ class DemoRun:
                 return True
             self.executor.spin_once(timeout_sec=0.02)
         return bool(until is not None and until())
+
+    def handle_faults(self) -> str | None:
+        """Call driver/recover once per fault (at most max_recoveries); return news."""
+        from std_srvs.srv import Trigger
+
+        if self._recovery is not None:
+            if not self._recovery.done():
+                return None
+            response, self._recovery = self._recovery.result(), None
+            return f'driver/recover: {response.message}'
+        master = self.driver.master
+        faults = [str(f) for f in master.faults] if master is not None else []
+        if not faults or len(self.recoveries) >= self.max_recoveries:
+            return None
+        self.recoveries.append('; '.join(faults))
+        self._recovery = self.recover_client.call_async(Trigger.Request())
+        return (f'driver fault: {self.recoveries[-1]}; calling driver/recover '
+                f'({len(self.recoveries)} of at most {self.max_recoveries})')
 
     def latest_joints(self) -> tuple[float, float]:
         """Last measured (yaw, tilt) in rad, from the recorder."""
@@ -249,6 +279,9 @@ def play(run: DemoRun, motion: Any, startup_limit_s: float, tail_s: float) -> di
     started = time.monotonic()
     while True:
         run.executor.spin_once(timeout_sec=0.01)
+        news = run.handle_faults()
+        if news:
+            print(f'\n{news}', file=sys.stderr, flush=True)
         elapsed = run.drive.elapsed_s()
         yaw, tilt = run.latest_joints()
         bar.update(min(elapsed, duration + tail_s),
@@ -262,7 +295,7 @@ def play(run: DemoRun, motion: Any, startup_limit_s: float, tail_s: float) -> di
 
 def run(args: argparse.Namespace) -> int:
     """Run the chain, then write the scores, the plot and the animation."""
-    from spheroplat_ros.core.config import use_loopback_dds
+    from spheroplat_ros.core.config import load_parameters, use_loopback_dds
     from spheroplat_ros.core.run_folder import BusInfo, RunFolder, RunManifest
 
     use_loopback_dds()
@@ -273,6 +306,8 @@ def run(args: argparse.Namespace) -> int:
     folder = RunFolder(args.out)
     params = effective_parameters(args, bus)
     folder.write_parameters(params)
+    shipped = load_parameters(args.params)
+    overrides = {k: v for k, v in params.items() if shipped.get(k) != v}
     source = str(args.input) if args.input else 'spheroplat_ros.core.manoeuvres.demo_drive()'
     print(f'drive: {motion.description} ({float(motion.time[-1]):.1f} s, {source})', flush=True)
 
@@ -283,6 +318,7 @@ def run(args: argparse.Namespace) -> int:
         durations = play(demo, motion, float(params['demo.startup_limit']),
                          float(params['demo.tail']))
         faults = [str(f) for f in (demo.driver.master.faults if demo.driver.master else ())]
+        recoveries = list(demo.recoveries)
     except RuntimeError as exc:
         print(f'spheroplat demo: {exc}')
         return 1
@@ -292,8 +328,11 @@ def run(args: argparse.Namespace) -> int:
     finally:
         demo.close()
         sys.setswitchinterval(switch_interval)
+    if recoveries:
+        print(f'spheroplat demo: the driver recovered from {len(recoveries)} fault(s): '
+              + ' | '.join(recoveries))
     if faults:
-        print('spheroplat demo: the driver reported faults during the run: ' + '; '.join(faults))
+        print('spheroplat demo: the driver ended the run in fault: ' + '; '.join(faults))
     manifest = RunManifest(
         name=folder.name, command=' '.join(['spheroplat', *sys.argv[1:]]),
         start_time_unix_s=demo.start_time_unix_s,
@@ -301,8 +340,8 @@ def run(args: argparse.Namespace) -> int:
         input={'kind': 'csv' if args.input else 'built-in', 'source': source,
                'name': motion.name, 'convention': args.convention or ''},
         durations_s=durations, counts=folder.count_rows(),
-        extra={'demo_overrides': {t: params[t] for ts in DEMO_OVERRIDES.values() for t in ts},
-               'driver_faults': faults},
+        extra={'demo_overrides': overrides,
+               'driver_faults': faults, 'driver_recoveries': recoveries},
     )
     folder.write_manifest(manifest)
     scores = finish(folder, manifest, args)
