@@ -197,8 +197,12 @@ def spinning(executor: Any) -> Iterator[None]:
         thread.join(timeout=5)
 
 
-def joint_state(yaw: float) -> JointState:
-    return JointState(name=['yaw', 'crank'], position=[yaw, 0.0])
+def setpoint_publisher(context: Context) -> tuple[Node, Callable[[float], None]]:
+    """A node of its own publishing platform/setpoint; ``publish(yaw)`` (crank at 0)."""
+    node = rclpy.create_node('bench_publisher', context=context)
+    pub = node.create_publisher(JointState, 'platform/setpoint', 10)
+    return node, lambda yaw: pub.publish(JointState(name=['yaw', 'crank'],
+                                                    position=[yaw, 0.0]))
 
 
 def row_driver_node(context: Context, period: float, periodic_sync: bool, seconds: float,
@@ -215,8 +219,7 @@ def row_driver_node(context: Context, period: float, periodic_sync: bool, second
         overrides['driver.use_bcm_sync'] = periodic_sync
         node = DriverNode(bus=bus, context=context, parameter_overrides=[
             Parameter(k, value=v) for k, v in overrides.items()])
-        publisher_node = rclpy.create_node('bench_publisher', context=context)
-        pub = publisher_node.create_publisher(JointState, 'platform/setpoint', 10)
+        publisher_node, publish = setpoint_publisher(context)
         executor = MultiThreadedExecutor(num_threads=4, context=context)
         executor.add_node(node)
         try:
@@ -226,7 +229,7 @@ def row_driver_node(context: Context, period: float, periodic_sync: bool, second
                 assert node.master is not None and node.master.phase.value == 'enabled', \
                     node.master.status() if node.master else 'no master'
                 jitter, per_sync, latency = measure(
-                    spy, lambda y: pub.publish(joint_state(y)), period, seconds, samples)
+                    spy, publish, period, seconds, samples)
                 node.trigger_deactivate()
                 node.trigger_cleanup()
         finally:
@@ -285,8 +288,7 @@ def row_timer(context: Context, period: float, kind: str, seconds: float,
     with drives_on(channel, params), enabled_master(channel, params) as master:
         spy = Spy(channel)
         node = TimerNode(master, context)
-        publisher_node = rclpy.create_node('bench_publisher', context=context)
-        pub = publisher_node.create_publisher(JointState, 'platform/setpoint', 10)
+        publisher_node, publish = setpoint_publisher(context)
         executor = (EventsExecutor(context=context) if kind == 'events'
                     else SingleThreadedExecutor(context=context))
         executor.add_node(node)
@@ -298,7 +300,7 @@ def row_timer(context: Context, period: float, kind: str, seconds: float,
 
         def work() -> None:
             try:
-                result.append(measure(spy, lambda y: pub.publish(joint_state(y)), period,
+                result.append(measure(spy, publish, period,
                                       seconds, samples))
             finally:
                 done.set()
@@ -368,14 +370,13 @@ def row_canopen(context: Context, period: float, seconds: float, samples: int) -
 
         sub_node = rclpy.create_node('bench_canopen', context=context)
         sub_node.create_subscription(JointState, 'platform/setpoint', on_setpoint, 10)
-        publisher_node = rclpy.create_node('bench_publisher', context=context)
-        pub = publisher_node.create_publisher(JointState, 'platform/setpoint', 10)
+        publisher_node, publish = setpoint_publisher(context)
         executor = MultiThreadedExecutor(num_threads=2, context=context)
         executor.add_node(sub_node)
         try:
             with spinning(executor):
                 jitter, per_sync, latency = measure(
-                    spy, lambda y: pub.publish(joint_state(y)), period, seconds, samples)
+                    spy, publish, period, seconds, samples)
         finally:
             network.sync.stop()
             heartbeat.stop()

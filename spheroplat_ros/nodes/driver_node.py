@@ -335,8 +335,7 @@ class DriverNode(LifecycleNode):
 
     def _run_autostart(self) -> None:
         if self._autostart is not None:
-            self.destroy_timer(self._autostart)
-            self._autostart = None
+            self._autostart.cancel()  # one shot (destroying it inside its callback breaks)
         if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
             self.get_logger().error('autostart: configure failed; staying unconfigured')
             return

@@ -7,6 +7,7 @@ CycleRunner, the drives' own thread, the periodic SYNC task) on the real clock.
 
 import math
 import time
+from contextlib import contextmanager
 from dataclasses import replace
 from itertools import pairwise
 
@@ -450,10 +451,10 @@ def threaded(params, **changes):
     return sim_bus, master_bus, drives, master
 
 
-@pytest.mark.parametrize('use_bcm_sync', [False, True], ids=['python-sync', 'periodic-sync'])
-def test_threaded_start_up_follow_and_disable(use_bcm_sync):
-    sim_bus, master_bus, drives, master = threaded(relaxed_params(),
-                                                   use_bcm_sync=use_bcm_sync)
+@contextmanager
+def threaded_enabled(use_bcm_sync):
+    """Master and drives on their real threads, started up and enabled."""
+    sim_bus, master_bus, drives, master = threaded(relaxed_params(), use_bcm_sync=use_bcm_sync)
     runner = CycleRunner(master, period=master.config.cycle_period)
     try:
         drives.start()
@@ -462,6 +463,18 @@ def test_threaded_start_up_follow_and_disable(use_bcm_sync):
         master.start_up()
         master.start_cycle()
         master.enable(timeout=3.0)
+        yield drives, master
+    finally:
+        runner.stop()
+        master.close()
+        drives.close()
+        sim_bus.shutdown()
+        master_bus.shutdown()
+
+
+@pytest.mark.parametrize('use_bcm_sync', [False, True], ids=['python-sync', 'periodic-sync'])
+def test_threaded_start_up_follow_and_disable(use_bcm_sync):
+    with threaded_enabled(use_bcm_sync) as (drives, master):
         deadline = time.monotonic() + 20.0  # a guard against a hang, not a timing
         while True:
             master.set_setpoint(parse_setpoint(['yaw', 'crank'], [0.2, -0.1], [],
@@ -475,35 +488,15 @@ def test_threaded_start_up_follow_and_disable(use_bcm_sync):
         assert status.faults == ()
         master.disable(timeout=3.0)
         assert drives['yaw'].state is Cia402State.SWITCH_ON_DISABLED
-    finally:
-        runner.stop()
-        master.close()
-        drives.close()
-        sim_bus.shutdown()
-        master_bus.shutdown()
 
 
 def test_periodic_sync_that_stops_is_missed():
-    sim_bus, master_bus, drives, master = threaded(relaxed_params(), use_bcm_sync=True)
-    runner = CycleRunner(master, period=0.004)
-    try:
-        drives.start()
-        master.open()
-        runner.start()
-        master.start_up()
-        master.start_cycle()
-        master.enable(timeout=3.0)
+    with threaded_enabled(use_bcm_sync=True) as (_drives, master):
         master._sync_task.stop()  # the kernel task gone (its socket closed)
         deadline = time.monotonic() + 2.0
         while not master.faults and time.monotonic() < deadline:
             time.sleep(0.01)
         assert master.faults[0].cause is FaultCause.SYNC_MISSING
-    finally:
-        runner.stop()
-        master.close()
-        drives.close()
-        sim_bus.shutdown()
-        master_bus.shutdown()
 
 
 # ---------------------------------------------------------------------------- config
