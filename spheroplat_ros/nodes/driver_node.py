@@ -272,8 +272,10 @@ class DriverNode(LifecycleNode):
             master.start_cycle()
             master.enable()
         except MasterError as exc:
-            self.get_logger().error(f'activate: {exc}')
+            self.get_logger().error(f'activate: {exc}; quick stop, cycle stopped')
             master.halt()
+            time.sleep(5 * master.config.tick_period)  # let the quick stop go out
+            master.stop_cycle()  # inactive: nothing may enable the drives now
             return TransitionCallbackReturn.FAILURE
         self.get_logger().info('active: both drives in operation enabled, following '
                                'platform/setpoint')
@@ -310,6 +312,8 @@ class DriverNode(LifecycleNode):
 
     def _release(self, graceful: bool = False) -> None:
         master, self.master = self.master, None
+        if self._control_timer is not None:
+            self._control_timer.cancel()  # from here on only the CycleRunner below cycles
         if master is not None:
             if graceful and master.cycling:
                 self._stop_outside_the_executor(master)

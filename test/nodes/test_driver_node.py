@@ -227,3 +227,19 @@ def test_autostart_and_kernel_style_periodic_sync(context):
         assert rpdo and {r.controlword for r in rpdo[-10:]} == {0x0F}
     finally:
         h.close()
+
+
+def test_a_failed_activation_leaves_the_drives_disabled(harness):
+    h = harness
+    assert h.transition(Transition.TRANSITION_CONFIGURE)
+    h.drives.inject_fault('yaw', FaultKind.TPDO_SILENCE)
+    assert not h.transition(Transition.TRANSITION_ACTIVATE)
+    assert h.state() == State.PRIMARY_STATE_INACTIVE
+    assert not h.node.master.cycling
+    assert h.drives['crank'].state is not Cia402State.OPERATION_ENABLED
+    h.drives.clear_injected_faults('yaw')
+    response = h.call('driver/recover')  # inactive: clears, does not enable
+    assert response.success, response.message
+    assert h.drives['crank'].state is not Cia402State.OPERATION_ENABLED
+    activate_again = h.transition(Transition.TRANSITION_ACTIVATE)
+    assert activate_again and h.node.master.phase is MasterPhase.ENABLED
