@@ -115,21 +115,33 @@ def test_start_up_fails_clearly_without_drives():
 
 
 # ---------------------------------------------------------------------------- motion
-def test_follows_a_setpoint_stream(enabled):
-    h = enabled
+@pytest.mark.parametrize('cycle', [0.004, 0.001], ids=['250Hz', '1kHz'])
+def test_follows_a_setpoint_stream(cycle):
+    h = Harness(platform_params(can__cycle_period=cycle))
+    try:
+        h.start_up()
+        h.enable()
+        period_ms = h.drives['yaw'].value(ObjectIndex.INTERPOLATION_TIME_PERIOD, 1)
+        assert period_ms == round(cycle * 1e3)
+        follow_a_sine(h, cycles=round(2.0 / cycle))
+    finally:
+        h.close()
+
+
+def follow_a_sine(h, cycles):
     worst = 0.0
-    for k in range(500):
+    for k in range(cycles):
         t = k * h.dt
         setpoint(h, 0.3 * math.sin(2 * t), 0.1 * math.sin(3 * t),
                  0.6 * math.cos(2 * t), 0.3 * math.cos(3 * t))
         h.step()
-        if k > 100:
+        if k * h.dt > 0.8:  # past the limiter's catching up from rest
             status = h.master.status()
             for drive, want in zip(status.drives, (0.3 * math.sin(2 * t), 0.1 * math.sin(3 * t)),
                                    strict=True):
                 worst = max(worst, abs(drive.position - want))
     assert h.master.faults == ()
-    assert worst < 0.01  # rad: a feasible trajectory is followed with a few cycles of lag
+    assert worst < 0.005  # rad: a feasible trajectory is followed with a few cycles of lag
     assert h.master.status().setpoint_fresh
 
 
