@@ -12,8 +12,9 @@ Inputs (each optional and remappable; the first fresh one in this order is used)
   derived from it without a noisy derivative (:class:`OdometryToSpecificForce`).
 
 Output: ``platform/setpoint`` (sensor_msgs/JointState), names ``["yaw", "crank"]``,
-position (rad) and velocity (rad/s), stamped with the node's clock, at
-``cueing.output_rate`` (default 250 Hz; 1 kHz works) whatever the input rate.
+position (rad) and velocity (rad/s), at ``cueing.output_rate`` (default 250 Hz; 1 kHz
+works) whatever the input rate: one message per period, stamped with its period's time
+on the node's clock (a late timer callback publishes the periods it missed).
 
 The algorithm is :class:`spheroplat_ros.core.cueing.ClassicalWashout`; this node only
 turns messages into samples and setpoints into messages. Refused samples (NaN, inf,
@@ -39,9 +40,11 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
+from rclpy.time import Time
 from sensor_msgs.msg import Imu, JointState
 
 from spheroplat_ros.core.config import load_parameters
@@ -63,6 +66,8 @@ from spheroplat_ros.core.limits import LIMIT_PARAMETERS
 
 #: Input topics in priority order.
 SOURCES = ('imu', 'accel', 'odom')
+#: Longest lag (s) one timer callback catches up with; past it the grid restarts at now.
+MAX_CATCH_UP = 1.0
 JOINT_NAMES = ['yaw', 'crank']
 #: Shared platform parameters the cueing reads (read-only here): name -> description.
 _PLATFORM_PARAMETERS = {
@@ -123,8 +128,10 @@ class CueingNode(Node):
                                  qos_profile_sensor_data)
         self.create_subscription(Odometry, 'vehicle/odom', self._on_odom,
                                  qos_profile_sensor_data)
+        self._next_time: int | None = None  # ns on the node's clock
         self._timer = self.create_timer(config.dt, self._on_timer)
-        self.published = 0
+        self.published = 0  #: setpoints published
+        self.caught_up = 0  #: of them, published late by a callback that caught up
         self.get_logger().info(
             f'cueing in {config.mode} mode, {config.input_convention} input, setpoints at '
             f'{config.output_rate:g} Hz')
@@ -216,15 +223,36 @@ class CueingNode(Node):
 
     # ------------------------------------------------------------------ output
     def _on_timer(self) -> None:
-        clock = self.get_clock().now()
-        out = self._washout.step(clock.nanoseconds * 1e-9)
-        message = JointState()
-        message.header.stamp = clock.to_msg()
-        message.name = JOINT_NAMES
-        message.position = [out.yaw.position, out.crank.position]
-        message.velocity = [out.yaw.velocity, out.crank.velocity]
-        self._publisher.publish(message)
-        self.published += 1
+        """Step the cueing for every period due by now and publish each setpoint.
+
+        The setpoints sample one trajectory on a fixed grid (the period of
+        ``cueing.output_rate``), each stamped with its grid time: a late timer callback
+        publishes the periods it missed (up to :data:`MAX_CATCH_UP` s), so the cueing's
+        time keeps up with the clock and every message is exactly one period after the
+        previous one.
+        """
+        period = round(1e9 * self._washout.config.dt)  # ns: integer time, no float drift
+        now = self.get_clock().now().nanoseconds
+        if self._next_time is None or now - self._next_time > MAX_CATCH_UP * 1e9:
+            if self._next_time is not None:
+                self.get_logger().warning(
+                    f'cueing fell {(now - self._next_time) * 1e-9:.3f} s behind the clock: '
+                    'skipping', throttle_duration_sec=1.0)
+            self._next_time = now
+        steps = 0
+        while self._next_time <= now + period // 2:
+            t = self._next_time
+            out = self._washout.step(t * 1e-9)
+            message = JointState()
+            message.header.stamp = Time(nanoseconds=t).to_msg()
+            message.name = JOINT_NAMES
+            message.position = [out.yaw.position, out.crank.position]
+            message.velocity = [out.yaw.velocity, out.crank.velocity]
+            self._publisher.publish(message)
+            self.published += 1
+            self._next_time = t + period
+            steps += 1
+        self.caught_up += max(steps - 1, 0)
 
     @property
     def washout(self) -> ClassicalWashout:
@@ -233,14 +261,25 @@ class CueingNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    """Entry point of ``ros2 run spheroplat_ros cueing``."""
+    """Entry point of ``ros2 run spheroplat_ros cueing``.
+
+    Spun by ``rclpy.experimental.EventsExecutor``: at a 1 kHz output it costs half the
+    CPU of the default SingleThreadedExecutor for the same setpoints
+    (``bench/bench_cueing.py``; docs/cueing.md has the numbers).
+    """
     rclpy.init(args=args)
     node = CueingNode()
+    executor = EventsExecutor()
+    executor.add_node(node)
     try:
-        rclpy.spin(node)
+        # Not executor.spin(): in rclpy 7.1 the EventsExecutor's spin() does not return
+        # after SIGINT/SIGTERM (it keeps a core busy); spin_once() raises as it should.
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
 

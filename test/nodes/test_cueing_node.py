@@ -63,13 +63,15 @@ def _tilt(node, message):
 def test_publishes_named_stamped_setpoints_at_its_rate_without_input(rig):
     node, _, executor, got = rig
     _spin(executor, 1.0)
-    assert len(got) > 50  # 250 Hz nominal; the executor on a shared machine is slower
+    assert len(got) > 150  # 250 Hz
     m = got[-1]
     assert list(m.name) == ['yaw', 'crank']
     assert np.allclose(m.position, [0.0, 0.0], atol=1e-12)  # neutral
     assert np.allclose(m.velocity, [0.0, 0.0], atol=1e-12)
-    stamps = [s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec for s in got]
-    assert np.all(np.diff(stamps) > 0)
+    stamps = np.array([s.header.stamp.sec * 10**9 + s.header.stamp.nanosec for s in got])
+    assert np.all(np.diff(stamps) == round(node.washout.config.dt * 1e9))  # one period, ns
+    # the cueing keeps up with the clock, catching up any late timer callback
+    assert abs(stamps[-1] - node.get_clock().now().nanoseconds) < 50_000_000
     assert node.washout.stale
 
 

@@ -86,15 +86,15 @@ def test_sustained_forward_force_over_dds_tilts_back_at_the_rate_limit_and_retur
 
     names = {tuple(m.name) for m in got}
     assert names == {('yaw', 'crank')}
-    stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in got])
+    stamps = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in got])
     crank = np.array([m.position[1] for m in got])
     crank_rate = np.array([m.velocity[1] for m in got])
     yaw = np.array([m.position[0] for m in got])
     tilt = np.array([_tilt(c) for c in crank])
     assert np.all(np.isfinite(crank)) and np.all(np.isfinite(yaw))
-    assert np.all(np.diff(stamps) > 0.0)  # one message per period, in order
-    # every published period is one step of the cueing (the setpoints' own clock)
+    # a fixed rate: one message per period, stamped on the period grid, none lost
     dt = 1.0 / float(PARAMS['cueing.output_rate'])
+    assert np.all(np.diff(stamps) == round(dt * 1e9))  # ns
     lim = WASHOUT.limits['crank']
     assert np.all(crank >= lim.range.lower) and np.all(crank <= lim.range.upper)
     assert np.max(np.abs(crank_rate)) <= lim.max_velocity
