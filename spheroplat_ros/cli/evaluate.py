@@ -23,8 +23,8 @@ from typing import Any
 
 #: Columns of the Markdown table (docs/cueing.md embeds it; a test re-computes it).
 TABLE_COLUMNS = (
-    'motion', 'mode', 'f_x nRMSE', 'f_x r', 'f_x delay s', 'ω_y nRMSE', 'ω_z nRMSE', 'ω_z r',
-    'false cues', 'false cue s', 'tilt %', 'yaw °', 'in workspace',
+    'motion', 'mode', 'f_x nRMSE', 'f_x r', 'f_x delay s', 'f_y nRMSE', 'f_y r', 'ω_y nRMSE',
+    'ω_z nRMSE', 'ω_z r', 'false cues', 'false cue s', 'tilt %', 'yaw °', 'in workspace',
 )
 
 
@@ -53,12 +53,14 @@ def _fmt(value: Any, digits: int = 2) -> str:
 def table_row(summary: dict[str, Any]) -> list[str]:
     """Return one Markdown table row (see :data:`TABLE_COLUMNS`) of an evaluation summary."""
     c = summary['channels']
-    fx, wy, wz = c['specific_force_x'], c['angular_velocity_y'], c['angular_velocity_z']
+    fx, fy = c['specific_force_x'], c['specific_force_y']
+    wy, wz = c['angular_velocity_y'], c['angular_velocity_z']
     ws = summary['workspace']
     false_s = sum(ch['false_cue_s'] for ch in c.values())
     return [
         summary['manoeuvre'], summary['mode'],
         _fmt(fx['normalised_rms_error']), _fmt(fx['correlation']), _fmt(fx['delay_s']),
+        _fmt(fy['normalised_rms_error']), _fmt(fy['correlation']),
         _fmt(wy['normalised_rms_error']), _fmt(wz['normalised_rms_error']),
         _fmt(wz['correlation']), str(summary['false_cues']), _fmt(false_s, 1),
         f'{100.0 * ws["tilt_fraction"]:.0f}', f'{ws["max_yaw_deg"]:.0f}',

@@ -14,6 +14,8 @@ from spheroplat_ros.core.input_conventions import (
     convention,
 )
 
+from conftest import REPO_ROOT
+
 G = STANDARD_GRAVITY
 
 # A physical situation in FLU: braking at 3 m/s², turning left at 0.2 rad/s with a lateral
@@ -76,6 +78,12 @@ def test_frd_conversion_is_a_proper_rotation(linear, angular):
     assert np.linalg.norm(f) == pytest.approx(np.linalg.norm(linear))
     np.testing.assert_allclose(np.cross(w, f), np.array(convention('airsim').to_flu(
         tuple(np.cross(angular, linear)), None)[0]), atol=1e-9)
+
+
+def test_docs_table_names_every_preset():
+    text = (REPO_ROOT / 'docs' / 'cueing.md').read_text()
+    for name in PRESETS:
+        assert f'| `{name}` |' in text, name
 
 
 def test_unknown_convention_lists_the_known_ones():
