@@ -24,6 +24,12 @@ f = Rᵀ·(a_head + g·ẑ) with R = Rz(ψ)·Ry(θ); its angular velocity in the
 (-sin θ·ψ̇, θ̇, cos θ·ψ̇). In ``spherical`` mode both are expressed in the heading-
 compensated frame Rz(ψ)·Ry(θ)·Rz(-ψ): the head-mounted display cancels the turntable's
 heading, so the operator's "forward" stays the vehicle's.
+
+>>> from spheroplat_ros.core.config import load_parameters
+>>> from spheroplat_ros.core.manoeuvres import braking_stop
+>>> s = evaluate(load_parameters(), braking_stop()).summary
+>>> s['within_workspace'], round(s['channels']['specific_force_x']['correlation'], 2)
+(True, 0.54)
 """
 
 from __future__ import annotations

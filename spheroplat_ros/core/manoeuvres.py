@@ -20,8 +20,8 @@ Recorded drives: :func:`load_drive` reads
   the frame of a named input convention (default ``rep103``).
 
 >>> m = braking_stop()
->>> m.name, round(float(m.specific_force[:, 0].min()), 1)
-('braking', -3.4)
+>>> m.name, round(float(m.specific_force[:, 0].min()), 1)  # 3.5 m/s² and the dive
+('braking', -3.7)
 """
 
 from __future__ import annotations
