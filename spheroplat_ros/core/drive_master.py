@@ -576,6 +576,7 @@ class DriveMaster:
             for drive in self._drives:
                 drive.obs.syncs_since_tpdo += 1
             self._run_cycle(now, send_sync=False)
+            self._heartbeat_if_due(now)
         self._report_faults()
 
     # ------------------------------------------------------------------ sending
@@ -877,16 +878,25 @@ class DriveMaster:
         with self._lock:
             if self.phase in (MasterPhase.IDLE, MasterPhase.CLOSED):
                 return
-            last = self._last_heartbeat_sent
-            if last is None or now - last >= self.config.master_heartbeat_period:
-                self._last_heartbeat_sent = now
-                self._send(cob_id(CobFunction.HEARTBEAT, self.config.master_node_id),
-                           encode_heartbeat(NmtState.OPERATIONAL))
+            self._heartbeat_if_due(now)
             if getattr(self.bus, 'state', can.BusState.ACTIVE) is can.BusState.PASSIVE:
                 self.bus_obs.error_passive = True
             self._supervise(now)
             self._advance_phase()
         self._report_faults()
+
+    def _heartbeat_if_due(self, now: float) -> None:
+        """Send the master's heartbeat (0x700 + 127, operational) once a period.
+
+        Called by :meth:`tick` and, with the kernel's SYNC, on each SYNC seen: the
+        heartbeat then comes from the thread that runs the cycle, so the drives' consumer
+        (0x1016) notices when that thread stalls, and a busy executor does not delay it.
+        """
+        last = self._last_heartbeat_sent
+        if last is None or now - last >= self.config.master_heartbeat_period:
+            self._last_heartbeat_sent = now
+            self._send(cob_id(CobFunction.HEARTBEAT, self.config.master_node_id),
+                       encode_heartbeat(NmtState.OPERATIONAL))
 
     def _advance_phase(self) -> None:
         states = [d.obs.cia402_state for d in self._drives]
