@@ -55,14 +55,14 @@ DEADLINE = 120.0  # s: a guard against a hang (the VM emulates the CPU), not a t
 CYCLE = 0.05  # s, can.cycle_period in the VM
 QUICK_STOP, ENABLE_OPERATION = 0x02, 0x0F
 BUS = ['-p', 'can.interface:=socketcan', '-p', 'can.channel:=vcan0']
-#: The VM's timing: a 50 ms cycle, 500 ms heartbeats (lost after 1.5 s), 20 cycles
-#: without TPDO1, 10x the shipped following-error windows, patient SDO. Measured in the
-#: VM at this cycle, the driver alone takes about half a virtual core and the simulated
-#: drives a fifth (Python there is ~15x slower), on a host whose other work the VM's
-#: virtual cores share: late frames of hundreds of ms happen.
+#: The VM's timing: a 50 ms cycle, 1 s heartbeats (lost after 3 s), 30 cycles without
+#: TPDO1, 10x the shipped following-error windows, patient SDO. Measured in the VM at
+#: this cycle, the driver alone takes about half a virtual core and the simulated drives
+#: a fifth (Python there is ~15x slower), on a host whose other work the VM's virtual
+#: cores share: with the host loaded, frames (even the BCM's) come late by a second.
 VM_TIMING = [
-    '-p', f'can.cycle_period:={CYCLE}', '-p', 'can.tpdo_missing_cycles:=20',
-    '-p', 'can.master_heartbeat_period:=0.5', '-p', 'can.drive_heartbeat_period:=0.5',
+    '-p', f'can.cycle_period:={CYCLE}', '-p', 'can.tpdo_missing_cycles:=30',
+    '-p', 'can.master_heartbeat_period:=1.0', '-p', 'can.drive_heartbeat_period:=1.0',
     '-p', 'drives.yaw.following_error_window:=200000',
     '-p', 'drives.crank.following_error_window:=400000',
     '-p', 'driver.sdo_timeout:=3.0', '-p', 'driver.startup_timeout:=60.0',
