@@ -10,9 +10,8 @@ defence, whatever it receives) move each joint through a :class:`MotionLimiter`:
 
 The limiter tracks a target with a discrete-time braking curve: the largest velocity
 from which the joint can still stop, decelerating at ``max_acceleration``, before the
-target or a range end. For the semi-implicit integration used here
-(``v += a·dt; x += v·dt``), braking from ``n·a·dt`` covers ``a·dt²·n(n+1)/2``, so the
-safe speed over a distance d is ``a·dt·(sqrt(1/4 + 2d/(a·dt²)) - 1/2)``.
+target or a range end, exact for the semi-implicit integration used here
+(``v += a·dt; x += v·dt``; see :func:`braking_speed`).
 
 >>> limiter = MotionLimiter(JointRange(-1.0, 1.0), max_velocity=0.5, max_acceleration=2.0)
 >>> for _ in range(2000):
@@ -147,14 +146,21 @@ def platform_limits(
 def braking_speed(distance: float, max_acceleration: float, dt: float) -> float:
     """Largest speed (rad/s) from which a joint stops within ``distance`` (rad).
 
-    Exact for the limiter's discrete integration with period ``dt`` (s); never more
-    than ``distance / dt``, so the last step lands on the target instead of past it.
+    Exact for the limiter's integration with period ``dt`` (s): from ``v = (m + f)·a·dt``
+    (m whole steps of deceleration, 0 <= f < 1) the speeds m + f, m - 1 + f, ..., f cover
+    ``a·dt²·((m + 1)·f + m(m + 1)/2)``. Solving that for the largest v within ``distance``
+    gives the curve below; its last step lands on the target, never past it.
+
+    >>> round(braking_speed(6 * 2.0 * 0.01**2, 2.0, 0.01), 12)  # steps of 3 + 2 + 1 a·dt²
+    0.06
     """
     if distance <= 0.0:
         return 0.0
     step = max_acceleration * dt
-    curve = step * (math.sqrt(0.25 + 2.0 * distance / (step * dt)) - 0.5)
-    return min(curve, distance / dt)
+    steps_of_travel = distance / (step * dt)  # distance in units of a·dt²
+    whole = math.floor((math.sqrt(1.0 + 8.0 * steps_of_travel) - 1.0) / 2.0)
+    fraction = (steps_of_travel - whole * (whole + 1) / 2.0) / (whole + 1)
+    return step * (whole + min(max(fraction, 0.0), 1.0))
 
 
 def soft_saturate(value: float | np.ndarray, limit: float, knee: float = 0.8) -> Any:
@@ -163,7 +169,7 @@ def soft_saturate(value: float | np.ndarray, limit: float, knee: float = 0.8) ->
     Above the knee, the excess is compressed with tanh so that the output never exceeds
     ``limit`` and its slope is continuous (1 at the knee, 0 at infinity).
 
-    >>> float(soft_saturate(0.5, 1.0)), float(soft_saturate(10.0, 1.0)) < 1.0
+    >>> float(soft_saturate(0.5, 1.0)), float(soft_saturate(10.0, 1.0)) <= 1.0
     (0.5, True)
     """
     if not (limit > 0.0 and 0.0 < knee < 1.0):

@@ -161,9 +161,8 @@ def test_watchdog_ramps_to_neutral_within_the_limits_then_holds(enabled):
     first_change = next(i for i, t in enumerate(yaw) if t != yaw[0])
     assert abs((first_change + 1) * h.dt - h.config.setpoint_timeout) <= h.dt + 1e-9
     assert all(abs(b - a) <= per_cycle for a, b in pairwise(yaw))
-    # Monotone but for the limiter's last step, which may pass the target by a·dt²/8.
-    overshoot = cfg.limits.max_acceleration * h.dt**2 * cfg.scaling.counts_per_rad / 8 + 1
-    assert all(b <= a + overshoot for a, b in pairwise(yaw))
+    # Monotone: the ramp to neutral never passes it (one count of rounding).
+    assert all(b <= a + 1 for a, b in pairwise(yaw))
     assert yaw[-50:] == [cfg.scaling.to_counts(0.0)] * 50  # at neutral, holding
     assert h.clock() - last_setpoint_at > h.config.setpoint_timeout
     assert not h.master.status().setpoint_fresh
@@ -256,13 +255,7 @@ def test_rpdo_targets_stay_in_the_envelope_whatever_the_stream(shared_enabled, s
         steps = [b - a for a, b in pairwise(targets)]
         assert all(abs(s) <= cfg.limits.max_velocity * h.dt * per_rad + 1 for s in steps)
         accel_limit = cfg.limits.max_acceleration * h.dt**2 * per_rad
-        for i, (a, b) in enumerate(pairwise(steps)):
-            if targets[i + 2] in (low, high):
-                # MotionLimiter's last step onto a range end is cut by its range clamp:
-                # up to 1/8 more deceleration for that one cycle (reported to the lead).
-                assert abs(b - a) <= 1.125 * accel_limit + 2
-            else:
-                assert abs(b - a) <= accel_limit + 2
+        assert all(abs(b - a) <= accel_limit + 2 for a, b in pairwise(steps))
 
 
 # ---------------------------------------------------------------------------- supervision

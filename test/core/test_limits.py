@@ -45,6 +45,32 @@ def test_limiter_never_leaves_its_envelope(script, continuous):
             previous = motion
 
 
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(st.floats(-8.0, 8.0), st.integers(1, 120)), min_size=1, max_size=10),
+       st.sampled_from([0.001, 0.004, 0.01]))
+def test_positions_alone_imply_no_more_than_the_limits(script, dt):
+    # What a drive sees is the position stream: its second difference is the acceleration,
+    # also on the cycle that lands on a range end.
+    limiter = MotionLimiter(JointRange(-0.797, 0.657), 1.0, 4.0)
+    positions = [limiter.state.position, limiter.state.position]
+    for target, cycles in script:
+        positions += [limiter.step(target, dt).position for _ in range(cycles)]
+    x = np.array(positions)
+    assert np.all(np.abs(np.diff(x)) <= 1.0 * dt * (1 + 1e-9))
+    assert np.all(np.abs(np.diff(x, 2)) <= 4.0 * dt**2 * (1 + 1e-9) + 1e-15)
+
+
+def test_approach_from_rest_never_passes_the_target():
+    for target in (0.3, 1e-4, 0.6569, -0.5):
+        limiter = MotionLimiter(JointRange(-0.797, 0.657), 1.0, 4.0)
+        path = [limiter.step(target, 0.004).position for _ in range(600)]
+        if target > 0:
+            assert max(path) <= target + 1e-15
+        else:
+            assert min(path) >= target - 1e-15
+        assert path[-1] == pytest.approx(target, abs=1e-12)
+
+
 def test_limiter_reaches_a_reachable_target_and_stops():
     limiter = MotionLimiter(JointRange(-1.0, 1.0), VMAX, AMAX)
     for _ in range(1000):
