@@ -75,12 +75,22 @@ def record_state_run(path, open_bus: Callable[[], can.BusABC], duration_s: float
     executor.add_node(state)
     executor.add_node(recorder)
     try:
+        # What the state node publishes before the recorder is matched reaches no one.
+        end = time.monotonic() + 120.0  # a guard against a hang, not a timing check
+        while (recorder.count_publishers('joint_states') == 0
+               or state.count_subscribers('joint_states') == 0):
+            assert time.monotonic() < end, 'the recorder never saw the state node'
+            executor.spin_once(timeout_sec=0.01)
+        settle = time.monotonic() + 0.5
+        while time.monotonic() < settle:
+            executor.spin_once(timeout_sec=0.01)
         began = time.monotonic()
         cycle = 0
         while (t := cycle * CYCLE_S) <= duration_s:
             for frame in cycle_frames(t, cycle):
                 buses[2].send(frame)
             cycle += 1
+            executor.spin_once(timeout_sec=0.0)  # at least once a cycle, even when late
             while time.monotonic() < began + cycle * CYCLE_S:
                 executor.spin_once(timeout_sec=0.0005)
         settle = time.monotonic() + 0.2

@@ -99,6 +99,8 @@ def check(target: Path, messages: list[can.Message], args: argparse.Namespace) -
         cycle_tolerances,
         encoder_tolerances,
         joint_state_agreement,
+        log_positions,
+        positions_from_log,
     )
     from spheroplat_ros.core.run_folder import PARAMS_FILE, RunFolder
     from spheroplat_ros.nodes.state_replay import replay_into_state_node
@@ -121,11 +123,19 @@ def check(target: Path, messages: list[can.Message], args: argparse.Namespace) -
     first, last = messages[0].timestamp - start, messages[-1].timestamp - start
     # Joint states in the first cycles of a window may come from TPDO1s before it.
     recorded = folder.read_table('joint_states').between(first + 0.05, last)
-    agreement = joint_state_agreement(recorded, replayed.read_table('joint_states'),
-                                      encoder_tolerances(params), cycle_tolerances(params))
+    table = replayed.read_table('joint_states')
+    from_log = positions_from_log(table, log_positions(messages, params),
+                                  encoder_tolerances(params))
+    for item in from_log.values():
+        print(('ok     ' if item.ok(1.0) else 'DIFFER ') + 'published positions that a TPDO1 '
+              f'carried: {item.describe()}')
+    agreement = joint_state_agreement(recorded, table, encoder_tolerances(params),
+                                      cycle_tolerances(params))
     for item in agreement.values():
-        print(('ok    ' if item.ok() else 'DIFFER ') + item.describe())
-    good = all(item.ok() for item in agreement.values())
+        print(('ok     ' if item.ok() else 'DIFFER ') + 'recorded positions reproduced: '
+              + item.describe())
+    good = all(item.ok() for item in agreement.values()) and all(
+        item.ok(1.0) for item in from_log.values())
     print(f'replay {"reproduces" if good else "does NOT reproduce"} the recorded joint states '
           f'({len(recorded)} rows, {first:.2f}-{last:.2f} s); replayed in {replayed.path}')
     return 0 if good else 1

@@ -36,14 +36,17 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import can
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from spheroplat_ros.core.canopen_ids import CobFunction, cob_id
 from spheroplat_ros.core.joint_scaling import JointScaling
+from spheroplat_ros.core.pdo import FrameError, decode_tpdo1
 from spheroplat_ros.core.run_folder import Table
 
 logger = logging.getLogger(__name__)
@@ -121,6 +124,50 @@ def encoder_tolerances(params: Mapping[str, Any], counts: float = 1.0) -> dict[s
         for joint in set(POSITION_SOURCES.values())
     }
     return {column: counts * resolution[joint] for column, joint in POSITION_SOURCES.items()}
+
+
+def log_positions(messages: Sequence[can.Message],
+                  params: Mapping[str, Any]) -> dict[str, NDArray[np.float64]]:
+    """Every position (rad) the log's TPDO1s carry, by column (``yaw_rad``, ``crank_rad``).
+
+    Decoded with the drives' node ids and scaling (``drives.<joint>.*``); frames of the
+    right id and the wrong length are skipped, as the state node refuses them.
+    """
+    positions: dict[str, list[float]] = {}
+    for joint in ('yaw', 'crank'):
+        scaling = JointScaling.from_parameters(params, joint)
+        wanted = cob_id(CobFunction.TPDO1, int(params[f'drives.{joint}.node_id']))
+        values = positions.setdefault(f'{joint}_rad', [])
+        for message in messages:
+            if message.arbitration_id != wanted or message.is_extended_id \
+                    or message.is_remote_frame:
+                continue
+            try:
+                values.append(scaling.to_rad(decode_tpdo1(message.data).position_counts))
+            except FrameError:
+                continue
+    return {column: np.asarray(values, dtype=np.float64) for column, values in positions.items()}
+
+
+def positions_from_log(
+    replayed: Table, positions: Mapping[str, ArrayLike], tolerances_rad: Mapping[str, float]
+) -> dict[str, JointAgreement]:
+    """Whether every replayed position is one a TPDO1 of the log carried (exactly).
+
+    Timing cannot make a state node publish a position no TPDO1 carried; a decoding error
+    or a foreign frame taken for a TPDO1 does. ``positions`` from :func:`log_positions`.
+    """
+    result = {}
+    for column, reference in positions.items():
+        tolerance = float(tolerances_rad[column])
+        got = replayed[column]
+        got = got[np.isfinite(got)]
+        distance = nearest_distance(got, reference)
+        matched = int(np.count_nonzero(distance <= tolerance))
+        result[column] = JointAgreement(
+            column, int(got.size), matched,
+            float(distance.max()) if distance.size else math.nan, tolerance, matched, tolerance)
+    return result
 
 
 def joint_state_agreement(

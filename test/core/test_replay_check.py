@@ -62,3 +62,26 @@ def test_a_subsampled_replay_agrees_and_a_shifted_one_does_not():
     bad = joint_state_agreement(recorded, shifted, tol, {'crank_rad': 3 * res})['crank_rad']
     assert bad.matched == 0 and not bad.ok()
     assert 'crank_rad: 0/' in bad.describe()
+
+
+def test_log_positions_decode_only_the_drives_tpdo1s():
+    import can
+
+    from spheroplat_ros.core.pdo import encode_tpdo1
+    from spheroplat_ros.core.replay_check import log_positions, positions_from_log
+
+    yaw = JointScaling.from_parameters(PARAMS, 'yaw')
+    yaw_id = 0x180 + int(PARAMS['drives.yaw.node_id'])
+    frames = [
+        can.Message(arbitration_id=yaw_id, data=encode_tpdo1(0x1637, 1000), is_extended_id=False),
+        can.Message(arbitration_id=yaw_id, data=bytes(8), is_extended_id=False),  # refused
+        can.Message(arbitration_id=0x18F, data=encode_tpdo1(0, 5), is_extended_id=False),
+        can.Message(arbitration_id=yaw_id, is_remote_frame=True, is_extended_id=False),
+    ]
+    positions = log_positions(frames, PARAMS)
+    assert positions['yaw_rad'].tolist() == [yaw.to_rad(1000)]
+    assert positions['crank_rad'].size == 0
+    replayed = _table([yaw.to_rad(1000), yaw.to_rad(1001)], [0.0, 0.0])
+    check = positions_from_log(replayed, {'yaw_rad': positions['yaw_rad']},
+                               encoder_tolerances(PARAMS))['yaw_rad']
+    assert check.rows == 2 and check.matched == 1 and not check.ok(1.0)

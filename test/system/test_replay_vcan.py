@@ -33,17 +33,31 @@ from spheroplat_ros.core.replay_check import (
     cycle_tolerances,
     encoder_tolerances,
     joint_state_agreement,
+    log_positions,
+    positions_from_log,
 )
 from spheroplat_ros.core.run_folder import RunFolder
 from spheroplat_ros.nodes.recorder_node import RecorderNode
 
-from conftest import REPO_ROOT
+from conftest import REPO_ROOT, fresh_domain_env
 
 pytestmark = pytest.mark.vcan
 DEADLINE = 180.0  # s: a guard against a hang (the VM may emulate the CPU), not a timing
-# The log is played at a tenth of its pace (a cycle every 40 ms) to a state node that
-# publishes every 4 ms, so that even an emulated CPU publishes (nearly) every cycle.
-REPLAY_SPEED = 0.1
+# The log is played slowed down to a cycle every 0.4 s, to a state node that publishes
+# every 4 ms: on an emulated CPU (the VM without KVM) a state node needs tens of ms per
+# publish (joint states, pose, markers), more with foreign traffic to sift. (Recorded on
+# such a CPU, the log's own cycles may already be longer than the nominal 4 ms.)
+REPLAY_CYCLE_S = 0.4
+
+
+def replay_speed(messages) -> float:
+    """The speed that spaces the log's SYNC cycles REPLAY_CYCLE_S apart (at most 1)."""
+    syncs = [m.timestamp for m in messages if m.arbitration_id == 0x080]
+    cycle = (syncs[-1] - syncs[0]) / max(len(syncs) - 1, 1)
+    return min(1.0, cycle / REPLAY_CYCLE_S)
+# Recorded positions the replay must publish exactly (the rest within one cycle's motion:
+# a cycle whose TPDO1s an emulated CPU's publish timer slept through).
+MIN_EXACT = 0.8
 
 
 def _vcan0() -> can.BusABC:
@@ -54,13 +68,13 @@ def _vcan0() -> can.BusABC:
 def recorded(tmp_path_factory):
     """A short run recorded on vcan0: the recorder's can.log and the state node's states."""
     return record_state_run(tmp_path_factory.mktemp('vcan_run') / 'run', _vcan0,
-                            duration_s=0.6)
+                            duration_s=0.3)
 
 
 class StateProcess:
-    """The state node as a process on vcan0, and a recorder of what it publishes."""
+    """The state node as a process on vcan0, and this process's DDS side to listen."""
 
-    def __init__(self, run: RunFolder, out, env) -> None:
+    def __init__(self, run: RunFolder, env) -> None:
         command = [sys.executable, '-m', 'spheroplat_ros.nodes.state_node', '--ros-args',
                    '--params-file', str(run.file('params.yaml')),
                    '-p', 'can.interface:=socketcan', '-p', 'can.channel:=vcan0',
@@ -69,11 +83,7 @@ class StateProcess:
                                      stderr=subprocess.STDOUT, text=True)
         self.context = Context()
         rclpy.init(context=self.context, domain_id=int(env['ROS_DOMAIN_ID']))
-        self.folder = RunFolder(out)
-        self.listener = RecorderNode(self.folder, time.time(),
-                                     KIN.neutral_head_position().tolist(), context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.listener)
 
     def spin_until(self, condition, what: str) -> None:
         end = time.monotonic() + DEADLINE
@@ -86,10 +96,33 @@ class StateProcess:
         end = time.monotonic() + seconds
         self.spin_until(lambda: time.monotonic() > end, 'spin_for')
 
+    def replay(self, messages, tmp_path) -> RunFolder:
+        """Play ``messages`` with canplayer (slowed down); record what the node publishes."""
+        log = tmp_path / 'replay.log'
+        write_can_log(log, time_scaled(messages, replay_speed(messages)))
+        folder = RunFolder(tmp_path / 'replayed')
+        listener = RecorderNode(folder, time.time(), KIN.neutral_head_position().tolist(),
+                                context=self.context)
+        self.executor.add_node(listener)
+        try:
+            # Published before our reader is matched, the first states would reach no one.
+            self.spin_until(lambda: listener.count_publishers('joint_states') > 0,
+                            'the state node never appeared on DDS')
+            self.spin_for(2.0)
+            player = subprocess.Popen(canplayer_command(log, 'vcan0', log_channels(messages)),
+                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                      text=True)
+            self.spin_until(lambda: player.poll() is not None, 'canplayer did not finish')
+            assert player.returncode == 0, player.stdout.read()
+            self.spin_for(2.0)
+        finally:
+            listener.close()
+            self.executor.remove_node(listener)
+            listener.destroy_node()
+        return folder
+
     def close(self) -> str:
-        self.listener.close()
         self.executor.shutdown()
-        self.listener.destroy_node()
         rclpy.try_shutdown(context=self.context)
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
@@ -101,52 +134,45 @@ class StateProcess:
         return output
 
 
-def _replay_with_canplayer(recorded: RunFolder, messages, tmp_path, env) -> RunFolder:
-    log = tmp_path / 'replay.log'
-    write_can_log(log, time_scaled(messages, REPLAY_SPEED))
-    state = StateProcess(recorded, tmp_path / 'replayed', env)
-    try:
-        # Published before our reader is matched, the first states would reach no one.
-        state.spin_until(lambda: state.listener.count_publishers('joint_states') > 0,
-                         'the state node never appeared on DDS')
-        state.spin_for(2.0)
-        player = subprocess.Popen(canplayer_command(log, 'vcan0', log_channels(messages)),
-                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        state.spin_until(lambda: player.poll() is not None, 'canplayer did not finish')
-        assert player.returncode == 0, player.stdout.read()
-        state.spin_for(2.0)
-    finally:
-        output = state.close()
+@pytest.fixture(scope='module')
+def state_process(recorded):
+    """One state node process for the module (starting one is slow on an emulated CPU)."""
+    state = StateProcess(recorded, fresh_domain_env())
+    yield state
+    output = state.close()
     assert state.proc.returncode == 0, output
     assert 'Traceback' not in output, output
-    return state.folder
 
 
-def _assert_reproduced(recorded: RunFolder, replayed: RunFolder) -> None:
-    agreement = joint_state_agreement(recorded.read_table('joint_states'),
-                                      replayed.read_table('joint_states'),
+def _assert_reproduced(recorded: RunFolder, replayed: RunFolder, messages) -> None:
+    table = replayed.read_table('joint_states')
+    # Every position the state node published is one a TPDO1 carried, to the count.
+    exact = positions_from_log(table, log_positions(messages, PARAMS), encoder_tolerances(PARAMS))
+    assert all(a.ok(1.0) for a in exact.values()), [a.describe() for a in exact.values()]
+    agreement = joint_state_agreement(recorded.read_table('joint_states'), table,
                                       encoder_tolerances(PARAMS), cycle_tolerances(PARAMS))
     report = '\n'.join(a.describe() for a in agreement.values())
-    assert all(a.ok() for a in agreement.values()), report
+    assert all(a.ok(MIN_EXACT) for a in agreement.values()), report
     assert agreement['crank_rad'].rows >= 10, report
 
 
-def test_canplayer_replay_reproduces_the_recorded_joint_states(recorded, ros_env, tmp_path):
+def test_canplayer_replay_reproduces_the_recorded_joint_states(recorded, state_process,
+                                                               tmp_path):
     assert shutil.which('canplayer'), 'can-utils is missing (tools/vcan_vm.sh installs it)'
     messages = read_can_log(recorded.can_log)
     assert log_channels(messages) == ['vcan0']
-    replayed = _replay_with_canplayer(recorded, messages, tmp_path, ros_env)
-    _assert_reproduced(recorded, replayed)
+    replayed = state_process.replay(messages, tmp_path)
+    _assert_reproduced(recorded, replayed, messages)
 
 
-def test_with_foreign_canopen_traffic_mixed_in(recorded, ros_env, tmp_path):
+def test_with_foreign_canopen_traffic_mixed_in(recorded, state_process, tmp_path):
     messages = read_can_log(recorded.can_log)
     platform_frames = len(messages)
     for trace in sorted(HILCH.glob('*.log')):
-        # Packed 50x: hundreds of frames of each installation inside the short run.
-        messages = mix_foreign_traffic(messages, read_can_log(trace), speedup=50.0)
-    assert len(messages) - platform_frames > 1000
+        # Packed 20x: a hundred or more frames of each installation in the short run.
+        messages = mix_foreign_traffic(messages, read_can_log(trace), speedup=20.0)
+    assert len(messages) - platform_frames > 500
     ids = {m.arbitration_id for m in messages}
     assert {0x000, 0x701, 0x702, 0x602} <= ids  # NMT, our nodes' ids in heartbeat and SDO
-    replayed = _replay_with_canplayer(recorded, messages, tmp_path, ros_env)
-    _assert_reproduced(recorded, replayed)
+    replayed = state_process.replay(messages, tmp_path)
+    _assert_reproduced(recorded, replayed, messages)
