@@ -21,6 +21,13 @@ from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.joint_scaling import JointScaling
 from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
 from spheroplat_ros.core.pdo import encode_tpdo1
+from spheroplat_ros.core.replay_check import (
+    cycle_tolerances,
+    encoder_tolerances,
+    joint_state_agreement,
+    log_positions,
+    positions_from_log,
+)
 from spheroplat_ros.core.run_folder import RunFolder
 from spheroplat_ros.nodes.recorder_node import RecorderNode
 from spheroplat_ros.nodes.state_node import StateNode
@@ -106,3 +113,21 @@ def record_state_run(path, open_bus: Callable[[], can.BusABC], duration_s: float
         if own_context:
             rclpy.try_shutdown(context=context)
     return folder
+
+
+def assert_replay_reproduces(recorded: RunFolder, replayed: RunFolder, messages,
+                             min_exact: float = 0.9) -> None:
+    """The replay published only the log's own positions, and the recorded ones again.
+
+    Every position the replaying state node published is one a TPDO1 of ``messages``
+    carried, to the count (no foreign frame taken for a TPDO1); ``min_exact`` of the
+    recorded positions came back exactly, and all within one cycle's motion.
+    """
+    table = replayed.read_table('joint_states')
+    exact = positions_from_log(table, log_positions(messages, PARAMS), encoder_tolerances(PARAMS))
+    assert all(a.ok(1.0) for a in exact.values()), [a.describe() for a in exact.values()]
+    agreement = joint_state_agreement(recorded.read_table('joint_states'), table,
+                                      encoder_tolerances(PARAMS), cycle_tolerances(PARAMS))
+    report = '\n'.join(a.describe() for a in agreement.values())
+    assert all(a.ok(min_exact) for a in agreement.values()), report
+    assert agreement['crank_rad'].rows >= 10, report

@@ -5,7 +5,6 @@ import time
 import numpy as np
 import pytest
 import rclpy
-from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import Imu
 
@@ -14,13 +13,6 @@ from spheroplat_ros.nodes.drive_publisher_node import DrivePublisherNode
 
 DEADLINE = 20.0  # s: a safety net against a hang, not a timing check
 
-
-@pytest.fixture
-def context():
-    ctx = Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
 
 
 def test_publishes_every_sample_as_rep145_imu(context):

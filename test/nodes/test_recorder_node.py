@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 import rclpy
 from geometry_msgs.msg import PoseStamped
-from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import Imu, JointState
 
@@ -21,13 +20,6 @@ _channels = itertools.count()
 DEADLINE = 20.0  # s: a safety net against a hang, not a timing check
 NEUTRAL = (0.0, 0.0, 1.82)
 
-
-@pytest.fixture
-def context():
-    ctx = Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
 
 
 def _stamp(msg, t: float) -> None:

@@ -6,16 +6,9 @@ import itertools
 
 import can
 import pytest
-from replay_harness import HILCH, PARAMS, record_state_run
+from replay_harness import HILCH, PARAMS, assert_replay_reproduces, record_state_run
 
 from spheroplat_ros.core.can_log import mix_foreign_traffic, read_can_log
-from spheroplat_ros.core.replay_check import (
-    cycle_tolerances,
-    encoder_tolerances,
-    joint_state_agreement,
-    log_positions,
-    positions_from_log,
-)
 from spheroplat_ros.core.run_folder import RunFolder
 from spheroplat_ros.nodes.state_replay import replay_into_state_node
 
@@ -44,18 +37,6 @@ def _replay_into_state_node(messages, out) -> RunFolder:
     return folder
 
 
-def _assert_reproduced(recorded, replayed, messages) -> None:
-    table = replayed.read_table('joint_states')
-    # Nothing but the encoders' own positions: no foreign frame taken for a TPDO1.
-    exact = positions_from_log(table, log_positions(messages, PARAMS), encoder_tolerances(PARAMS))
-    assert all(a.ok(1.0) for a in exact.values()), [a.describe() for a in exact.values()]
-    agreement = joint_state_agreement(recorded.read_table('joint_states'), table,
-                                      encoder_tolerances(PARAMS), cycle_tolerances(PARAMS))
-    report = '\n'.join(a.describe() for a in agreement.values())
-    assert all(a.ok() for a in agreement.values()), report
-    assert agreement['crank_rad'].rows >= 20, report
-
-
 def test_the_recorded_run_has_a_log_and_joint_states(recorded):
     counts = recorded.count_rows()
     assert counts['can_frames'] > 400
@@ -65,7 +46,7 @@ def test_the_recorded_run_has_a_log_and_joint_states(recorded):
 def test_replay_reproduces_the_recorded_joint_states(recorded, tmp_path):
     messages = read_can_log(recorded.can_log)
     replayed = _replay_into_state_node(messages, tmp_path / 'replay')
-    _assert_reproduced(recorded, replayed, messages)
+    assert_replay_reproduces(recorded, replayed, messages)
 
 
 def test_replay_with_foreign_canopen_traffic_still_reproduces_them(recorded, tmp_path):
@@ -76,4 +57,4 @@ def test_replay_with_foreign_canopen_traffic_still_reproduces_them(recorded, tmp
     foreign = len(messages) - recorded.count_rows()['can_frames']
     assert foreign > 1000
     replayed = _replay_into_state_node(messages, tmp_path / 'replay')
-    _assert_reproduced(recorded, replayed, messages)
+    assert_replay_reproduces(recorded, replayed, messages)

@@ -19,7 +19,7 @@ import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
-from replay_harness import HILCH, KIN, PARAMS, record_state_run
+from replay_harness import HILCH, KIN, assert_replay_reproduces, record_state_run
 
 from spheroplat_ros.core.can_log import (
     canplayer_command,
@@ -28,13 +28,6 @@ from spheroplat_ros.core.can_log import (
     read_can_log,
     time_scaled,
     write_can_log,
-)
-from spheroplat_ros.core.replay_check import (
-    cycle_tolerances,
-    encoder_tolerances,
-    joint_state_agreement,
-    log_positions,
-    positions_from_log,
 )
 from spheroplat_ros.core.run_folder import RunFolder
 from spheroplat_ros.nodes.recorder_node import RecorderNode
@@ -144,25 +137,13 @@ def state_process(recorded):
     assert 'Traceback' not in output, output
 
 
-def _assert_reproduced(recorded: RunFolder, replayed: RunFolder, messages) -> None:
-    table = replayed.read_table('joint_states')
-    # Every position the state node published is one a TPDO1 carried, to the count.
-    exact = positions_from_log(table, log_positions(messages, PARAMS), encoder_tolerances(PARAMS))
-    assert all(a.ok(1.0) for a in exact.values()), [a.describe() for a in exact.values()]
-    agreement = joint_state_agreement(recorded.read_table('joint_states'), table,
-                                      encoder_tolerances(PARAMS), cycle_tolerances(PARAMS))
-    report = '\n'.join(a.describe() for a in agreement.values())
-    assert all(a.ok(MIN_EXACT) for a in agreement.values()), report
-    assert agreement['crank_rad'].rows >= 10, report
-
-
 def test_canplayer_replay_reproduces_the_recorded_joint_states(recorded, state_process,
                                                                tmp_path):
     assert shutil.which('canplayer'), 'can-utils is missing (tools/vcan_vm.sh installs it)'
     messages = read_can_log(recorded.can_log)
     assert log_channels(messages) == ['vcan0']
     replayed = state_process.replay(messages, tmp_path)
-    _assert_reproduced(recorded, replayed, messages)
+    assert_replay_reproduces(recorded, replayed, messages, MIN_EXACT)
 
 
 def test_with_foreign_canopen_traffic_mixed_in(recorded, state_process, tmp_path):
@@ -175,4 +156,4 @@ def test_with_foreign_canopen_traffic_mixed_in(recorded, state_process, tmp_path
     ids = {m.arbitration_id for m in messages}
     assert {0x000, 0x701, 0x702, 0x602} <= ids  # NMT, our nodes' ids in heartbeat and SDO
     replayed = state_process.replay(messages, tmp_path)
-    _assert_reproduced(recorded, replayed, messages)
+    assert_replay_reproduces(recorded, replayed, messages, MIN_EXACT)
