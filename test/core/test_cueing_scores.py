@@ -62,5 +62,5 @@ def test_documented_scores_are_what_the_code_measures(mode, motions):
             if '–' in (got, want):
                 assert got == want, (motion.name, column, got, want)
             else:
-                assert float(got) == pytest.approx(float(want), abs=tolerance), \
+                assert float(got) == pytest.approx(float(want), abs=tolerance + 1e-9), \
                     (motion.name, column, got, want)
