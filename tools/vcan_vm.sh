@@ -226,7 +226,12 @@ mount -t proc proc /mnt/proc && mount -t sysfs sysfs /mnt/sys \
 mkdir -p /mnt/dev/pts /mnt/dev/shm
 mount -t devpts devpts /mnt/dev/pts
 mount -t tmpfs -o mode=1777 tmpfs /mnt/dev/shm
-mount -t tmpfs -o mode=1777 tmpfs /mnt/tmp || fail 'cannot mount /tmp in the chroot'
+# A tmpfs /tmp of the guest's own, unless the job (the repository) lives under the host's
+# /tmp: a clone there (as CI may make) must stay visible, and the host's /tmp then serves.
+case "$job" in
+  /tmp/*) ;;
+  *) mount -t tmpfs -o mode=1777 tmpfs /mnt/tmp || fail 'cannot mount /tmp in the chroot' ;;
+esac
 [ -d "/mnt$job" ] || fail "job directory $job not visible over 9p"
 if [ -n "$probe" ]; then
   chroot /mnt /bin/sh -c 'exit 0' && echo ok >"/mnt$job/probe"
