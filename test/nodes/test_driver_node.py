@@ -45,12 +45,16 @@ class Harness:
         # the virtual bus) and the simulated drives are a Python thread of this process:
         # either may be late by tens of ms on a loaded 2-core host. At full speed that is
         # a following error the default windows (~0.019 rad) trip on, 3 cycles are too
-        # few for the drives' TPDO1s and 300 ms too little for a heartbeat. The rules
-        # themselves are tested deterministically in test/core.
+        # few for the drives' TPDO1s, and a 0.3 s heartbeat (0.9 s consumer timeout) was
+        # seen to starve under a full suite run (EMCY 0x8130). The rules themselves are
+        # tested deterministically in test/core. A 20 ms cycle: at 4 ms, the Python SYNC
+        # timer, four executor threads and the drives' thread starved this test's own
+        # publishing thread of the GIL (setpoints 150 ms apart: the watchdog rightly fired).
         overrides = {'can.interface': 'virtual', 'can.channel': channel,
+                     'can.cycle_period': 0.02,
                      'driver.use_bcm_sync': use_bcm, 'driver.diagnostics_period': 0.1,
-                     'can.tpdo_missing_cycles': 25, 'can.master_heartbeat_period': 0.3,
-                     'can.drive_heartbeat_period': 0.3,
+                     'can.tpdo_missing_cycles': 25, 'can.master_heartbeat_period': 1.0,
+                     'can.drive_heartbeat_period': 1.0,
                      'drives.yaw.following_error_window': 200000,
                      'drives.crank.following_error_window': 400000, **overrides}
         self.node = DriverNode(bus=self.node_bus, context=context, parameter_overrides=[
@@ -216,7 +220,8 @@ def test_emcy_shows_in_diagnostics_and_needs_recover(harness):
 
 
 def test_autostart_and_kernel_style_periodic_sync(context):
-    h = Harness(context, **{'driver.autostart': True, 'driver.use_bcm_sync': True})
+    h = Harness(context, **{'driver.autostart': True, 'driver.use_bcm_sync': True,
+                            'can.tpdo_missing_cycles': 100})
     try:
         h.wait(lambda: h.node.master is not None
                and h.node.master.phase is MasterPhase.ENABLED, 'autostart')
