@@ -109,6 +109,7 @@ write_job_script() {
     printf 'export PATH=%q:"$PATH"\n' "${VCAN_VM_ROOT}/.venv/bin"
     printf 'export ROS_LOG_DIR=${ROS_LOG_DIR:-%q}\n' "${VCAN_VM_CACHE}/ros-log"
     printf 'export VCAN_VM_GUEST=%q\n' "${VCAN_VM_GUEST_KIND:-vm}"
+    echo '[ -d /dev/shm/vcan-tmp ] && export TMPDIR=/dev/shm/vcan-tmp'
     printf 'exec'
     printf ' %q' "$@"
     printf '\n'
@@ -228,8 +229,10 @@ mount -t devpts devpts /mnt/dev/pts
 mount -t tmpfs -o mode=1777 tmpfs /mnt/dev/shm
 # A tmpfs /tmp of the guest's own, unless the job (the repository) lives under the host's
 # /tmp: a clone there (as CI may make) must stay visible, and the host's /tmp then serves.
+# (The host's /tmp over cached 9p is no place for the job's own temporary files, so
+# those then go to a directory on the guest's tmpfs /dev/shm, as TMPDIR; see cmd.sh.)
 case "$job" in
-  /tmp/*) ;;
+  /tmp/*) mkdir -p /mnt/dev/shm/vcan-tmp && chmod 1777 /mnt/dev/shm/vcan-tmp ;;
   *) mount -t tmpfs -o mode=1777 tmpfs /mnt/tmp || fail 'cannot mount /tmp in the chroot' ;;
 esac
 [ -d "/mnt$job" ] || fail "job directory $job not visible over 9p"

@@ -157,3 +157,21 @@ def test_with_foreign_canopen_traffic_mixed_in(recorded, state_process, tmp_path
     assert {0x000, 0x701, 0x702, 0x602} <= ids  # NMT, our nodes' ids in heartbeat and SDO
     replayed = state_process.replay(messages, tmp_path)
     assert_replay_reproduces(recorded, replayed, messages, MIN_EXACT)
+
+
+DEMO_SLICE = REPO_ROOT / 'test' / 'data' / 'demo_run_slice'
+
+
+def test_a_demo_runs_can_log_replayed_on_vcan0_reproduces_its_joint_states(tmp_path):
+    # The log and joint states of a real `spheroplat demo` run (test/data/demo_run_slice).
+    demo = RunFolder(DEMO_SLICE, create=False)
+    messages = read_can_log(demo.can_log)
+    assert log_channels(messages) == ['can0']
+    state = StateProcess(demo, fresh_domain_env())
+    try:
+        replayed = state.replay(messages, tmp_path)
+    finally:
+        output = state.close()
+    assert state.proc.returncode == 0, output
+    assert 'Traceback' not in output, output
+    assert_replay_reproduces(demo, replayed, messages, MIN_EXACT)
