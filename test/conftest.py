@@ -52,3 +52,21 @@ def context():
     rclpy.init(context=private)
     yield private
     rclpy.try_shutdown(context=private)
+
+
+def stop_process(proc, timeout_s: float = 30.0) -> str:
+    """Stop a node process as Ctrl-C would (SIGINT), killing it past ``timeout_s``.
+
+    Returns everything it printed; the caller asserts on ``proc.returncode``.
+    """
+    import signal
+    import subprocess
+
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        output, _ = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        output, _ = proc.communicate()
+    return output

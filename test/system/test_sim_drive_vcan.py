@@ -23,7 +23,7 @@ from spheroplat_ros.core.cia402 import Cia402State, decode_state
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.sim_drive import SimDriveConfig, drive_object_dictionary
 
-from conftest import PLATFORM_YAML, REPO_ROOT
+from conftest import PLATFORM_YAML, REPO_ROOT, stop_process
 
 pytestmark = pytest.mark.vcan
 PARAMS = load_parameters(PLATFORM_YAML)
@@ -164,12 +164,6 @@ def test_sim_drive_process_boots_answers_sync_and_stops_when_the_master_dies(ros
             beat.wait()
         network.disconnect()
         watcher.bus.shutdown()
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-        try:
-            output, _ = proc.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            output, _ = proc.communicate()
+        output = stop_process(proc)
     assert proc.returncode == 0, output
     assert 'Traceback' not in output, output

@@ -5,7 +5,6 @@ and reads joint_states and the head pose the node publishes. Runs where vcan0 ex
 ``tools/vcan_vm.sh .venv/bin/python -m pytest -m vcan test/system/test_state_node_vcan.py``.
 """
 
-import signal
 import subprocess
 import sys
 import time
@@ -24,7 +23,7 @@ from spheroplat_ros.core.joint_scaling import JointScaling
 from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
 from spheroplat_ros.core.pdo import encode_tpdo1
 
-from conftest import PLATFORM_YAML, REPO_ROOT
+from conftest import PLATFORM_YAML, REPO_ROOT, stop_process
 
 pytestmark = pytest.mark.vcan
 PARAMS = load_parameters(PLATFORM_YAML)
@@ -85,12 +84,6 @@ def test_state_node_on_vcan0_publishes_the_drives_positions(ros_env):
         listener.destroy_node()
         rclpy.try_shutdown(context=context)
         bus.shutdown()
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-        try:
-            output, _ = proc.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            output, _ = proc.communicate()
+        output = stop_process(proc)
     assert proc.returncode == 0, output
     assert 'Traceback' not in output, output
