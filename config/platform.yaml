@@ -69,9 +69,10 @@
       diagnostics_period: 0.5   # s between /diagnostics messages
     # --- state node (issue 5): what the platform really does, from the CAN bus ----------
     state:
-      publish_rate: 50.0        # Hz: joint_states, platform/head_pose, markers (on new TPDOs)
+      marker_rate: 30.0         # Hz: platform/markers (joint_states, head pose: every cycle)
+      cycle_backlog: 1000       # drive cycles queued for publishing at most (4 s at 4 ms)
       diagnostic_period: 1.0    # s: /diagnostics (drive states, refused frames, head sphere)
-      trail_length: 200         # points of the head trail marker (4 s at 50 Hz; 0: none)
+      trail_length: 200         # points of the head trail marker (6.7 s at 30 Hz; 0: none)
       velocity_samples: 4       # TPDO1 samples in the least-squares velocity (2: difference)
       max_sample_gap: 0.5       # s: a longer gap between TPDO1s restarts the velocity window
       frame_id: base_link       # frame of platform/head_pose and platform/markers

@@ -13,6 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import can
+import numpy as np
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -21,8 +22,8 @@ from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.joint_scaling import JointScaling
 from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
 from spheroplat_ros.core.pdo import encode_tpdo1
+from spheroplat_ros.core.platform_state import PlatformStateTracker
 from spheroplat_ros.core.replay_check import (
-    cycle_tolerances,
     encoder_tolerances,
     joint_state_agreement,
     log_positions,
@@ -100,8 +101,16 @@ def record_state_run(path, open_bus: Callable[[], can.BusABC], duration_s: float
             executor.spin_once(timeout_sec=0.0)  # at least once a cycle, even when late
             while time.monotonic() < began + cycle * CYCLE_S:
                 executor.spin_once(timeout_sec=0.0005)
-        settle = time.monotonic() + 0.2
-        while time.monotonic() < settle:
+        # Every cycle the state node closed is published and recorded: on a slow (an
+        # emulated) CPU the executor may still be well behind the bus.
+        def recorded_all() -> bool:
+            report = state.tracker_report()
+            return (report['cycles published'] == report['cycles'] == str(cycle)
+                    and recorder.rows['joint_states'] == cycle)
+
+        end = time.monotonic() + 120.0
+        while not recorded_all():
+            assert time.monotonic() < end, (state.tracker_report(), recorder.rows)
             executor.spin_once(timeout_sec=0.01)
     finally:
         recorder.close()
@@ -115,19 +124,41 @@ def record_state_run(path, open_bus: Callable[[], can.BusABC], duration_s: float
     return folder
 
 
-def assert_replay_reproduces(recorded: RunFolder, replayed: RunFolder, messages,
-                             min_exact: float = 0.9) -> None:
+def log_cycles(messages) -> int:
+    """How many drive cycles a state node fed exactly ``messages`` closes."""
+    tracker = PlatformStateTracker.from_parameters(PARAMS)
+    for message in messages:
+        tracker.feed_message(message)
+    return tracker.cycles_closed
+
+
+def assert_replay_reproduces(recorded: RunFolder, replayed: RunFolder, messages) -> None:
     """The replay published only the log's own positions, and the recorded ones again.
 
     Every position the replaying state node published is one a TPDO1 of ``messages``
-    carried, to the count (no foreign frame taken for a TPDO1); ``min_exact`` of the
-    recorded positions came back exactly, and all within one cycle's motion.
+    carried, to the count (no foreign frame taken for a TPDO1); every recorded position
+    came back, to the count.
     """
     table = replayed.read_table('joint_states')
     exact = positions_from_log(table, log_positions(messages, PARAMS), encoder_tolerances(PARAMS))
-    assert all(a.ok(1.0) for a in exact.values()), [a.describe() for a in exact.values()]
+    assert all(a.ok() for a in exact.values()), [a.describe() for a in exact.values()]
     agreement = joint_state_agreement(recorded.read_table('joint_states'), table,
-                                      encoder_tolerances(PARAMS), cycle_tolerances(PARAMS))
+                                      encoder_tolerances(PARAMS))
     report = '\n'.join(a.describe() for a in agreement.values())
-    assert all(a.ok(min_exact) for a in agreement.values()), report
+    assert all(a.ok() for a in agreement.values()), report
     assert agreement['crank_rad'].rows >= 10, report
+
+
+def assert_same_cycles(recorded: RunFolder, replayed: RunFolder) -> None:
+    """Recorded and replayed by this state node: the same cycles, in the same order.
+
+    The state node publishes every drive cycle once, so a replay of a run it recorded
+    gives back the same sequence of positions, bit for bit (the same counts, scaled the
+    same way), not merely the same set.
+    """
+    for column in ('yaw_rad', 'crank_rad', 'coupler_rad', 'output_crank_rad'):
+        want = recorded.read_table('joint_states')[column]
+        got = replayed.read_table('joint_states')[column]
+        assert want.size == got.size, f'{column}: {want.size} cycles recorded, {got.size} replayed'
+        differ = np.flatnonzero(want != got)
+        assert differ.size == 0, f'{column}: {differ.size} cycles differ, first at row {differ[0]}'

@@ -10,9 +10,9 @@ time span, to check that a listener ignores what it does not know.
 ``--check`` runs a state node in this process on the bus, plays the log to it and
 compares the joint states it publishes with the run's ``joint_states.csv``, to the
 encoders' resolution (:mod:`spheroplat_ros.core.replay_check`); what it published goes
-to ``RUN/replay_check/``. It plays at a quarter of the pace unless ``--speed`` says
-otherwise, so that the node publishes every TPDO1. ``--start``/``--duration`` replay a
-window of the run (s since its start).
+to ``RUN/replay_check/``. The node publishes every drive cycle it receives, so the log
+plays at its recorded pace unless ``--speed`` says otherwise. ``--start``/``--duration``
+replay a window of the run (s since its start).
 
 Examples::
 
@@ -24,6 +24,7 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import math
 import shutil
 import subprocess
 import tempfile
@@ -40,8 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--interface', default='socketcan',
                         help='python-can interface to play on (default socketcan)')
     parser.add_argument('--channel', default='vcan0', help='CAN channel (default vcan0)')
-    parser.add_argument('--speed', type=float, default=None,
-                        help='playback speed, 2 = twice as fast (default 1; 0.25 with --check)')
+    parser.add_argument('--speed', type=_positive_speed, default=1.0,
+                        help='playback speed, 2 = twice as fast (default 1)')
     parser.add_argument('--start', type=float, default=None, metavar='S',
                         help='replay from S s after the run started (default: from its start)')
     parser.add_argument('--duration', type=float, default=None, metavar='S',
@@ -96,7 +97,6 @@ def check(target: Path, messages: list[can.Message], args: argparse.Namespace) -
     """Replay to a state node in this process; compare with the run's joint states."""
     from spheroplat_ros.cli.progress import ProgressLine
     from spheroplat_ros.core.replay_check import (
-        cycle_tolerances,
         encoder_tolerances,
         joint_state_agreement,
         log_positions,
@@ -112,7 +112,7 @@ def check(target: Path, messages: list[can.Message], args: argparse.Namespace) -
 
     folder = RunFolder(target, create=False)
     params = folder.read_parameters()
-    speed = args.speed or 0.25
+    speed = args.speed
     bar = ProgressLine('replay', len(messages))
     replayed, stats = replay_into_state_node(
         messages, lambda: can.Bus(interface=args.interface, channel=args.channel), folder.file(
@@ -127,18 +127,28 @@ def check(target: Path, messages: list[can.Message], args: argparse.Namespace) -
     from_log = positions_from_log(table, log_positions(messages, params),
                                   encoder_tolerances(params))
     for item in from_log.values():
-        print(('ok     ' if item.ok(1.0) else 'DIFFER ') + 'published positions that a TPDO1 '
+        print(('ok     ' if item.ok() else 'DIFFER ') + 'published positions that a TPDO1 '
               f'carried: {item.describe()}')
-    agreement = joint_state_agreement(recorded, table, encoder_tolerances(params),
-                                      cycle_tolerances(params))
+    agreement = joint_state_agreement(recorded, table, encoder_tolerances(params))
     for item in agreement.values():
         print(('ok     ' if item.ok() else 'DIFFER ') + 'recorded positions reproduced: '
               + item.describe())
     good = all(item.ok() for item in agreement.values()) and all(
-        item.ok(1.0) for item in from_log.values())
+        item.ok() for item in from_log.values())
     print(f'replay {"reproduces" if good else "does NOT reproduce"} the recorded joint states '
           f'({len(recorded)} rows, {first:.2f}-{last:.2f} s); replayed in {replayed.path}')
     return 0 if good else 1
+
+
+def _positive_speed(text: str) -> float:
+    """Parse ``--speed``: a finite factor above 0, else an argparse error."""
+    try:
+        speed = float(text)
+    except ValueError:
+        speed = math.nan
+    if not (math.isfinite(speed) and speed > 0.0):
+        raise argparse.ArgumentTypeError(f'must be a finite number above 0, got {text!r}')
+    return speed
 
 
 def play_with_canplayer(messages: list[can.Message], channel: str, speed: float = 1.0) -> int:
@@ -184,7 +194,7 @@ def run(args: argparse.Namespace) -> int:
     if args.check:
         return check(args.run, messages, args)
     if args.canplayer:
-        return play_with_canplayer(messages, args.channel, args.speed or 1.0)
+        return play_with_canplayer(messages, args.channel, args.speed)
     try:
         bus = can.Bus(interface=args.interface, channel=args.channel)
     except (OSError, can.CanError, ValueError) as exc:
@@ -193,7 +203,7 @@ def run(args: argparse.Namespace) -> int:
     bar = ProgressLine('replay', len(messages))
     first = messages[0].timestamp
     try:
-        stats = replay(messages, bus, speed=args.speed or 1.0,
+        stats = replay(messages, bus, speed=args.speed,
                        on_frame=lambda i, m: bar.update(i + 1, f'{m.timestamp - first:7.2f} s'))
     except KeyboardInterrupt:
         print()

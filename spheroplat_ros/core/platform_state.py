@@ -10,9 +10,10 @@ bus, so a replayed log works as well as the live platform.
 Which frames it uses (CiA 301 predefined connection set, :mod:`.canopen_ids`):
 
 * TPDO1 (0x180 + id) of a drive: statusword and position (:func:`.pdo.decode_tpdo1`);
+* SYNC (0x080): closes a drive cycle (below);
 * heartbeat (0x700 + id) and EMCY (0x080 + id) of a drive: reported, never used for the
   joints;
-* everything else (other node ids, SDO, NMT, SYNC, TIME, other PDOs, 29-bit and vendor
+* everything else (other node ids, SDO, NMT, TIME, other PDOs, 29-bit and vendor
   identifiers, remote requests such as node guarding, error frames) is counted by kind
   and otherwise ignored.
 
@@ -33,6 +34,16 @@ the same timestamp as the previous replaces it (no division by zero), a timestam
 goes back (a log restarted) or a gap longer than ``max_sample_gap`` (s) restarts the
 window at the new sample.
 
+Drive cycles: the drives answer each SYNC with one TPDO1 each, so the samples of one
+cycle belong together. The tracker closes a cycle, and queues its :class:`CycleSample`
+(both drives' positions and velocities as they stood), when every drive has sent a fresh
+TPDO1 since the last close. A cycle in which a drive sent none is closed, marked
+incomplete, by the next SYNC, or by the next TPDO1 of a drive that already sent one in
+this cycle (drives that send without SYNC, one of them silent). :meth:`take_cycles`
+hands the queued cycles over in order: a reader that takes them sees every cycle of the
+bus exactly once, whatever its own timing, so a replayed log gives back exactly the
+samples that were recorded.
+
 The platform's state (:class:`PlatformState`) follows from the kinematics core: the
 four joint states ``yaw``, ``crank``, ``coupler``, ``output_crank`` (positions and
 velocities), the head centre and the chair's orientation in base_link, and the head's
@@ -45,6 +56,8 @@ deviation from its neutral point against ``limits.head_radius``.
 <FrameKind.TPDO1: 'tpdo1'>
 >>> tracker.feed(0x182, encode_tpdo1(0x0627, 0), 0.0)
 <FrameKind.TPDO1: 'tpdo1'>
+>>> [cycle.complete for cycle in tracker.take_cycles()]
+[True]
 >>> state = tracker.platform_state()
 >>> [round(p, 9) for p in state.positions], state.head_within_radius
 ([0.0, 0.0, 0.0, 0.0], True)
@@ -80,12 +93,15 @@ JOINT_NAMES = ACTIVE_JOINTS + PASSIVE_JOINTS
 #: Defaults of the tracker's own parameters (``state.*`` in platform.yaml).
 DEFAULT_VELOCITY_SAMPLES = 4
 DEFAULT_MAX_SAMPLE_GAP = 0.5  # s
+#: Closed cycles the tracker keeps until :meth:`PlatformStateTracker.take_cycles`.
+DEFAULT_CYCLE_BACKLOG = 1024
 
 
 class FrameKind(Enum):
     """What a frame was to the tracker."""
 
     TPDO1 = 'tpdo1'  #: a drive's statusword and position, used
+    SYNC = 'sync'  #: the SYNC that starts a drive cycle, closes the previous one
     HEARTBEAT = 'heartbeat'  #: a drive's NMT state, reported
     EMCY = 'emcy'  #: a drive's emergency message, reported
     MALFORMED = 'malformed'  #: a drive's identifier with a payload that does not decode
@@ -177,6 +193,17 @@ class FrameCounters:
 
 
 @dataclass(frozen=True)
+class CycleSample:
+    """Both drives' samples as they stood when a drive cycle closed."""
+
+    positions: tuple[float, ...]  #: rad, in the order of :data:`ACTIVE_JOINTS`
+    velocities: tuple[float, ...]  #: rad/s, same order
+    velocity_valid: bool  #: both drives have two samples in their velocity windows
+    timestamp: float  #: s, the newest TPDO1 of the cycle (bus time)
+    complete: bool  #: every drive sent a TPDO1 in this cycle
+
+
+@dataclass(frozen=True)
 class PlatformState:
     """The platform at the last samples of both drives (base_link, m, rad, rad/s)."""
 
@@ -238,7 +265,10 @@ class PlatformStateTracker:
         head_radius: float,
         velocity_samples: int = DEFAULT_VELOCITY_SAMPLES,
         max_sample_gap: float = DEFAULT_MAX_SAMPLE_GAP,
+        cycle_backlog: int = DEFAULT_CYCLE_BACKLOG,
     ) -> None:
+        if cycle_backlog < 1:
+            raise ValueError(f'cycle_backlog must be at least 1, got {cycle_backlog}')
         if set(scalings) != set(ACTIVE_JOINTS) or set(node_ids) != set(ACTIVE_JOINTS):
             raise ValueError(f'need a scaling and a node id for each of {ACTIVE_JOINTS}')
         ids = [check_node_id(int(node_ids[j])) for j in ACTIVE_JOINTS]
@@ -254,6 +284,11 @@ class PlatformStateTracker:
         self._velocity = {j: VelocityEstimator(velocity_samples, max_sample_gap)
                           for j in ACTIVE_JOINTS}
         self.counters = FrameCounters()
+        self._fresh: set[str] = set()  # drives that sent a TPDO1 in the open cycle
+        self._cycles: deque[CycleSample] = deque(maxlen=cycle_backlog)
+        self.cycles_closed = 0  #: cycles closed with both drives ready
+        self.cycles_incomplete = 0  #: of those, cycles in which a drive sent no TPDO1
+        self.cycles_dropped = 0  #: closed cycles pushed out of a full backlog, never taken
 
     @classmethod
     def from_parameters(cls, params: Mapping[str, Any]) -> PlatformStateTracker:
@@ -285,6 +320,11 @@ class PlatformStateTracker:
             # drive; an error frame carries none at all.
             return self._ignore('error_frame' if is_error_frame else 'remote_request')
         function, node_id = split_cob_id(arbitration_id, is_extended_id)
+        if function is CobFunction.SYNC:
+            if self._fresh:
+                self._close_cycle()
+            self.counters.used[FrameKind.SYNC] += 1
+            return FrameKind.SYNC
         drive = self._by_node.get(node_id)
         handler = _HANDLERS.get(function)
         if drive is None or handler is None:
@@ -326,13 +366,46 @@ class PlatformStateTracker:
             drive.power_state = None
             drive.unknown_statusword += 1
         position = float(self.scalings[drive.joint].to_rad(tpdo.position_counts))
+        if drive.joint in self._fresh:
+            self._close_cycle()  # its second TPDO1 with no SYNC between: a new cycle
         drive.timestamp = timestamp
         drive.statusword = tpdo.statusword
         drive.position_counts = tpdo.position_counts
         drive.position = position
         drive.tpdo_count += 1
         self._velocity[drive.joint].add(timestamp, position)
+        self._fresh.add(drive.joint)
+        if len(self._fresh) == len(self.drives):
+            self._close_cycle()
         return FrameKind.TPDO1
+
+    def _close_cycle(self) -> None:
+        complete = len(self._fresh) == len(self.drives)
+        self._fresh.clear()
+        sample = self._current_sample(complete)
+        if sample is None:
+            return  # a drive has not been heard yet: no cycle of the platform
+        if len(self._cycles) == self._cycles.maxlen:
+            self.cycles_dropped += 1
+        self._cycles.append(sample)
+        self.cycles_closed += 1
+        self.cycles_incomplete += not complete
+
+    def _current_sample(self, complete: bool) -> CycleSample | None:
+        active = self.active_joints()
+        if active is None:
+            return None
+        return CycleSample(
+            positions=active[0], velocities=active[1],
+            velocity_valid=all(v.valid for v in self._velocity.values()),
+            timestamp=max(float(d.timestamp or 0.0) for d in self.drives.values()),
+            complete=complete)
+
+    def take_cycles(self) -> list[CycleSample]:
+        """Hand over the cycles closed since the last call, oldest first."""
+        cycles = list(self._cycles)
+        self._cycles.clear()
+        return cycles
 
     def _on_heartbeat(self, drive: DriveState, data: bytes, _timestamp: float) -> FrameKind:
         try:
@@ -372,20 +445,22 @@ class PlatformStateTracker:
         angle is one the linkage cannot take (a wrong zero offset or direction): the
         caller reports it rather than publishing a made-up pose.
         """
-        active = self.active_joints()
-        if active is None:
-            return None
-        (yaw, crank), (yaw_rate, crank_rate) = active
+        sample = self._current_sample(complete=not self._fresh)
+        return None if sample is None else self.state_of(sample)
+
+    def state_of(self, sample: CycleSample) -> PlatformState:
+        """Return the platform's state at a cycle's samples (errors as :meth:`platform_state`)."""
+        (yaw, crank), (yaw_rate, crank_rate) = sample.positions, sample.velocities
         kin = self.kinematics
         coupler, output_crank = (float(v) for v in kin.passive_joints(crank))
         coupler_rate, output_rate = passive_joint_rates(kin, crank, crank_rate)
         head = kin.head_position(yaw, crank)
         quaternion = kin.chair_quaternion(yaw, crank)
         state = PlatformState(
-            timestamp=max(float(d.timestamp or 0.0) for d in self.drives.values()),
+            timestamp=sample.timestamp,
             positions=(yaw, crank, coupler, output_crank),
             velocities=(yaw_rate, crank_rate, coupler_rate, output_rate),
-            velocity_valid=all(v.valid for v in self._velocity.values()),
+            velocity_valid=sample.velocity_valid,
             tilt=float(kin.tilt(crank)),
             head_position=(float(head[0]), float(head[1]), float(head[2])),
             chair_orientation=(float(quaternion[0]), float(quaternion[1]),
@@ -402,7 +477,9 @@ class PlatformStateTracker:
     def report(self) -> dict[str, str]:
         """Key/value lines for a diagnostic: each drive, and the frame counts."""
         lines: dict[str, str] = {'frames': str(self.counters.frames),
-                                 'malformed frames': str(self.counters.malformed)}
+                                 'malformed frames': str(self.counters.malformed),
+                                 'cycles': str(self.cycles_closed),
+                                 'incomplete cycles': str(self.cycles_incomplete)}
         for joint, d in self.drives.items():
             prefix = f'{joint} (node {d.node_id})'
             lines[f'{prefix} TPDO1'] = str(d.tpdo_count)

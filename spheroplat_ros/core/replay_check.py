@@ -2,25 +2,15 @@
 
 A replay of a run's ``can.log`` feeds the state node the same TPDO1s, so it must publish
 the same joint positions, to the resolution of the encoders: each position is a count
-(:class:`~spheroplat_ros.core.joint_scaling.JointScaling`) turned into rad. It does not
-publish them at the same instants (its publish timer is not in phase with the recorded
-one, and the log is played at the recorded pace), so the comparison is by value: every
-recorded position of a joint must be among the replay's positions of that joint, within
-the tolerance. Replaying with the state node publishing faster than the TPDOs arrive
-(``state.publish_rate`` above the SYNC rate, or the log played slower) makes the replay
-publish every TPDO's position, a superset of the recorded ones.
-
-Joints are compared one by one: the state node may publish between the two drives'
-TPDO1s of a cycle, pairing one drive's new position with the other's previous one, and
-such a pairing depends on timing, not on the data.
-
-A replay on a loaded machine (or in an emulated one) may still skip a cycle now and
-then: its publish timer stalls past two TPDO1s, and the position between them is never
-published. So the verdict (:meth:`JointAgreement.ok`) asks for most recorded positions
-exactly (``min_fraction`` of them within the resolution) and for *every* one within a
-cycle's motion (``gap_tolerances_rad``: the drive's top speed times the cycle period) of
-a replayed one; a decoding error, or a foreign frame taken for a TPDO1, is far beyond
-either.
+(:class:`~spheroplat_ros.core.joint_scaling.JointScaling`) turned into rad. The state
+node publishes once per drive cycle of the bus, every cycle, whatever its own timing
+(:mod:`spheroplat_ros.core.platform_state`), so the replay publishes the recorded
+positions again, and a recording taken at a lower rate (a subscriber that sampled the
+states, or a run folder of a state node that published on a timer) is a subset of them.
+The comparison is by value, one joint at a time: every recorded position of a joint must
+be among the replay's positions of that joint, within the encoder's resolution. A
+decoding error, a foreign frame taken for a TPDO1 or a lost cycle is a recorded
+position that does not come back, and fails the check.
 
 >>> import numpy as np
 >>> from spheroplat_ros.core.run_folder import TABLE_COLUMNS, Table
@@ -74,19 +64,15 @@ class JointAgreement:
     matched: int
     max_error_rad: float
     tolerance_rad: float
-    within_gap: int = 0
-    gap_tolerance_rad: float = math.inf
 
-    def ok(self, min_fraction: float = 0.9) -> bool:
-        """Whether ``min_fraction`` of the rows matched and all are within a cycle's gap."""
-        return (self.rows > 0 and self.matched >= min_fraction * self.rows
-                and self.within_gap == self.rows)
+    def ok(self) -> bool:
+        """Whether there were rows and every one of them matched."""
+        return self.rows > 0 and self.matched == self.rows
 
     def describe(self) -> str:
         """Return one line for a report, e.g. ``crank_rad: 120/120 within 4.8e-07 rad``."""
-        return (f'{self.joint}: {self.matched}/{self.rows} within {self.tolerance_rad:.2g} rad, '
-                f'{self.within_gap}/{self.rows} within a cycle ({self.gap_tolerance_rad:.2g} '
-                f'rad); worst {self.max_error_rad:.2g} rad')
+        return (f'{self.joint}: {self.matched}/{self.rows} within {self.tolerance_rad:.2g} rad; '
+                f'worst {self.max_error_rad:.2g} rad')
 
 
 def nearest_distance(values: ArrayLike, reference: ArrayLike) -> NDArray[np.float64]:
@@ -102,19 +88,6 @@ def nearest_distance(values: ArrayLike, reference: ArrayLike) -> NDArray[np.floa
     right = np.clip(np.searchsorted(ref, vals), 0, ref.size - 1)
     left = np.clip(right - 1, 0, ref.size - 1)
     return np.asarray(np.minimum(np.abs(vals - ref[left]), np.abs(vals - ref[right])))
-
-
-def cycle_tolerances(params: Mapping[str, Any], margin: float = 1.5) -> dict[str, float]:
-    """How far (rad) each position column can move in one cycle, times ``margin``.
-
-    The drive's top speed ``drives.<joint>.max_velocity`` (rad/s) times
-    ``can.cycle_period`` (s); the passive joints move at most about twice the crank.
-    """
-    period = float(params['can.cycle_period'])
-    step = {joint: margin * period * float(params[f'drives.{joint}.max_velocity'])
-            for joint in set(POSITION_SOURCES.values())}
-    return {column: step[joint] * (1.0 if column in ('yaw_rad', 'crank_rad') else 2.0)
-            for column, joint in POSITION_SOURCES.items()}
 
 
 def encoder_tolerances(params: Mapping[str, Any], counts: float = 1.0) -> dict[str, float]:
@@ -166,7 +139,7 @@ def positions_from_log(
         matched = int(np.count_nonzero(distance <= tolerance))
         result[column] = JointAgreement(
             column, int(got.size), matched,
-            float(distance.max()) if distance.size else math.nan, tolerance, matched, tolerance)
+            float(distance.max()) if distance.size else math.nan, tolerance)
     return result
 
 
@@ -174,13 +147,10 @@ def joint_state_agreement(
     recorded: Table,
     replayed: Table,
     tolerances_rad: Mapping[str, float],
-    gap_tolerances_rad: Mapping[str, float] | None = None,
 ) -> dict[str, JointAgreement]:
     """Compare each column of ``tolerances_rad`` (e.g. ``crank_rad``); NaN rows skipped."""
     result = {}
-    gaps = gap_tolerances_rad or {}
     for column, tolerance in tolerances_rad.items():
-        gap = float(gaps.get(column, math.inf))
         wanted = recorded[column]
         wanted = wanted[np.isfinite(wanted)]
         got = replayed[column]
@@ -188,6 +158,5 @@ def joint_state_agreement(
         distance = nearest_distance(wanted, got)
         result[column] = JointAgreement(
             column, int(wanted.size), int(np.count_nonzero(distance <= tolerance)),
-            float(distance.max()) if distance.size else math.nan, float(tolerance),
-            int(np.count_nonzero(distance <= gap)), gap)
+            float(distance.max()) if distance.size else math.nan, float(tolerance))
     return result

@@ -20,22 +20,30 @@ scaling (``drives.*``) and publishes:
   identifier that were refused (wrong length), which are counted, never trusted.
 
 It needs no driver on the bus (a replayed log works), and ignores traffic it does not
-know (:mod:`spheroplat_ros.core.platform_state`). It publishes only when a new TPDO1
-arrived since the last cycle, stamped with the node's clock.
+know (:mod:`spheroplat_ros.core.platform_state`).
 
-Threads: the python-can Notifier owns the receive thread and feeds the tracker under a
-lock; nothing of ROS runs on it. The executor only runs the publish and diagnostic
-timers, both in one mutually exclusive callback group so that they never overlap, which
-a single-threaded executor (``rclpy.spin``) already guarantees; the group keeps that
-true should the node be spun by a multi-threaded executor. The lock is held only to feed
-a frame or to take a snapshot, never while publishing.
+Joint states, head pose and head deviation are published once per drive cycle, for
+every cycle the bus carried and in its order: a cycle closes when both drives have sent
+their TPDO1 after a SYNC (or, a drive silent, at the next SYNC). Each message is stamped
+with the node's clock at the moment its cycle closed. The markers, which are for looking
+at, follow the newest state at ``state.marker_rate``.
+
+Threads: the python-can Notifier owns the receive thread. It feeds the tracker under a
+lock and, when a cycle closed, queues it with its stamp and wakes the executor through a
+guard condition; it publishes nothing. The executor drains the queue (publishing every
+queued cycle, so its own latency never loses one; ``state.cycle_backlog`` cycles at most,
+the overflow counted on ``/diagnostics``) and runs the marker and diagnostic timers, all
+in one mutually exclusive callback group so that they never overlap, which a
+single-threaded executor (``rclpy.spin``) already guarantees; the group keeps that true
+should the node be spun by a multi-threaded executor. The lock is held only to feed a
+frame or to take a snapshot, never while publishing.
 """
 
 from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Mapping
+from collections import deque
 from typing import Any
 
 import can
@@ -52,6 +60,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Float64
 from visualization_msgs.msg import Marker, MarkerArray
@@ -68,11 +77,14 @@ from spheroplat_ros.core.platform_markers import (
 )
 from spheroplat_ros.core.platform_state import (
     ACTIVE_JOINTS,
+    CycleSample,
     PlatformState,
     PlatformStateTracker,
 )
 
 _I32 = (-(2**31), 2**31 - 1)
+#: History depth of the per-cycle topics (0.4 s of cycles at 4 ms).
+_CYCLE_DEPTH = 100
 #: Ranges of the drives' scaling parameters (``direction`` is further checked to be ±1).
 _SCALING_BOUNDS: dict[str, tuple[float, float] | None] = {
     'counts_per_rev': (1, _I32[1]),
@@ -97,8 +109,10 @@ _PARAMETERS: dict[str, tuple[str, tuple[float, float] | None, bool]] = {
     'can.interface': ('python-can interface: socketcan, or virtual (one process)', None,
                       True),
     'can.channel': ('CAN channel, e.g. vcan0 or can0', None, True),
-    'state.publish_rate': ('Hz, rate of joint_states, head pose and markers', (0.1, 1000.0),
-                           True),
+    'state.marker_rate': ('Hz, rate of platform/markers (joint states: every cycle)',
+                          (0.1, 1000.0), True),
+    'state.cycle_backlog': ('drive cycles queued for publishing at most (more are counted '
+                            'as dropped)', (1, 1000000), True),
     'state.diagnostic_period': ('s, period of /diagnostics', (0.05, 60.0), True),
     'state.trail_length': ('points of the head trail marker (0: none)', (0, 100000), False),
     'state.velocity_samples': ('TPDO1 samples of the least-squares velocity (2: backward '
@@ -146,27 +160,38 @@ class StateNode(Node):
         self._dims = BodyDimensions.from_geometry(self._tracker.kinematics.geometry)
         self._trail = HeadTrail(int(params['state.trail_length']))
         self._frame_id = str(params['state.frame_id'])
-        self._samples_published = -1
+        # Closed cycles and their stamps, from the receive thread to the executor.
+        self._outbox: deque[tuple[Time, CycleSample]] = deque()
+        self._backlog = int(params['state.cycle_backlog'])
+        self._cycles_dropped = 0
+        self._cycles_published = 0
+        self._latest: PlatformState | None = None  # newest state published
+        self._latest_marked: PlatformState | None = None  # ... and drawn as markers
         self._malformed_reported = 0
+        self._dropped_reported = 0
         self._linkage_error = ''
 
-        self._joint_pub = self.create_publisher(JointState, 'joint_states', 10)
-        self._pose_pub = self.create_publisher(PoseStamped, 'platform/head_pose', 10)
-        self._deviation_pub = self.create_publisher(Float64, 'platform/head_deviation', 10)
+        # Every cycle is published, a burst of them after an executor stall: a history
+        # deep enough that a reliable reader gets them all.
+        self._joint_pub = self.create_publisher(JointState, 'joint_states', _CYCLE_DEPTH)
+        self._pose_pub = self.create_publisher(PoseStamped, 'platform/head_pose', _CYCLE_DEPTH)
+        self._deviation_pub = self.create_publisher(Float64, 'platform/head_deviation',
+                                                    _CYCLE_DEPTH)
         self._marker_pub = self.create_publisher(MarkerArray, 'platform/markers', 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+
+        group = MutuallyExclusiveCallbackGroup()
+        self._wake = self.create_guard_condition(self._publish_cycles, callback_group=group)
+        self.create_timer(1.0 / float(params['state.marker_rate']), self._publish_markers,
+                          callback_group=group)
+        self.create_timer(float(params['state.diagnostic_period']), self._publish_diagnostics,
+                          callback_group=group)
 
         self._owns_bus = bus is None
         self._bus = bus if bus is not None else can.Bus(
             interface=str(params['can.interface']), channel=str(params['can.channel']))
         # recv timeout 0.1 s: stop() joins the receive thread within that.
         self._notifier = can.Notifier(self._bus, [self._on_frame], timeout=0.1)
-
-        group = MutuallyExclusiveCallbackGroup()
-        self.create_timer(1.0 / float(params['state.publish_rate']), self._publish,
-                          callback_group=group)
-        self.create_timer(float(params['state.diagnostic_period']), self._publish_diagnostics,
-                          callback_group=group)
         self.get_logger().info(
             f"listening on {params['can.interface']}:{params['can.channel']} for the yaw "
             f"(node {params['drives.yaw.node_id']}) and crank "
@@ -202,45 +227,54 @@ class StateNode(Node):
 
     # ------------------------------------------------------------------ CAN side
     def _on_frame(self, message: can.Message) -> None:
-        """Receive thread: hand the frame to the tracker (it never raises on traffic)."""
+        """Receive thread: feed the tracker (it never raises on traffic), queue cycles."""
         with self._lock:
             self._tracker.feed_message(message)
+            cycles = self._tracker.take_cycles()
+            if cycles:
+                stamp = self.get_clock().now()
+                for cycle in cycles:
+                    if len(self._outbox) >= self._backlog:
+                        self._outbox.popleft()
+                        self._cycles_dropped += 1
+                    self._outbox.append((stamp, cycle))
+        if cycles:
+            self._wake.trigger()
 
     # ------------------------------------------------------------------ ROS side
-    def _snapshot(self) -> tuple[int, tuple[tuple[float, ...], tuple[float, ...]] | None,
+    def _snapshot(self) -> tuple[tuple[tuple[float, ...], tuple[float, ...]] | None,
                                  PlatformState | None, str]:
         with self._lock:
-            samples = sum(d.tpdo_count for d in self._tracker.drives.values())
             active = self._tracker.active_joints()
             try:
                 state = self._tracker.platform_state()
                 error = ''
             except LinkageError as exc:
                 state, error = None, str(exc)
-            return samples, active, state, error
+            return active, state, error
 
-    def _publish(self) -> None:
-        samples, active, state, error = self._snapshot()
-        if active is None or samples == self._samples_published:
-            return
-        self._samples_published = samples
-        stamp = self.get_clock().now().to_msg()
-        joints = JointState()
-        joints.header.stamp = stamp
-        if state is None:
+    def _publish_cycles(self) -> None:
+        """Publish every queued cycle, oldest first (guard condition of the receive thread)."""
+        with self._lock:
+            queued = list(self._outbox)
+            self._outbox.clear()
+        for stamp, cycle in queued:
+            self._publish_cycle(stamp.to_msg(), cycle)
+
+    def _publish_cycle(self, stamp: Any, cycle: CycleSample) -> None:
+        self._cycles_published += 1
+        try:
+            state = self._tracker.state_of(cycle)
+        except LinkageError as error:
             # The crank reads an angle the linkage cannot take: publish what the drives
             # say, and no made-up pose of the chair or the head.
-            if error != self._linkage_error:
+            if str(error) != self._linkage_error:
                 self.get_logger().error(f'no linkage pose for the measured crank: {error}')
-            self._linkage_error = error
-            joints.name = list(ACTIVE_JOINTS)
-            joints.position, joints.velocity = list(active[0]), list(active[1])
-            self._joint_pub.publish(joints)
+            self._linkage_error = str(error)
+            self._publish_joints(stamp, ACTIVE_JOINTS, cycle.positions, cycle.velocities)
             return
         self._linkage_error = ''
-        joints.name = list(state.joint_names)
-        joints.position, joints.velocity = list(state.positions), list(state.velocities)
-        self._joint_pub.publish(joints)
+        self._publish_joints(stamp, state.joint_names, state.positions, state.velocities)
 
         pose = PoseStamped()
         pose.header.stamp = stamp
@@ -250,13 +284,29 @@ class StateNode(Node):
         q.x, q.y, q.z, q.w = state.chair_orientation
         self._pose_pub.publish(pose)
         self._deviation_pub.publish(Float64(data=state.head_deviation))
+        self._latest = state
 
+    def _publish_joints(self, stamp: Any, names: tuple[str, ...], positions: tuple[float, ...],
+                        velocities: tuple[float, ...]) -> None:
+        joints = JointState()
+        joints.header.stamp = stamp
+        joints.name = list(names)
+        joints.position, joints.velocity = list(positions), list(velocities)
+        self._joint_pub.publish(joints)
+
+    def _publish_markers(self) -> None:
+        """Timer: draw the newest published state, if it is new since the last drawing."""
+        state = self._latest
+        if state is None or state is self._latest_marked:
+            return
+        self._latest_marked = state
         yaw, _ = state.joint('yaw')
         crank, _ = state.joint('crank')
         with self._lock:
             self._trail.append(state.head_position)
             trail = self._trail.points()
             head_radius = self._tracker.head_radius
+        stamp = self.get_clock().now().to_msg()
         specs = platform_markers(self._tracker.kinematics, self._dims, yaw, crank,
                                  head_radius=head_radius, trail=trail)
         self._marker_pub.publish(MarkerArray(markers=[self._marker(s, stamp) for s in specs]))
@@ -277,10 +327,11 @@ class StateNode(Node):
         return marker
 
     def _publish_diagnostics(self) -> None:
-        _, active, state, error = self._snapshot()
+        active, state, error = self._snapshot()
+        report = self.tracker_report()
         with self._lock:
-            report = self._tracker.report()
             malformed = self._tracker.counters.malformed
+            dropped = self._cycles_dropped
         receive_error = self._notifier.exception
         drives = DiagnosticStatus(name='spheroplat state: drives', hardware_id='can')
         if receive_error is not None:
@@ -288,6 +339,11 @@ class StateNode(Node):
                 f'CAN receive stopped: {receive_error}'
         elif active is None:
             drives.level, drives.message = DiagnosticStatus.STALE, 'waiting for both TPDO1s'
+        elif dropped > self._dropped_reported:
+            drives.level = DiagnosticStatus.WARN
+            drives.message = (f'{dropped - self._dropped_reported} cycle(s) dropped: the '
+                              'executor fell more than state.cycle_backlog cycles behind')
+            self.get_logger().warning(drives.message, throttle_duration_sec=5.0)
         elif malformed > self._malformed_reported:
             drives.level = DiagnosticStatus.WARN
             drives.message = (f'{malformed - self._malformed_reported} frame(s) on a drive '
@@ -296,6 +352,7 @@ class StateNode(Node):
         else:
             drives.level, drives.message = DiagnosticStatus.OK, 'receiving'
         self._malformed_reported = malformed
+        self._dropped_reported = dropped
         drives.values = [KeyValue(key=k, value=v) for k, v in report.items()]
 
         head = DiagnosticStatus(name='spheroplat state: head sphere', hardware_id='platform')
@@ -314,10 +371,17 @@ class StateNode(Node):
         array.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(array)
 
-    def tracker_report(self) -> Mapping[str, str]:
-        """Return the tracker's report (frame counts, drive states), taken under the lock."""
+    def tracker_report(self) -> dict[str, str]:
+        """Return the counts and states that ``/diagnostics`` reports, taken under the lock.
+
+        The tracker's report (frames, drive states, cycles closed), and the cycles
+        published and dropped.
+        """
         with self._lock:
-            return self._tracker.report()
+            report = self._tracker.report()
+            report['cycles dropped (backlog full)'] = str(self._cycles_dropped)
+        report['cycles published'] = str(self._cycles_published)
+        return report
 
     def destroy_node(self) -> None:
         """Stop the receive thread, release a bus the node opened, then the node."""

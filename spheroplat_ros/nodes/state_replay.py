@@ -5,7 +5,7 @@ node, fed a run's own ``can.log``, publishes the joint states that were recorded
 (:mod:`spheroplat_ros.core.replay_check` compares them). The state node and a recorder
 (no CAN log) run on one executor in a private context; the log is played on a bus
 socket of its own from a thread, at ``speed`` times its pace. The state node publishes
-at ``publish_rate_hz``, faster than the TPDO1s arrive, so that it publishes every one.
+every drive cycle of the log, whatever the executor's timing.
 """
 
 from __future__ import annotations
@@ -20,7 +20,6 @@ import can
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.parameter import Parameter
 
 from spheroplat_ros.core.can_log import ReplayStats, replay
 from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
@@ -40,7 +39,6 @@ def replay_into_state_node(
     *,
     params_file: str | Path | None = None,
     speed: float = 0.25,
-    publish_rate_hz: float = 250.0,
     on_frame: Callable[[int, can.Message], None] | None = None,
 ) -> tuple[RunFolder, ReplayStats]:
     """Play ``messages`` to a state node; its joint states and head pose go to ``out``.
@@ -57,8 +55,7 @@ def replay_into_state_node(
     node_bus, player = open_bus(), open_bus()
     folder = RunFolder(out)
     kinematics = PlatformKinematics(LinkageGeometry.from_parameters(params))
-    state = StateNode(bus=node_bus, context=context, parameter_overrides=[
-        Parameter('state.publish_rate', value=float(publish_rate_hz))])
+    state = StateNode(bus=node_bus, context=context)
     listener = RecorderNode(folder, time.time(), kinematics.neutral_head_position().tolist(),
                             context=context)
     executor = SingleThreadedExecutor(context=context)

@@ -212,7 +212,10 @@ def test_any_standard_frame_is_taken_or_ignored_or_refused_never_a_crash(
     feed_pose(tr, 0.3, 0.2, 0.0)
     before = tr.platform_state()
     kind = tr.feed(arbitration_id, data, 0.001, is_remote_frame=remote)
-    if remote or not _is_drive_id(arbitration_id):
+    if arbitration_id == 0x080 and not remote:
+        assert kind is FrameKind.SYNC
+        assert tr.platform_state() == before
+    elif remote or not _is_drive_id(arbitration_id):
         assert kind is FrameKind.IGNORED
         assert tr.platform_state() == before
     elif kind is not FrameKind.TPDO1:
@@ -373,3 +376,83 @@ def test_a_foreign_tpdo1_on_a_drive_id_is_counted_not_trusted():
 
 def test_traces_are_there():
     assert Path(TRACES / 'SOURCES.md').is_file()
+
+
+# ---------------------------------------------------------------------- drive cycles
+SYNC = 0x080
+FOREIGN = [(0x605, bytes(8)), (0x000, b'\x01\x00'), (0x703, b'\x05'), (0x18F, bytes(6))]
+
+
+@st.composite
+def sync_cycles(draw):
+    """Cycles of a bus: each a SYNC, then the TPDO1s of the drives that answer it (in
+    any order, with foreign frames between), as (joint, counts) lists."""
+    cycles = []
+    for _ in range(draw(st.integers(1, 25))):
+        senders = draw(st.permutations(['yaw', 'crank']))[:draw(st.integers(0, 2))]
+        cycles.append([(j, draw(st.integers(-2**20, 2**20))) for j in senders])
+    return cycles
+
+
+def _expected_cycles(cycles):
+    """Reference, cycle by cycle: a cycle in which some drive answered gives one sample
+    of both drives' newest counts, complete if both answered; none before both were
+    heard."""
+    last: dict[str, int] = {}
+    expected = []
+    for answers in cycles:
+        last.update(answers)
+        if answers and len(last) == 2:
+            expected.append(((last['yaw'], last['crank']), len(answers) == 2))
+    return expected
+
+
+@settings(max_examples=200, deadline=None)
+@given(cycles=sync_cycles(), foreign=st.lists(st.sampled_from(FOREIGN), max_size=40),
+       data=st.data())
+def test_every_sync_cycle_is_closed_once_with_its_own_samples(cycles, foreign, data):
+    tr = tracker()
+    frames = []
+    for answers in cycles:
+        frames.append((SYNC, b''))
+        frames += [(TPDO1[j], encode_tpdo1(OPERATION_ENABLED, c)) for j, c in answers]
+    frames.append((SYNC, b''))  # the next cycle's SYNC closes the last one
+    for arbitration_id, payload in foreign:  # foreign traffic anywhere in between
+        frames.insert(data.draw(st.integers(0, len(frames))), (arbitration_id, payload))
+    taken = []
+    for k, (arbitration_id, payload) in enumerate(frames):
+        tr.feed(arbitration_id, payload, 1.0 + 0.001 * k)
+        if data.draw(st.booleans()):  # the reader takes them whenever it likes
+            taken += tr.take_cycles()
+    taken += tr.take_cycles()
+    got = [((SCALING['yaw'].to_counts(c.positions[0]), SCALING['crank'].to_counts(c.positions[1])),
+            c.complete) for c in taken]
+    assert got == _expected_cycles(cycles)
+    assert tr.cycles_closed == len(taken)
+    assert tr.cycles_incomplete == sum(not complete for _, complete in got)
+    assert tr.take_cycles() == []
+
+
+def test_without_sync_a_drives_second_tpdo1_closes_the_cycle():
+    tr = tracker()
+    feed_pose(tr, 0.1, 0.2, 0.0)
+    assert [c.complete for c in tr.take_cycles()] == [True]
+    # The crank drive falls silent; the yaw drive goes on sending on its own.
+    for k, yaw in enumerate((0.11, 0.12, 0.13)):
+        tr.feed(*tpdo('yaw', yaw, 0.01 * (k + 1)))
+    cycles = tr.take_cycles()
+    assert [c.complete for c in cycles] == [False, False]  # the third is still open
+    assert [round(c.positions[0], 6) for c in cycles] == [0.11, 0.12]
+    assert all(c.positions[1] == pytest.approx(0.2, abs=1e-6) for c in cycles)
+    assert cycles[0].timestamp == 0.01
+
+
+def test_a_full_cycle_backlog_keeps_the_newest_and_counts_the_rest():
+    tr = PlatformStateTracker(KIN, SCALING, NODE, PARAMS['limits.head_radius'],
+                              cycle_backlog=3)
+    for k in range(5):
+        feed_pose(tr, 0.01 * k, 0.0, 0.004 * k)
+    assert [round(c.positions[0], 6) for c in tr.take_cycles()] == [0.02, 0.03, 0.04]
+    assert (tr.cycles_closed, tr.cycles_dropped) == (5, 2)
+    with pytest.raises(ValueError, match='cycle_backlog'):
+        PlatformStateTracker(tr.kinematics, tr.scalings, NODE, 0.01, cycle_backlog=0)

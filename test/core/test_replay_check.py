@@ -8,7 +8,6 @@ import pytest
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.joint_scaling import JointScaling
 from spheroplat_ros.core.replay_check import (
-    cycle_tolerances,
     encoder_tolerances,
     joint_state_agreement,
     nearest_distance,
@@ -35,33 +34,34 @@ def test_nearest_distance_against_brute_force():
     assert np.all(np.isinf(nearest_distance([1.0], [])))
 
 
-def test_tolerances_come_from_the_encoders_and_the_cycle():
+def test_tolerances_come_from_the_encoders():
     tol = encoder_tolerances(PARAMS)
     assert tol['yaw_rad'] == JointScaling.from_parameters(PARAMS, 'yaw').resolution_rad
     assert tol['coupler_rad'] == tol['crank_rad']
-    gap = cycle_tolerances(PARAMS, margin=1.0)
-    assert gap['yaw_rad'] == pytest.approx(
-        PARAMS['can.cycle_period'] * PARAMS['drives.yaw.max_velocity'])
+    assert encoder_tolerances(PARAMS, counts=2.0)['yaw_rad'] == pytest.approx(2 * tol['yaw_rad'])
 
 
-def test_a_subsampled_replay_agrees_and_a_shifted_one_does_not():
+def test_a_subsampled_recording_agrees_a_lost_cycle_or_a_shift_does_not():
     res = JointScaling.from_parameters(PARAMS, 'crank').resolution_rad
     counts = np.arange(0, 2000, 7)  # a crank ramp, one value per cycle
     every_cycle = counts * res
+    tol = {'crank_rad': res}
+    # A recording that sampled every fifth cycle is a subset of a replay of every cycle.
     recorded = _table(np.zeros(every_cycle[::5].size), every_cycle[::5])
     replayed = _table(np.zeros(every_cycle.size), every_cycle)
-    tol, gap = {'crank_rad': res}, {'crank_rad': 10 * res}
-    good = joint_state_agreement(recorded, replayed, tol, gap)['crank_rad']
+    good = joint_state_agreement(recorded, replayed, tol)['crank_rad']
     assert good.ok() and good.matched == good.rows == recorded.data.shape[0]
-    # One skipped cycle: not exact, but within a cycle's motion; still agrees.
-    skipped = _table(np.zeros(every_cycle.size - 1), np.delete(every_cycle, 10))
-    one_gap = joint_state_agreement(recorded, skipped, tol, gap)['crank_rad']
-    assert one_gap.matched == one_gap.rows - 1 and one_gap.ok()
-    # A replay decoded 3 counts off is far from every recorded value.
+    # A replay that lost one recorded cycle does not reproduce the run.
+    lost = _table(np.zeros(every_cycle.size - 1), np.delete(every_cycle, 10))
+    one_lost = joint_state_agreement(recorded, lost, tol)['crank_rad']
+    assert one_lost.matched == one_lost.rows - 1 and not one_lost.ok()
+    # A replay decoded 3.5 counts off is far from every recorded value.
     shifted = _table(np.zeros(every_cycle.size), every_cycle + 3.5 * res)
-    bad = joint_state_agreement(recorded, shifted, tol, {'crank_rad': 3 * res})['crank_rad']
+    bad = joint_state_agreement(recorded, shifted, tol)['crank_rad']
     assert bad.matched == 0 and not bad.ok()
     assert 'crank_rad: 0/' in bad.describe()
+    # No recorded rows is no evidence.
+    assert not joint_state_agreement(_table([], []), replayed, tol)['crank_rad'].ok()
 
 
 def test_log_positions_decode_only_the_drives_tpdo1s():
@@ -84,4 +84,4 @@ def test_log_positions_decode_only_the_drives_tpdo1s():
     replayed = _table([yaw.to_rad(1000), yaw.to_rad(1001)], [0.0, 0.0])
     check = positions_from_log(replayed, {'yaw_rad': positions['yaw_rad']},
                                encoder_tolerances(PARAMS))['yaw_rad']
-    assert check.rows == 2 and check.matched == 1 and not check.ok(1.0)
+    assert check.rows == 2 and check.matched == 1 and not check.ok()

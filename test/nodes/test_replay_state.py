@@ -6,17 +6,21 @@ import itertools
 
 import can
 import pytest
-from replay_harness import HILCH, PARAMS, assert_replay_reproduces, record_state_run
+from replay_harness import (
+    HILCH,
+    PARAMS,
+    assert_replay_reproduces,
+    assert_same_cycles,
+    record_state_run,
+)
 
 from spheroplat_ros.core.can_log import mix_foreign_traffic, read_can_log
 from spheroplat_ros.core.run_folder import RunFolder
 from spheroplat_ros.nodes.state_replay import replay_into_state_node
 
 _channels = itertools.count()
-# Played at a fifth of its pace (a cycle every 20 ms) to a state node ticking every 4 ms,
-# the replay publishes every cycle's positions, so it holds every recorded one.
-REPLAY_SPEED = 0.2
-PUBLISH_RATE_HZ = 250.0
+# Played at its own pace: the state node publishes every cycle, whatever its timing.
+REPLAY_SPEED = 1.0
 
 
 def _virtual():
@@ -32,7 +36,7 @@ def recorded(tmp_path_factory):
 
 def _replay_into_state_node(messages, out) -> RunFolder:
     folder, stats = replay_into_state_node(messages, _virtual(), out, PARAMS,
-                                           speed=REPLAY_SPEED, publish_rate_hz=PUBLISH_RATE_HZ)
+                                           speed=REPLAY_SPEED)
     assert stats.frames == len(messages)
     return folder
 
@@ -47,6 +51,7 @@ def test_replay_reproduces_the_recorded_joint_states(recorded, tmp_path):
     messages = read_can_log(recorded.can_log)
     replayed = _replay_into_state_node(messages, tmp_path / 'replay')
     assert_replay_reproduces(recorded, replayed, messages)
+    assert_same_cycles(recorded, replayed)
 
 
 def test_replay_with_foreign_canopen_traffic_still_reproduces_them(recorded, tmp_path):
@@ -58,3 +63,4 @@ def test_replay_with_foreign_canopen_traffic_still_reproduces_them(recorded, tmp
     assert foreign > 1000
     replayed = _replay_into_state_node(messages, tmp_path / 'replay')
     assert_replay_reproduces(recorded, replayed, messages)
+    assert_same_cycles(recorded, replayed)

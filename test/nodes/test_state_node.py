@@ -14,6 +14,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from visualization_msgs.msg import Marker, MarkerArray
@@ -104,7 +105,7 @@ def _near(values, expected, tol) -> bool:
 
 
 def test_publishes_joint_states_head_pose_deviation_and_markers(harness):
-    h = harness(**{'state.publish_rate': 200.0})
+    h = harness(**{'state.marker_rate': 200.0})
     yaw, crank, rate = 0.8, 0.2, 0.25  # rad, rad, rad/s of the crank
     t0 = 1000.0
     # A short constant-rate crank motion at 100 Hz, with foreign traffic between.
@@ -118,11 +119,11 @@ def test_publishes_joint_states_head_pose_deviation_and_markers(harness):
     coupler, output = (float(v) for v in KIN.passive_joints(final_crank))
     expected = [yaw, final_crank, coupler, output]
 
-    def final_joints():
-        return h.got['joints'] and _near(h.got['joints'][-1].position, expected, 1e-5)
-
-    h.spin_until(final_joints)
-    h.spin_until(lambda: h.got['markers'] and h.got['pose'] and h.got['deviation'])
+    # One message per cycle on each per-cycle topic: ten cycles, ten of each.
+    h.spin_until(lambda: min(len(h.got[k]) for k in ('joints', 'pose', 'deviation')) >= 10)
+    h.executor.spin_once(timeout_sec=0.1)
+    assert [len(h.got[k]) for k in ('joints', 'pose', 'deviation')] == [10, 10, 10]
+    assert _near(h.got['joints'][-1].position, expected, 1e-5)
     joints = h.got['joints'][-1]
     assert list(joints.name) == list(JOINT_NAMES)
     assert abs(joints.position[0] - yaw) <= SCALING['yaw'].resolution_rad
@@ -132,11 +133,10 @@ def test_publishes_joint_states_head_pose_deviation_and_markers(harness):
     assert joints.velocity[1] == pytest.approx(rate, abs=res / 0.01)
     assert all(math.isfinite(v) for v in (*joints.position, *joints.velocity))
 
-    h.spin_until(lambda: _near(
-        [h.got['pose'][-1].pose.position.x, h.got['pose'][-1].pose.position.y,
-         h.got['pose'][-1].pose.position.z],
-        list(KIN.head_position(yaw, final_crank)), 1e-5))
     pose = h.got['pose'][-1]
+    np.testing.assert_allclose([pose.pose.position.x, pose.pose.position.y,
+                                pose.pose.position.z], KIN.head_position(yaw, final_crank),
+                               atol=1e-5)
     assert pose.header.frame_id == 'base_link'
     q = pose.pose.orientation
     np.testing.assert_allclose([q.x, q.y, q.z, q.w], KIN.chair_quaternion(yaw, final_crank),
@@ -144,6 +144,14 @@ def test_publishes_joint_states_head_pose_deviation_and_markers(harness):
     assert h.got['deviation'][-1].data == pytest.approx(
         float(KIN.head_deviation(final_crank)), abs=1e-5)
 
+    def drawn_final():
+        if not h.got['markers']:
+            return False
+        head = {(m.ns, m.id): m for m in h.got['markers'][-1].markers}[('head_centre', 0)]
+        p = head.pose.position
+        return _near([p.x, p.y, p.z], list(KIN.head_position(yaw, final_crank)), 1e-5)
+
+    h.spin_until(drawn_final)  # the markers follow the newest state at marker_rate
     markers = h.got['markers'][-1].markers
     by_ns = {(m.ns, m.id): m for m in markers}
     assert all(m.header.frame_id == 'base_link' for m in markers)
@@ -158,8 +166,88 @@ def test_publishes_joint_states_head_pose_deviation_and_markers(harness):
     assert int(h.node.tracker_report()['ignored sdo_rx']) == 10
 
 
+def _send_cycles(h: Harness, count: int, t0: float, yaw_only_from: int | None = None):
+    """``count`` drive cycles (SYNC, TPDO1s); returns the (yaw, crank) counts sent."""
+    sent = []
+    for k in range(count):
+        t = t0 + 0.004 * k
+        h.send(0x080, b'', t)
+        counts = (1000 + 3 * k, -500 + 5 * k)
+        for joint, value in zip(('yaw', 'crank'), counts, strict=True):
+            if joint == 'crank' and yaw_only_from is not None and k >= yaw_only_from:
+                continue  # the crank drive fell silent
+            h.send(0x180 + NODE[joint], encode_tpdo1(0x1627, value), t)
+        sent.append(counts)
+    return sent
+
+
+def _wait_received(h: Harness, cycles: int) -> None:
+    end = time.monotonic() + DEADLINE
+    while int(h.node.tracker_report()['cycles']) < cycles:
+        assert time.monotonic() < end, h.node.tracker_report()
+        time.sleep(0.01)
+
+
+def _positions(h: Harness, got: list) -> list[tuple[float, float]]:
+    return [(m.position[0], m.position[1]) for m in got]
+
+
+def test_every_cycle_is_published_once_in_order_even_after_a_stall(harness):
+    h = harness()
+    every: list = []
+    h.listener.create_subscription(JointState, 'joint_states', every.append, 1000)
+    h.spin_until(lambda: h.node.count_subscribers('joint_states') >= 2)
+    # 300 cycles (1.2 s of bus time) arrive while the executor does not run at all.
+    sent = _send_cycles(h, 300, 50.0)
+    _wait_received(h, 300)
+    h.spin_until(lambda: len(every) >= 300)
+    h.executor.spin_once(timeout_sec=0.2)
+    expected = [(SCALING['yaw'].to_rad(y), SCALING['crank'].to_rad(c)) for y, c in sent]
+    assert _positions(h, every) == expected  # every cycle, once, in order, to the count
+    stamps = [Time.from_msg(m.header.stamp).nanoseconds for m in every]
+    assert stamps == sorted(stamps)
+    report = h.node.tracker_report()
+    assert report['incomplete cycles'] == '0'
+
+
+def test_a_silent_drive_still_closes_cycles_at_sync_marked_incomplete(harness):
+    h = harness(**{'state.diagnostic_period': 0.1})
+    every: list = []
+    h.listener.create_subscription(JointState, 'joint_states', every.append, 1000)
+    h.spin_until(lambda: h.node.count_subscribers('joint_states') >= 2)
+    sent = _send_cycles(h, 20, 60.0, yaw_only_from=10)
+    h.send(0x080, b'', 60.08)  # the SYNC that closes the last cycle
+    _wait_received(h, 20)
+    h.spin_until(lambda: len(every) >= 20)
+    crank_last = SCALING['crank'].to_rad(sent[9][1])
+    assert _positions(h, every)[10:] == [(SCALING['yaw'].to_rad(y), crank_last)
+                                         for y, _ in sent[10:]]
+    assert h.node.tracker_report()['incomplete cycles'] == '10'
+
+
+def test_a_full_backlog_drops_the_oldest_cycles_and_says_so(harness):
+    h = harness(**{'state.cycle_backlog': 20, 'state.diagnostic_period': 0.1})
+    every: list = []
+    h.listener.create_subscription(JointState, 'joint_states', every.append, 1000)
+    h.spin_until(lambda: h.node.count_subscribers('joint_states') >= 2)
+    sent = _send_cycles(h, 50, 70.0)
+    _wait_received(h, 50)
+
+    def warned():
+        return any(s.level == DiagnosticStatus.WARN and 'dropped' in s.message
+                   for array in h.got['diagnostics'] for s in array.status)
+
+    h.spin_until(lambda: len(every) >= 20 and warned())
+    expected = [(SCALING['yaw'].to_rad(y), SCALING['crank'].to_rad(c)) for y, c in sent[30:]]
+    assert _positions(h, every) == expected  # the newest 20, the oldest 30 counted
+    drives = next(s for a in h.got['diagnostics'] for s in a.status
+                  if 'drives' in s.name and 'dropped' in s.message)
+    values = {kv.key: kv.value for kv in drives.values}
+    assert values['cycles dropped (backlog full)'] == '30'
+
+
 def test_wrong_length_frame_is_counted_and_reported_not_trusted(harness):
-    h = harness(**{'state.publish_rate': 200.0, 'state.diagnostic_period': 0.1})
+    h = harness(**{'state.marker_rate': 200.0, 'state.diagnostic_period': 0.1})
     h.send_pose(0.3, 0.1, 5.0)
     h.spin_until(lambda: h.got['joints'])
     before = list(h.got['joints'][-1].position)
@@ -206,7 +294,7 @@ def test_unreachable_crank_publishes_the_drives_and_no_made_up_pose(harness):
     # A linkage with limited crank travel (the shipped drag link turns a full circle).
     limited = {'geometry.ground_link': 0.5, 'geometry.input_crank': 0.5,
                'geometry.coupler': 0.9, 'geometry.output_crank': 0.5}
-    h = harness(**{'state.publish_rate': 200.0, 'state.diagnostic_period': 0.1, **limited})
+    h = harness(**{'state.marker_rate': 200.0, 'state.diagnostic_period': 0.1, **limited})
     kin = PlatformKinematics(LinkageGeometry.from_parameters({**PARAMS, **limited}))
     lo, hi = kin.reachable_crank
     assert hi - lo < 2 * math.pi  # limited travel
@@ -219,7 +307,8 @@ def test_unreachable_crank_publishes_the_drives_and_no_made_up_pose(harness):
 
 @pytest.mark.parametrize('name, value', [('drives.yaw.direction', 0),
                                          ('geometry.assembly', 'sideways'),
-                                         ('state.publish_rate', 0.0),
+                                         ('state.marker_rate', 0.0),
+                                         ('state.cycle_backlog', 0),
                                          ('drives.crank.node_id', 128)])
 def test_bad_parameters_are_refused_at_start(name, value):
     from rclpy.exceptions import InvalidParameterValueException

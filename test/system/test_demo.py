@@ -92,3 +92,12 @@ def test_replaying_the_demo_log_reproduces_its_joint_states(demo_run, ros_env):
                           '--duration', '1.0'], ros_env)
     assert result.returncode == 0, result.stdout + result.stderr
     assert 'replay reproduces the recorded joint states' in result.stdout
+
+
+@pytest.mark.parametrize('speed', ['0', '-2', 'nan', 'fast'])
+def test_a_replay_speed_that_is_not_above_zero_is_refused_before_playing(speed, ros_env,
+                                                                         tmp_path):
+    result = _spheroplat(['replay', str(tmp_path), '--speed', speed], ros_env)
+    assert result.returncode == 2
+    assert '--speed: must be a finite number above 0' in result.stderr
+    assert 'replaying' not in result.stdout

@@ -17,9 +17,17 @@ import time
 import can
 import pytest
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
-from replay_harness import HILCH, KIN, assert_replay_reproduces, record_state_run
+from replay_harness import (
+    HILCH,
+    KIN,
+    assert_replay_reproduces,
+    assert_same_cycles,
+    log_cycles,
+    record_state_run,
+)
 
 from spheroplat_ros.core.can_log import (
     canplayer_command,
@@ -36,11 +44,12 @@ from conftest import REPO_ROOT, fresh_domain_env
 
 pytestmark = pytest.mark.vcan
 DEADLINE = 180.0  # s: a guard against a hang (the VM may emulate the CPU), not a timing
-# The log is played slowed down to a cycle every 0.4 s, to a state node that publishes
-# every 4 ms: on an emulated CPU (the VM without KVM) a state node needs tens of ms per
-# publish (joint states, pose, markers), more with foreign traffic to sift. (Recorded on
-# such a CPU, the log's own cycles may already be longer than the nominal 4 ms.)
-REPLAY_CYCLE_S = 0.4
+# The state node queues every cycle it receives, so its own lag loses none; the log is
+# still played slowed down, to a cycle every 0.1 s, so that on an emulated CPU (the VM
+# without KVM) its receive thread keeps up and the socket's receive queue never
+# overflows, which would lose frames before the node sees them. (Recorded on such a CPU,
+# the log's own cycles may already be longer than the nominal 4 ms.)
+REPLAY_CYCLE_S = 0.1
 
 
 def replay_speed(messages) -> float:
@@ -48,9 +57,6 @@ def replay_speed(messages) -> float:
     syncs = [m.timestamp for m in messages if m.arbitration_id == 0x080]
     cycle = (syncs[-1] - syncs[0]) / max(len(syncs) - 1, 1)
     return min(1.0, cycle / REPLAY_CYCLE_S)
-# Recorded positions the replay must publish exactly (the rest within one cycle's motion:
-# a cycle whose TPDO1s an emulated CPU's publish timer slept through).
-MIN_EXACT = 0.8
 
 
 def _vcan0() -> can.BusABC:
@@ -70,8 +76,7 @@ class StateProcess:
     def __init__(self, run: RunFolder, env) -> None:
         command = [sys.executable, '-m', 'spheroplat_ros.nodes.state_node', '--ros-args',
                    '--params-file', str(run.file('params.yaml')),
-                   '-p', 'can.interface:=socketcan', '-p', 'can.channel:=vcan0',
-                   '-p', 'state.publish_rate:=250.0']
+                   '-p', 'can.interface:=socketcan', '-p', 'can.channel:=vcan0']
         self.proc = subprocess.Popen(command, env=env, cwd=REPO_ROOT, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, text=True)
         self.context = Context()
@@ -96,18 +101,47 @@ class StateProcess:
         folder = RunFolder(tmp_path / 'replayed')
         listener = RecorderNode(folder, time.time(), KIN.neutral_head_position().tolist(),
                                 context=self.context)
+        # The node's own counts, from its /diagnostics: cycles closed and published.
+        counts: dict[str, int] = {}
+
+        def on_diagnostics(array: DiagnosticArray) -> None:
+            for status in array.status:
+                if status.name == 'spheroplat state: drives':
+                    values = {kv.key: kv.value for kv in status.values}
+                    counts.update(closed=int(values.get('cycles', '0')),
+                                  published=int(values.get('cycles published', '0')),
+                                  frames=int(values.get('frames', '0')))
+
+        listener.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
         self.executor.add_node(listener)
         try:
             # Published before our reader is matched, the first states would reach no one.
-            self.spin_until(lambda: listener.count_publishers('joint_states') > 0,
-                            'the state node never appeared on DDS')
+            self.spin_until(lambda: listener.count_publishers('joint_states') > 0
+                            and bool(counts), 'the state node never appeared on DDS')
             self.spin_for(2.0)
+            before = dict(counts)
             player = subprocess.Popen(canplayer_command(log, 'vcan0', log_channels(messages)),
                                       stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                       text=True)
             self.spin_until(lambda: player.poll() is not None, 'canplayer did not finish')
             assert player.returncode == 0, player.stdout.read()
-            self.spin_for(2.0)
+            # Every cycle of the log reached the node (no frame lost on vcan0), was
+            # published, and arrived here over DDS.
+            expected = log_cycles(messages)
+
+            def delivered() -> bool:
+                return (counts['closed'] - before['closed'] == expected
+                        and counts['published'] - before['published'] == expected
+                        and listener.rows['joint_states'] == expected)
+
+            end = time.monotonic() + 60.0
+            while not delivered() and time.monotonic() < end:
+                self.spin_for(0.5)
+            got = {k: counts[k] - before[k] for k in counts}
+            assert delivered(), (
+                f"{len(messages)} frames, {expected} cycles in the log; the node received "
+                f"{got['frames']} frames, closed {got['closed']} cycles and published "
+                f"{got['published']}; {listener.rows['joint_states']} arrived")
         finally:
             listener.close()
             self.executor.remove_node(listener)
@@ -143,7 +177,8 @@ def test_canplayer_replay_reproduces_the_recorded_joint_states(recorded, state_p
     messages = read_can_log(recorded.can_log)
     assert log_channels(messages) == ['vcan0']
     replayed = state_process.replay(messages, tmp_path)
-    assert_replay_reproduces(recorded, replayed, messages, MIN_EXACT)
+    assert_replay_reproduces(recorded, replayed, messages)
+    assert_same_cycles(recorded, replayed)
 
 
 def test_with_foreign_canopen_traffic_mixed_in(recorded, state_process, tmp_path):
@@ -156,7 +191,8 @@ def test_with_foreign_canopen_traffic_mixed_in(recorded, state_process, tmp_path
     ids = {m.arbitration_id for m in messages}
     assert {0x000, 0x701, 0x702, 0x602} <= ids  # NMT, our nodes' ids in heartbeat and SDO
     replayed = state_process.replay(messages, tmp_path)
-    assert_replay_reproduces(recorded, replayed, messages, MIN_EXACT)
+    assert_replay_reproduces(recorded, replayed, messages)
+    assert_same_cycles(recorded, replayed)
 
 
 DEMO_SLICE = REPO_ROOT / 'test' / 'data' / 'demo_run_slice'
@@ -174,4 +210,4 @@ def test_a_demo_runs_can_log_replayed_on_vcan0_reproduces_its_joint_states(tmp_p
         output = state.close()
     assert state.proc.returncode == 0, output
     assert 'Traceback' not in output, output
-    assert_replay_reproduces(demo, replayed, messages, MIN_EXACT)
+    assert_replay_reproduces(demo, replayed, messages)
