@@ -21,6 +21,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from replay_harness import (
+    CYCLE_S,
     HILCH,
     KIN,
     assert_replay_reproduces,
@@ -44,19 +45,32 @@ from conftest import REPO_ROOT, fresh_domain_env
 
 pytestmark = pytest.mark.vcan
 DEADLINE = 180.0  # s: a guard against a hang (the VM may emulate the CPU), not a timing
-# The state node queues every cycle it receives, so its own lag loses none; the log is
-# still played slowed down, to a cycle every 0.1 s, so that on an emulated CPU (the VM
-# without KVM) its receive thread keeps up and the socket's receive queue never
-# overflows, which would lose frames before the node sees them. (Recorded on such a CPU,
-# the log's own cycles may already be longer than the nominal 4 ms.)
+# The state node queues every cycle it receives, so its own lag loses none. What it
+# cannot make up for is a frame the kernel drops because its receive thread fell behind
+# and the socket's queue overflowed: on an emulated CPU (the VM without KVM) the node
+# took about 530 frames/s and lost a fifth of them. So the log is played slowed down, to
+# a cycle every 0.1 s and at most 200 frames/s. (Recorded on such a CPU, the log's own
+# cycles may already be longer than the nominal 4 ms.)
 REPLAY_CYCLE_S = 0.1
+REPLAY_MAX_FRAME_RATE = 200.0  # frames/s
+
+
+def _sync_period(messages) -> float:
+    syncs = [m.timestamp for m in messages if m.arbitration_id == 0x080]
+    return (syncs[-1] - syncs[0]) / max(len(syncs) - 1, 1)
 
 
 def replay_speed(messages) -> float:
-    """The speed that spaces the log's SYNC cycles REPLAY_CYCLE_S apart (at most 1)."""
-    syncs = [m.timestamp for m in messages if m.arbitration_id == 0x080]
-    cycle = (syncs[-1] - syncs[0]) / max(len(syncs) - 1, 1)
-    return min(1.0, cycle / REPLAY_CYCLE_S)
+    """The speed that spaces the log's SYNC cycles REPLAY_CYCLE_S apart, its frames at
+    most REPLAY_MAX_FRAME_RATE a second (at most 1)."""
+    span = messages[-1].timestamp - messages[0].timestamp
+    return min(1.0, _sync_period(messages) / REPLAY_CYCLE_S,
+               REPLAY_MAX_FRAME_RATE * span / len(messages))
+
+
+def at_nominal_pace(messages) -> list:
+    """The log with its cycles at can.cycle_period (s) apart again, as on a real bus."""
+    return list(time_scaled(messages, _sync_period(messages) / CYCLE_S))
 
 
 def _vcan0() -> can.BusABC:
@@ -182,11 +196,15 @@ def test_canplayer_replay_reproduces_the_recorded_joint_states(recorded, state_p
 
 
 def test_with_foreign_canopen_traffic_mixed_in(recorded, state_process, tmp_path):
-    messages = read_can_log(recorded.can_log)
+    # The other installations' traffic beside the run at its nominal 4 ms cycle (an
+    # emulated CPU records longer cycles), packed 25x: a hundred or more frames of each in
+    # the short run; ixxat1's sparse trace 60x, so that its SDO to node 2 and its node
+    # guarding of node 2 fall inside it.
+    messages = at_nominal_pace(read_can_log(recorded.can_log))
     platform_frames = len(messages)
     for trace in sorted(HILCH.glob('*.log')):
-        # Packed 20x: a hundred or more frames of each installation in the short run.
-        messages = mix_foreign_traffic(messages, read_can_log(trace), speedup=20.0)
+        speedup = 60.0 if trace.name == 'ixxat1.log' else 25.0
+        messages = mix_foreign_traffic(messages, read_can_log(trace), speedup=speedup)
     assert len(messages) - platform_frames > 500
     ids = {m.arbitration_id for m in messages}
     assert {0x000, 0x701, 0x702, 0x602} <= ids  # NMT, our nodes' ids in heartbeat and SDO
