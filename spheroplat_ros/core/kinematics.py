@@ -256,11 +256,32 @@ class PlatformKinematics:
             raise AssemblyError(
                 'the cranks are parallel at neutral: the chair cannot tilt both ways from there'
             )
+        # The last scalar pose: a state node asks for the tilt, head, quaternion, rates
+        # and passive joints of one crank angle in turn, each through forward().
+        self._last_scalar_pose: tuple[float, LinkagePose] | None = None
+        self._neutral_pose = self.forward(0.0)
 
     # ------------------------------------------------------------------ position
     def forward(self, crank: ArrayLike) -> LinkagePose:
-        """Forward kinematics: crank joint angle(s) (rad) -> :class:`LinkagePose`."""
-        crank = _as_array(crank)
+        """Forward kinematics: crank joint angle(s) (rad) -> :class:`LinkagePose`.
+
+        The pose of the last scalar angle is kept, with its arrays read-only, and returned
+        again for the same angle.
+        """
+        scalar = isinstance(crank, float)
+        if scalar:
+            last = getattr(self, '_last_scalar_pose', None)
+            if last is not None and last[0] == crank:
+                return last[1]
+        pose = self._forward(_as_array(crank))
+        if scalar:
+            for value in vars(pose).values():
+                if isinstance(value, np.ndarray):
+                    value.flags.writeable = False
+            self._last_scalar_pose = (float(crank), pose)  # type: ignore[arg-type]
+        return pose
+
+    def _forward(self, crank: FloatArray) -> LinkagePose:
         self._check_reachable(crank)
         g = self.geometry
         phi1 = self.phi1_neutral + crank
@@ -517,7 +538,7 @@ class PlatformKinematics:
         tree base → crank → coupler (and base → output crank) closes the loop.
         """
         pose = self.forward(crank)
-        neutral = self.forward(0.0)
+        neutral = self._neutral_pose
         coupler = wrap_angle((pose.phi2 - pose.phi1) - (neutral.phi2 - neutral.phi1))
         output = wrap_angle(pose.phi3 - neutral.phi3)
         return coupler, output

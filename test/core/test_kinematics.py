@@ -582,3 +582,30 @@ def test_no_core_module_imports_rclpy():
                 names = [str(node.args[0].value)]
             offenders += [f'{path.name}: {n}' for n in names if n.split('.')[0] == 'rclpy']
     assert not offenders, offenders
+
+
+# ---------------------------------------------------------------------- scalar pose cache
+@settings(max_examples=50, deadline=None)
+@given(cranks=st.lists(st.floats(-0.3, 0.3, allow_nan=False), min_size=1, max_size=12))
+def test_a_kept_scalar_pose_is_the_pose_a_fresh_solve_gives(cranks):
+    kin, fresh = shipped(), shipped()
+    for crank in cranks:  # repeats and alternations included
+        kept = kin.forward(crank)
+        again = kin.forward(crank)
+        solved = fresh.forward(np.array([crank]))  # arrays are never kept
+        for name, value in vars(kept).items():
+            np.testing.assert_array_equal(value, getattr(solved, name)[0], err_msg=name)
+            np.testing.assert_array_equal(value, getattr(again, name), err_msg=name)
+        assert kin.tilt(crank) == kept.tilt
+        np.testing.assert_array_equal(kin.head_position(0.3, crank),
+                                      fresh.head_position(0.3, np.array(crank)))
+
+
+def test_a_kept_pose_cannot_be_changed_by_its_caller():
+    kin = shipped()
+    pose = kin.forward(0.1)
+    with pytest.raises(ValueError, match='read-only'):
+        pose.head[0] = 99.0
+    array_pose = kin.forward(np.array([0.1]))
+    array_pose.head[0, 0] = 99.0  # a caller's own arrays stay writable
+    assert kin.forward(0.1).head[0] != 99.0
