@@ -251,10 +251,31 @@ class DemoRun:
         except ValueError:
             return math.nan
 
+    def _drain_recorder(self, limit_s: float = 30.0) -> None:
+        """Spin the recorder until its row counts stop growing for 0.5 s (or limit_s)."""
+        end = time.monotonic() + limit_s
+        rows, quiet_since = self.recorder.rows, time.monotonic()
+        while time.monotonic() < end and time.monotonic() - quiet_since < 0.5:
+            self.spin_for(0.05)
+            if self.recorder.rows != rows:
+                rows, quiet_since = self.recorder.rows, time.monotonic()
+
     def close(self) -> None:
-        """Stop recording, destroy the nodes, close the buses and the context."""
+        """Stop recording, destroy the nodes, close the buses and the context.
+
+        The CAN log is cut first; then the nodes that publish leave the executor, and the
+        recorder takes what they published before: in one process the executor runs
+        behind the 250 Hz topics (a second's worth of rows at the end of a run), and
+        those rows are part of the run.
+        """
         import rclpy
 
+        if self.recorder.can_recorder is not None:
+            self.recorder.can_recorder.stop()
+        for node in self.nodes:
+            if node not in (self.recorder, self.operator):
+                self.executor.remove_node(node)
+        self._drain_recorder()
         self.recorder.close()
         self.executor.shutdown()
         for node in reversed(self.nodes):

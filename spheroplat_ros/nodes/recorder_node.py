@@ -35,8 +35,9 @@ from spheroplat_ros.core.run_folder import (
     TableWriter,
 )
 
-#: Deep queues: the recorder must not drop rows while the executor is busy elsewhere.
-_QOS = QoSProfile(depth=500)
+#: Deep queues: the recorder must not drop rows while the executor is busy elsewhere
+#: (80 s of a 250 Hz topic; the one-process demo's executor runs seconds behind).
+_QOS = QoSProfile(depth=20000)
 
 
 def _joint_values(message: JointState, names: Sequence[str]) -> list[float]:

@@ -10,6 +10,9 @@ import imageio.v2 as imageio
 import numpy as np
 import pytest
 
+from spheroplat_ros.core.can_log import read_can_log
+from spheroplat_ros.core.joint_scaling import JointScaling
+from spheroplat_ros.core.platform_state import PlatformStateTracker
 from spheroplat_ros.core.run_folder import RunFolder
 
 from conftest import REPO_ROOT, fresh_domain_env
@@ -101,3 +104,30 @@ def test_a_replay_speed_that_is_not_above_zero_is_refused_before_playing(speed, 
     assert result.returncode == 2
     assert '--speed: must be a finite number above 0' in result.stderr
     assert 'replaying' not in result.stdout
+
+
+def test_the_recorded_joint_states_hold_every_drive_cycle_of_the_log(demo_run):
+    # One process runs every node of the demo, and its executor falls behind the 250 Hz
+    # topics; the recorder still gets every cycle the state node published.
+    folder, _ = demo_run
+    params = folder.read_parameters()
+    start = folder.read_manifest().start_time_unix_s
+    scaling = {j: JointScaling.from_parameters(params, j) for j in ('yaw', 'crank')}
+    tracker = PlatformStateTracker.from_parameters(params)
+    log_cycles = []  # (time since start s, yaw counts, crank counts)
+    for message in read_can_log(folder.can_log):
+        tracker.feed_message(message)
+        log_cycles += [(message.timestamp - start, scaling['yaw'].to_counts(c.positions[0]),
+                        scaling['crank'].to_counts(c.positions[1]))
+                       for c in tracker.take_cycles()]
+    joints = folder.read_table('joint_states')
+    recorded = {(scaling['yaw'].to_counts(y), scaling['crank'].to_counts(c))
+                for y, c in zip(joints['yaw_rad'], joints['crank_rad'], strict=True)}
+    # From just after the first recorded row to just before the log's end (the state
+    # node's last cycles may close after the log is cut).
+    first, last = joints.time_s[0] + 0.5, log_cycles[-1][0] - 0.1
+    inside = [(y, c) for t, y, c in log_cycles if first < t < last]
+    span_s = last - first
+    assert len(inside) > 0.8 * span_s / float(params['can.cycle_period'])
+    missing = [pair for pair in inside if pair not in recorded]
+    assert not missing, f'{len(missing)} of {len(inside)} cycles of the log were not recorded'
