@@ -79,7 +79,7 @@ def replay_into_state_node(
             if time.monotonic() > end:
                 raise TimeoutError('the replay did not end')
             executor.spin_once(timeout_sec=0.005)
-        _spin_for(executor, 0.3)
+        _drain(executor, state, listener, len(messages))
     finally:
         thread.join(timeout=5.0)
         listener.close()
@@ -92,6 +92,22 @@ def replay_into_state_node(
     if not result:
         raise RuntimeError('the replay thread failed')
     return folder, result[0]
+
+
+def _drain(executor: SingleThreadedExecutor, state: StateNode, listener: RecorderNode,
+           frames: int, limit_s: float = 30.0) -> None:
+    """Spin until the listener has every cycle the node made of the log (or ``limit_s``).
+
+    The node must have taken all ``frames`` frames and published every cycle it closed:
+    on a loaded machine the executor runs behind the log.
+    """
+    end = time.monotonic() + limit_s
+    while time.monotonic() < end:
+        report = state.tracker_report()
+        if (int(report['frames']) >= frames and report['cycles published'] == report['cycles']
+                and listener.rows['joint_states'] == int(report['cycles published'])):
+            return
+        executor.spin_once(timeout_sec=0.01)
 
 
 def _spin_for(executor: SingleThreadedExecutor, seconds: float) -> None:
