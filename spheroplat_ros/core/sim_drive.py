@@ -884,6 +884,32 @@ class SimulatedDrive:
             self._fault('following_error', self._t)
 
 
+#: s: a frame older than this (or stamped in the future) is taken to carry a timestamp of
+#: another time base (a log's, a test's), and is handled at the present time.
+MAX_FRAME_AGE = 1.0
+
+
+def arrival_time(frame_timestamp: float, wall_now: float, now: float,
+                 not_before: float = -math.inf, max_age: float = MAX_FRAME_AGE) -> float:
+    """When (on the drive's clock, s) a frame stamped ``frame_timestamp`` arrived.
+
+    ``wall_now`` is the present on the frames' time base (Unix time, s) and ``now`` on
+    the drive's clock; the frame arrived ``wall_now - frame_timestamp`` ago. The result
+    is never before ``not_before`` (the previous frame's) nor after ``now``.
+
+    >>> arrival_time(99.5, wall_now=100.0, now=5.0)
+    4.5
+    >>> arrival_time(50.0, wall_now=100.0, now=5.0)  # not of this time base: the present
+    5.0
+    >>> arrival_time(99.5, wall_now=100.0, now=5.0, not_before=4.75)
+    4.75
+    """
+    age = wall_now - frame_timestamp
+    if not 0.0 <= age <= max_age:  # also NaN
+        return now
+    return min(now, max(not_before, now - age))
+
+
 def _to_i32(value: float) -> int:
     return max(I32_MIN, min(I32_MAX, round(value)))
 
@@ -902,9 +928,13 @@ class SimulatedDrives:
     """
 
     def __init__(self, bus: can.BusABC, configs: Iterable[SimDriveConfig],
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 wall_clock: Callable[[], float] = time.time) -> None:
         self.bus = bus
         self.clock = clock
+        #: The time base of the frames' timestamps (python-can: Unix time, s).
+        self.wall_clock = wall_clock
+        self._handled_at = -math.inf  # clock time of the last frame handled
         self.drives: dict[str, SimulatedDrive] = {}
         for config in configs:
             if any(d.node_id == config.node_id for d in self.drives.values()):
@@ -978,13 +1008,30 @@ class SimulatedDrives:
                 logger.error('bus receive failed: %s', exc)
                 self._stop.wait(max_wait)
                 continue
-            with self.lock:
-                now = self.clock()
-                for drive in self.drives.values():
-                    if msg is not None:
-                        drive.handle(msg, now)
-                    else:
+            if msg is None:
+                with self.lock:
+                    now = self.clock()
+                    for drive in self.drives.values():
                         drive.advance(now)
+            else:
+                self.receive(msg)
+
+    def receive(self, msg: can.Message) -> None:
+        """Handle one frame from the bus at the time it arrived, not when this thread ran.
+
+        A real drive acts on a frame when it arrives; this thread may be starved of the
+        CPU (another process, the GIL) and then find several cycles' SYNCs and RPDOs
+        queued. Handled all at once, their targets would jump, a following error the
+        motor never had. So each frame is handled at its arrival time: its timestamp
+        taken back to this clock (:func:`arrival_time`), never before the previous
+        frame's.
+        """
+        with self.lock:
+            now = arrival_time(msg.timestamp, self.wall_clock(), self.clock(),
+                               self._handled_at)
+            self._handled_at = now
+            for drive in self.drives.values():
+                drive.handle(msg, now)
 
     def start(self, power_on: bool = True) -> None:
         """Run the drives in a daemon thread on the real clock (``power_on`` first)."""

@@ -44,7 +44,7 @@ class Master:
     """A hand-written CANopen master on a second virtual bus; every action steps the sim."""
 
     def __init__(self, configs, clock):
-        channel = f'sim_{next(_channels)}'
+        self.channel = channel = f'sim_{next(_channels)}'
         self.bus = can.Bus(interface='virtual', channel=channel, receive_own_messages=False)
         self.sim_bus = can.Bus(interface='virtual', channel=channel, receive_own_messages=False)
         self.clock = clock
@@ -358,6 +358,51 @@ def test_csp_following_has_the_model_s_finite_following_error(master):
         master.cycle({1: round(target)}, {1: 0x0F})
     assert master.drives['yaw'].position_counts == round(target)
     assert master.drives['yaw'].following_error_counts == 0.0
+
+
+def _starved(master, at_arrival: bool, cycles: int = 25, velocity: float = 1.0e6) -> None:
+    """Ramp, then ``cycles`` cycles' SYNCs and RPDOs queue up while the drives' thread is
+    starved; it then handles them at their arrival times (``receive``) or at once."""
+    operational(master, window=20000)
+    log = _ramp(master, velocity, 0.5)
+    target = log[-1][0]
+    wall_start = 5.0e8  # the frames' time base (Unix time, s)
+    stamped = can.Bus(interface='virtual', channel=master.channel, preserve_timestamps=True)
+    try:
+        for k in range(cycles):
+            target += round(velocity * CYCLE)
+            for arbitration_id, data in ((0x080, b''), (0x201, pdo.encode_rpdo1(0x0F, target))):
+                stamped.send(can.Message(arbitration_id=arbitration_id, data=data,
+                                         is_extended_id=False, timestamp=wall_start + k * CYCLE))
+    finally:
+        stamped.shutdown()
+    master.clock.advance(cycles * CYCLE)
+    master.drives.wall_clock = lambda: wall_start + cycles * CYCLE
+    while (msg := master.sim_bus.recv(0.0)) is not None:
+        if at_arrival:
+            master.drives.receive(msg)
+        else:  # what the thread did before: every queued frame at the present time
+            for drive in master.drives.drives.values():
+                drive.handle(msg, master.clock())
+    master.step()
+
+
+def test_a_starved_drive_thread_handles_queued_cycles_at_their_arrival():
+    for at_arrival in (True, False):
+        master = Master([SimDriveConfig('yaw', 1, MOTOR, boot_delay=0.05)], ManualClock(1000.0))
+        try:
+            _starved(master, at_arrival)
+            drive = master.drives['yaw']
+            if at_arrival:  # the motor followed the ramp as it would have: steady error
+                assert drive.state is S.OPERATION_ENABLED
+                assert drive.following_error_counts == pytest.approx(1000.0, rel=0.05)
+                assert master.take(CobFunction.EMCY) == []
+            else:  # 25 targets at once: a 100000-count step, a following-error fault
+                assert drive.state is not S.OPERATION_ENABLED
+                (emcy,) = master.take(CobFunction.EMCY, 1)
+                assert pdo.decode_emcy(emcy.data).error_code == 0x8611
+        finally:
+            master.close()
 
 
 def test_velocity_and_torque_limits_and_following_error_fault(master):
