@@ -71,6 +71,7 @@
     state:
       marker_rate: 30.0         # Hz: platform/markers (joint_states, head pose: every cycle)
       cycle_backlog: 1000       # drive cycles queued for publishing at most (4 s at 4 ms)
+      cycles_per_publish: 1     # publish every Nth drive cycle (1: every cycle)
       diagnostic_period: 1.0    # s: /diagnostics (drive states, refused frames, head sphere)
       trail_length: 200         # points of the head trail marker (6.7 s at 30 Hz; 0: none)
       velocity_samples: 4       # TPDO1 samples in the least-squares velocity (2: difference)
@@ -141,6 +142,7 @@
       heartbeat_period: 0.5         # s -> can.master_/drive_heartbeat_period (lost at 1.5 s)
       setpoint_timeout: 0.5         # s -> driver.setpoint_timeout
       following_error_scale: 10     # x drives.*.following_error_window (a starved sim thread)
+      cycles_per_publish: 5         # -> state.cycles_per_publish: joint states at 50 Hz
       max_recoveries: 3             # driver/recover calls after a fault, then it stays stopped
       switch_interval: 0.001        # s, sys.setswitchinterval: the lock changes hands sooner
       startup_limit: 20.0           # s for the platform to come up before the drive starts

@@ -36,6 +36,7 @@ DEMO_OVERRIDES = {
     'demo.tpdo_missing_cycles': ('can.tpdo_missing_cycles',),
     'demo.heartbeat_period': ('can.master_heartbeat_period', 'can.drive_heartbeat_period'),
     'demo.setpoint_timeout': ('driver.setpoint_timeout',),
+    'demo.cycles_per_publish': ('state.cycles_per_publish',),
 }
 
 
@@ -272,14 +273,21 @@ class DemoRun:
 
         if self.recorder.can_recorder is not None:
             self.recorder.can_recorder.stop()
+        # The driver first (its cycle runs on threads of its own), then the drives: the
+        # bus goes quiet, and nothing ramps or times out unattended while the recorder
+        # drains.
+        for node in (self.driver, self.sim):
+            self.executor.remove_node(node)
+            node.destroy_node()
         for node in self.nodes:
-            if node not in (self.recorder, self.operator):
+            if node not in (self.recorder, self.operator, self.driver, self.sim):
                 self.executor.remove_node(node)
         self._drain_recorder()
         self.recorder.close()
         self.executor.shutdown()
         for node in reversed(self.nodes):
-            node.destroy_node()
+            if node not in (self.driver, self.sim):
+                node.destroy_node()
         for bus in self.buses:
             bus.shutdown()
         rclpy.try_shutdown(context=self.context)

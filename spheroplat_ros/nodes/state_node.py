@@ -23,8 +23,9 @@ It needs no driver on the bus (a replayed log works), and ignores traffic it doe
 know (:mod:`spheroplat_ros.core.platform_state`).
 
 Joint states, head pose and head deviation are published once per drive cycle, for
-every cycle the bus carried and in its order: a cycle closes when both drives have sent
-their TPDO1 after a SYNC (or, a drive silent, at the next SYNC). Each message is stamped
+every cycle the bus carried and in its order (or every ``state.cycles_per_publish``-th,
+counted from the first): a cycle closes when both drives have sent their TPDO1 after a
+SYNC (or, a drive silent, at the next SYNC). Each message is stamped
 with the node's clock at the moment its cycle closed. The markers, which are for looking
 at, follow the newest state at ``state.marker_rate``.
 
@@ -113,6 +114,8 @@ _PARAMETERS: dict[str, tuple[str, tuple[float, float] | None, bool]] = {
                           (0.1, 1000.0), True),
     'state.cycle_backlog': ('drive cycles queued for publishing at most (more are counted '
                             'as dropped)', (1, 1000000), True),
+    'state.cycles_per_publish': ('publish every Nth drive cycle (1: every cycle)',
+                                 (1, 1000), True),
     'state.diagnostic_period': ('s, period of /diagnostics', (0.05, 60.0), True),
     'state.trail_length': ('points of the head trail marker (0: none)', (0, 100000), False),
     'state.velocity_samples': ('TPDO1 samples of the least-squares velocity (2: backward '
@@ -163,6 +166,8 @@ class StateNode(Node):
         # Closed cycles and their stamps, from the receive thread to the executor.
         self._outbox: deque[tuple[Time, CycleSample]] = deque()
         self._backlog = int(params['state.cycle_backlog'])
+        self._cycles_per_publish = int(params['state.cycles_per_publish'])
+        self._cycles_taken = 0  # cycles closed since the start, published or skipped
         self._cycles_dropped = 0
         self._cycles_published = 0
         self._latest: PlatformState | None = None  # newest state published
@@ -231,6 +236,11 @@ class StateNode(Node):
         with self._lock:
             self._tracker.feed_message(message)
             cycles = self._tracker.take_cycles()
+            if self._cycles_per_publish > 1:
+                first = self._cycles_taken
+                self._cycles_taken += len(cycles)
+                cycles = [c for k, c in enumerate(cycles, first)
+                          if k % self._cycles_per_publish == 0]
             if cycles:
                 stamp = self.get_clock().now()
                 for cycle in cycles:

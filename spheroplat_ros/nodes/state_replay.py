@@ -20,6 +20,7 @@ import can
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
 
 from spheroplat_ros.core.can_log import ReplayStats, replay
 from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
@@ -55,7 +56,10 @@ def replay_into_state_node(
     node_bus, player = open_bus(), open_bus()
     folder = RunFolder(out)
     kinematics = PlatformKinematics(LinkageGeometry.from_parameters(params))
-    state = StateNode(bus=node_bus, context=context)
+    # Every cycle, whatever the run's own state.cycles_per_publish: a superset of the
+    # recorded joint states, not a subset in another phase.
+    state = StateNode(bus=node_bus, context=context, parameter_overrides=[
+        Parameter('state.cycles_per_publish', value=1)])
     listener = RecorderNode(folder, time.time(), kinematics.neutral_head_position().tolist(),
                             context=context)
     executor = SingleThreadedExecutor(context=context)

@@ -210,6 +210,20 @@ def test_every_cycle_is_published_once_in_order_even_after_a_stall(harness):
     assert report['incomplete cycles'] == '0'
 
 
+def test_every_nth_cycle_is_published_counted_from_the_first(harness):
+    h = harness(**{'state.cycles_per_publish': 5})
+    every: list = []
+    h.listener.create_subscription(JointState, 'joint_states', every.append, 1000)
+    h.spin_until(lambda: h.node.count_subscribers('joint_states') >= 2)
+    sent = _send_cycles(h, 23, 55.0)
+    _wait_received(h, 23)
+    h.spin_until(lambda: len(every) >= 5)
+    h.executor.spin_once(timeout_sec=0.2)
+    expected = [(SCALING['yaw'].to_rad(y), SCALING['crank'].to_rad(c)) for y, c in sent[::5]]
+    assert _positions(h, every) == expected  # cycles 0, 5, 10, 15, 20
+    assert h.node.tracker_report()['cycles published'] == '5'
+
+
 def test_a_silent_drive_still_closes_cycles_at_sync_marked_incomplete(harness):
     h = harness(**{'state.diagnostic_period': 0.1})
     every: list = []

@@ -106,15 +106,18 @@ def test_a_replay_speed_that_is_not_above_zero_is_refused_before_playing(speed, 
     assert 'replaying' not in result.stdout
 
 
-def test_the_recorded_joint_states_hold_every_drive_cycle_of_the_log(demo_run):
+def test_the_recorded_joint_states_hold_every_published_cycle_of_the_log(demo_run):
     # One process runs every node of the demo, and its executor falls behind the 250 Hz
-    # topics; the recorder still gets every cycle the state node published.
+    # topics; the state node publishes every 5th cycle there (demo.cycles_per_publish),
+    # and the recorder gets every one it published.
     folder, _ = demo_run
     params = folder.read_parameters()
+    every = int(params['state.cycles_per_publish'])
+    assert every == int(params['demo.cycles_per_publish']) > 1
     start = folder.read_manifest().start_time_unix_s
     scaling = {j: JointScaling.from_parameters(params, j) for j in ('yaw', 'crank')}
     tracker = PlatformStateTracker.from_parameters(params)
-    log_cycles = []  # (time since start s, yaw counts, crank counts)
+    log_cycles = []  # (time since start s, yaw counts, crank counts), every cycle
     for message in read_can_log(folder.can_log):
         tracker.feed_message(message)
         log_cycles += [(message.timestamp - start, scaling['yaw'].to_counts(c.positions[0]),
@@ -126,8 +129,10 @@ def test_the_recorded_joint_states_hold_every_drive_cycle_of_the_log(demo_run):
     # From just after the first recorded row to just before the log's end (the state
     # node's last cycles may close after the log is cut).
     first, last = joints.time_s[0] + 0.5, log_cycles[-1][0] - 0.1
-    inside = [(y, c) for t, y, c in log_cycles if first < t < last]
-    span_s = last - first
-    assert len(inside) > 0.8 * span_s / float(params['can.cycle_period'])
-    missing = [pair for pair in inside if pair not in recorded]
-    assert not missing, f'{len(missing)} of {len(inside)} cycles of the log were not recorded'
+    published = [(y, c) for k, (t, y, c) in enumerate(log_cycles)
+                 if first < t < last and k % every == 0]
+    assert len(published) > 0.8 * (last - first) / float(params['can.cycle_period']) / every
+    missing = [pair for pair in published if pair not in recorded]
+    assert not missing, f'{len(missing)} of {len(published)} published cycles not recorded'
+    inside = (joints.time_s > first) & (joints.time_s < last)
+    assert inside.sum() == pytest.approx(len(published), abs=2)  # and no other cycle
