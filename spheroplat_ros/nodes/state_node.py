@@ -37,7 +37,8 @@ the overflow counted on ``/diagnostics``) and runs the marker and diagnostic tim
 in one mutually exclusive callback group so that they never overlap, which a
 single-threaded executor (``rclpy.spin``) already guarantees; the group keeps that true
 should the node be spun by a multi-threaded executor. The lock is held only to feed a
-frame or to take a snapshot, never while publishing.
+frame or to take a snapshot, never while publishing. rclpy's EventsExecutor does not
+serve guard conditions, so it cannot run this node (docs/state.md).
 """
 
 from __future__ import annotations
