@@ -264,9 +264,9 @@ class DemoRun:
     def close(self) -> None:
         """Stop recording, destroy the nodes, close the buses and the context.
 
-        The CAN log is cut first; then the nodes that publish leave the executor, and the
-        recorder takes what they published before: in one process the executor runs
-        behind the 250 Hz topics (a second's worth of rows at the end of a run), and
+        The CAN log is cut first; the driver and the drives are destroyed, the other
+        nodes that publish leave the executor, and the recorder takes what they published
+        before: in one process the executor can run seconds behind the 250 Hz topics, and
         those rows are part of the run.
         """
         import rclpy

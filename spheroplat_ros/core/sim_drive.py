@@ -92,6 +92,7 @@ from spheroplat_ros.core.cia402 import (
     apply_controlword,
     next_state,
 )
+from spheroplat_ros.core.frame_time import arrival_time
 from spheroplat_ros.core.joint_scaling import JointScaling
 from spheroplat_ros.core.pdo import ErrorRegister
 from spheroplat_ros.core.sdo_server import (
@@ -884,32 +885,6 @@ class SimulatedDrive:
             self._fault('following_error', self._t)
 
 
-#: s: a frame older than this (or stamped in the future) is taken to carry a timestamp of
-#: another time base (a log's, a test's), and is handled at the present time.
-MAX_FRAME_AGE = 1.0
-
-
-def arrival_time(frame_timestamp: float, wall_now: float, now: float,
-                 not_before: float = -math.inf, max_age: float = MAX_FRAME_AGE) -> float:
-    """When (on the drive's clock, s) a frame stamped ``frame_timestamp`` arrived.
-
-    ``wall_now`` is the present on the frames' time base (Unix time, s) and ``now`` on
-    the drive's clock; the frame arrived ``wall_now - frame_timestamp`` ago. The result
-    is never before ``not_before`` (the previous frame's) nor after ``now``.
-
-    >>> arrival_time(99.5, wall_now=100.0, now=5.0)
-    4.5
-    >>> arrival_time(50.0, wall_now=100.0, now=5.0)  # not of this time base: the present
-    5.0
-    >>> arrival_time(99.5, wall_now=100.0, now=5.0, not_before=4.75)
-    4.75
-    """
-    age = wall_now - frame_timestamp
-    if not 0.0 <= age <= max_age:  # also NaN
-        return now
-    return min(now, max(not_before, now - age))
-
-
 def _to_i32(value: float) -> int:
     return max(I32_MIN, min(I32_MAX, round(value)))
 
@@ -1023,8 +998,8 @@ class SimulatedDrives:
         CPU (another process, the GIL) and then find several cycles' SYNCs and RPDOs
         queued. Handled all at once, their targets would jump, a following error the
         motor never had. So each frame is handled at its arrival time: its timestamp
-        taken back to this clock (:func:`arrival_time`), never before the previous
-        frame's.
+        taken back to this clock (:func:`.frame_time.arrival_time`), never before the
+        previous frame's.
         """
         with self.lock:
             now = arrival_time(msg.timestamp, self.wall_clock(), self.clock(),

@@ -25,9 +25,10 @@ know (:mod:`spheroplat_ros.core.platform_state`).
 Joint states, head pose and head deviation are published once per drive cycle, for
 every cycle the bus carried and in its order (or every ``state.cycles_per_publish``-th,
 counted from the first): a cycle closes when both drives have sent their TPDO1 after a
-SYNC (or, a drive silent, at the next SYNC). Each message is stamped
-with the node's clock at the moment its cycle closed. The markers, which are for looking
-at, follow the newest state at ``state.marker_rate``.
+SYNC (or, a drive silent, at the next SYNC). Each message is stamped with the time its
+cycle's newest TPDO1 reached the bus (the bus's timestamp, when the node's clock is the
+system's and the timestamp is plausible; else the node's time when the cycle closed).
+The markers, which are for looking at, follow the newest state at ``state.marker_rate``.
 
 Threads: the python-can Notifier owns the receive thread. It feeds the tracker under a
 lock and, when a cycle closed, queues it with its stamp and wakes the executor through a
@@ -59,6 +60,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.clock import ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -68,6 +70,7 @@ from std_msgs.msg import ColorRGBA, Float64
 from visualization_msgs.msg import Marker, MarkerArray
 
 from spheroplat_ros.core.config import load_parameters
+from spheroplat_ros.core.frame_time import arrival_time
 from spheroplat_ros.core.joint_scaling import SCALING_PARAMETERS
 from spheroplat_ros.core.kinematics import GEOMETRY_PARAMETERS, LinkageError
 from spheroplat_ros.core.platform_markers import (
@@ -243,14 +246,30 @@ class StateNode(Node):
                 cycles = [c for k, c in enumerate(cycles, first)
                           if k % self._cycles_per_publish == 0]
             if cycles:
-                stamp = self.get_clock().now()
+                now = self.get_clock().now()
                 for cycle in cycles:
                     if len(self._outbox) >= self._backlog:
                         self._outbox.popleft()
                         self._cycles_dropped += 1
-                    self._outbox.append((stamp, cycle))
+                    self._outbox.append((self._measured_at(cycle, now), cycle))
         if cycles:
             self._wake.trigger()
+
+    def _measured_at(self, cycle: CycleSample, now: Time) -> Time:
+        """Return a cycle's stamp: when its newest TPDO1 reached the bus, on the node's clock.
+
+        The bus's timestamp (Unix time) when the node's clock is the system's, so that a
+        receive thread held up by the executor or the GIL does not shift the measurement;
+        the node's time now under simulated time, or for a timestamp of another time base
+        (:func:`~spheroplat_ros.core.frame_time.arrival_time`).
+        """
+        clock = self.get_clock()
+        if clock.clock_type == ClockType.STEADY_TIME or getattr(clock, 'ros_time_is_active',
+                                                                 False):
+            return now
+        now_s = now.nanoseconds * 1e-9
+        stamp_s = arrival_time(cycle.timestamp, wall_now=now_s, now=now_s)
+        return Time(nanoseconds=round(stamp_s * 1e9), clock_type=now.clock_type)
 
     # ------------------------------------------------------------------ ROS side
     def _snapshot(self) -> tuple[tuple[tuple[float, ...], tuple[float, ...]] | None,

@@ -39,7 +39,7 @@ def replay_into_state_node(
     params: dict[str, Any],
     *,
     params_file: str | Path | None = None,
-    speed: float = 0.25,
+    speed: float = 1.0,
     on_frame: Callable[[int, can.Message], None] | None = None,
 ) -> tuple[RunFolder, ReplayStats]:
     """Play ``messages`` to a state node; its joint states and head pose go to ``out``.

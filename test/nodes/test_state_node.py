@@ -210,6 +210,21 @@ def test_every_cycle_is_published_once_in_order_even_after_a_stall(harness):
     assert report['incomplete cycles'] == '0'
 
 
+def test_a_cycle_is_stamped_when_its_tpdo1s_reached_the_bus(harness):
+    h = harness()
+    every: list = []
+    h.listener.create_subscription(JointState, 'joint_states', every.append, 100)
+    h.spin_until(lambda: h.node.count_subscribers('joint_states') >= 2)
+    measured = time.time() - 0.3  # the bus took them 0.3 s ago; the node sees them now
+    for k in range(3):
+        h.send(0x080, b'', measured + 0.004 * k)
+        for joint in ('yaw', 'crank'):
+            h.send(0x180 + NODE[joint], encode_tpdo1(0x1627, 100 * k), measured + 0.004 * k)
+    h.spin_until(lambda: len(every) >= 3)
+    stamps = [Time.from_msg(m.header.stamp).nanoseconds * 1e-9 for m in every]
+    assert stamps == pytest.approx([measured + 0.004 * k for k in range(3)], abs=1e-6)
+
+
 def test_every_nth_cycle_is_published_counted_from_the_first(harness):
     h = harness(**{'state.cycles_per_publish': 5})
     every: list = []
