@@ -264,10 +264,11 @@ class DemoRun:
     def close(self) -> None:
         """Stop recording, destroy the nodes, close the buses and the context.
 
-        The CAN log is cut first; the driver and the drives are destroyed, the other
-        nodes that publish leave the executor, and the recorder takes what they published
-        before: in one process the executor can run seconds behind the 250 Hz topics, and
-        those rows are part of the run.
+        The CAN log is cut first; the driver and the drives are destroyed, so the bus
+        goes quiet; the cueing and the drive publisher leave the executor; the state node
+        publishes the cycles it still holds, and the recorder takes what they all
+        published before: in one process the executor can run seconds behind the 250 Hz
+        topics, and those rows are part of the run.
         """
         import rclpy
 
@@ -279,9 +280,8 @@ class DemoRun:
         for node in (self.driver, self.sim):
             self.executor.remove_node(node)
             node.destroy_node()
-        for node in self.nodes:
-            if node not in (self.recorder, self.operator, self.driver, self.sim):
-                self.executor.remove_node(node)
+        for node in (self.cueing, self.drive):
+            self.executor.remove_node(node)
         self._drain_recorder()
         self.recorder.close()
         self.executor.shutdown()

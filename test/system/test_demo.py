@@ -2,6 +2,7 @@
 folder whose measured joints follow the setpoints, with a plot, scores and an animation,
 and whose CAN log replayed to a state node reproduces the recorded joint states."""
 
+import itertools
 import json
 import subprocess
 import sys
@@ -66,11 +67,15 @@ def test_the_run_folder_has_everything(demo_run):
 def test_measured_joints_follow_the_setpoints(demo_run):
     folder, _ = demo_run
     setpoint, joints = folder.read_table('setpoint'), folder.read_table('joint_states')
-    inside = (joints.time_s > setpoint.time_s[0]) & (joints.time_s < setpoint.time_s[-1])
+    inside = (joints.time_s > setpoint.time_s[0] + 0.2) & (joints.time_s < setpoint.time_s[-1])
+    # The drives follow a setpoint a few cycles after the cueing published it, more when
+    # the one-process demo's interpreter is busy: follow = the same trajectory, shifted by
+    # a lag found here (at most 0.2 s), within 0.5°.
+    lags = np.arange(0.0, 0.2, 0.002)  # s
     for joint in ('yaw_rad', 'crank_rad'):
-        wanted = np.interp(joints.time_s[inside], setpoint.time_s, setpoint[joint])
-        error = joints[joint][inside] - wanted
-        assert np.max(np.abs(error)) < np.radians(0.5), joint
+        worst = [np.max(np.abs(joints[joint][inside] - np.interp(
+            joints.time_s[inside] - lag, setpoint.time_s, setpoint[joint]))) for lag in lags]
+        assert min(worst) < np.radians(0.5), (joint, np.degrees(worst[0]), min(worst))
     # The pull-away moves the chair (tilt back), so "follow" is not "both stay at 0".
     assert np.ptp(setpoint['crank_rad']) > np.radians(0.2)
     assert np.ptp(joints['crank_rad']) > np.radians(0.2)
@@ -114,25 +119,26 @@ def test_the_recorded_joint_states_hold_every_published_cycle_of_the_log(demo_ru
     params = folder.read_parameters()
     every = int(params['state.cycles_per_publish'])
     assert every == int(params['demo.cycles_per_publish']) > 1
-    start = folder.read_manifest().start_time_unix_s
     scaling = {j: JointScaling.from_parameters(params, j) for j in ('yaw', 'crank')}
     tracker = PlatformStateTracker.from_parameters(params)
-    log_cycles = []  # (time since start s, yaw counts, crank counts), every cycle
+    index: dict[tuple[int, int], list[int]] = {}  # (yaw, crank) counts -> cycles of the log
     for message in read_can_log(folder.can_log):
         tracker.feed_message(message)
-        log_cycles += [(message.timestamp - start, scaling['yaw'].to_counts(c.positions[0]),
-                        scaling['crank'].to_counts(c.positions[1]))
-                       for c in tracker.take_cycles()]
+        for cycle in tracker.take_cycles():
+            pair = (scaling['yaw'].to_counts(cycle.positions[0]),
+                    scaling['crank'].to_counts(cycle.positions[1]))
+            index.setdefault(pair, []).append(tracker.cycles_closed - 1)
     joints = folder.read_table('joint_states')
-    recorded = {(scaling['yaw'].to_counts(y), scaling['crank'].to_counts(c))
-                for y, c in zip(joints['yaw_rad'], joints['crank_rad'], strict=True)}
-    # From just after the first recorded row to just before the log's end (the state
-    # node's last cycles may close after the log is cut).
-    first, last = joints.time_s[0] + 0.5, log_cycles[-1][0] - 0.1
-    published = [(y, c) for k, (t, y, c) in enumerate(log_cycles)
-                 if first < t < last and k % every == 0]
-    assert len(published) > 0.8 * (last - first) / float(params['can.cycle_period']) / every
-    missing = [pair for pair in published if pair not in recorded]
-    assert not missing, f'{len(missing)} of {len(published)} published cycles not recorded'
-    inside = (joints.time_s > first) & (joints.time_s < last)
-    assert inside.sum() == pytest.approx(len(published), abs=2)  # and no other cycle
+    rows = [(scaling['yaw'].to_counts(y), scaling['crank'].to_counts(c))
+            for y, c in zip(joints['yaw_rad'], joints['crank_rad'], strict=True)]
+    # Every recorded row is a cycle of the log (rows after the log was cut aside).
+    logged = [pair in index for pair in rows]
+    assert sum(logged) >= len(rows) - 20 * every and all(logged[:len(rows) // 2])
+    # While the platform moves, a pair names one cycle of the log: consecutive rows are
+    # `every` cycles apart. A lost row is a gap of twice that. (The node and the log's
+    # reader may see two threads' frames in another order: a cycle closed one frame
+    # apart shifts the count by one.)
+    cycle_of = [index[p][0] if p in index and len(index[p]) == 1 else None for p in rows]
+    gaps = [b - a for a, b in itertools.pairwise(cycle_of) if a is not None and b is not None]
+    assert len(gaps) > 50, len(gaps)
+    assert all(every - 1 <= gap <= every + 1 for gap in gaps), sorted(set(gaps))
