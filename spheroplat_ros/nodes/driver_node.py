@@ -250,8 +250,12 @@ class DriverNode(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         self.master = DriveMaster(self._bus, config, on_fault=self._on_fault)
         self.master.open()
-        self._control_timer = self.create_timer(config.tick_period, self._on_control_timer,
-                                                callback_group=self._control_group)
+        timer = self._control_timer
+        if timer is not None and timer.timer_period_ns == round(config.tick_period * 1e9):
+            timer.reset()  # the one of an earlier configure, idle since its cleanup
+        else:
+            self._control_timer = self.create_timer(
+                config.tick_period, self._on_control_timer, callback_group=self._control_group)
         try:
             self.master.start_up()
         except MasterError as exc:
@@ -311,16 +315,13 @@ class DriverNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def _release(self, graceful: bool = False) -> None:
+        # From here on the control timer does nothing (no master) and cancels itself (see
+        # _on_control_timer); only the CycleRunner below cycles.
         master, self.master = self.master, None
-        if self._control_timer is not None:
-            self._control_timer.cancel()  # from here on only the CycleRunner below cycles
         if master is not None:
             if graceful and master.cycling:
                 self._stop_outside_the_executor(master)
             master.close()
-        if self._control_timer is not None:
-            self.destroy_timer(self._control_timer)
-            self._control_timer = None
         bus, self._bus = self._bus, None
         if bus is not None and bus is not self._injected_bus:
             bus.shutdown()
@@ -349,9 +350,16 @@ class DriverNode(LifecycleNode):
     # ------------------------------------------------------------------ callbacks
     def _on_control_timer(self) -> None:
         master = self.master
-        if master is not None:
-            master.cycle()
-            master.tick()
+        if master is None:
+            # Released: idle until the next configure resets it. Cancelled here, in its
+            # own callback: cancelled (or destroyed) from another thread while a
+            # multi-threaded executor is about to take it, rclpy raises 'timer is
+            # canceled' in the executor's thread, which ends its spin.
+            if self._control_timer is not None:
+                self._control_timer.cancel()
+            return
+        master.cycle()
+        master.tick()
 
     def _on_setpoint(self, msg: JointState) -> None:
         master = self.master
