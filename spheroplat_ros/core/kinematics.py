@@ -211,6 +211,9 @@ class PlatformKinematics:
 
     def __init__(self, geometry: LinkageGeometry) -> None:
         self.geometry = g = geometry
+        # The last scalar pose: a state node asks for the tilt, head, quaternion, rates
+        # and passive joints of one crank angle in turn, each through forward().
+        self._last_scalar_pose: tuple[float, LinkagePose] | None = None
         # Neutral: coupler horizontal at height y0 above the ground line, B and C placed so
         # that |A-B| = l1 and |D-C| = l3. With the ground pivots at (∓l0/2, 0) and the
         # coupler's left end at x = xb: (xb + l0/2)² + y0² = l1², (xb + l2 - l0/2)² + y0² = l3².
@@ -256,9 +259,6 @@ class PlatformKinematics:
             raise AssemblyError(
                 'the cranks are parallel at neutral: the chair cannot tilt both ways from there'
             )
-        # The last scalar pose: a state node asks for the tilt, head, quaternion, rates
-        # and passive joints of one crank angle in turn, each through forward().
-        self._last_scalar_pose: tuple[float, LinkagePose] | None = None
         self._neutral_pose = self.forward(0.0)
 
     # ------------------------------------------------------------------ position
@@ -270,7 +270,7 @@ class PlatformKinematics:
         """
         scalar = isinstance(crank, float)
         if scalar:
-            last = getattr(self, '_last_scalar_pose', None)
+            last = self._last_scalar_pose
             if last is not None and last[0] == crank:
                 return last[1]
         pose = self._forward(_as_array(crank))
