@@ -70,3 +70,13 @@ def stop_process(proc, timeout_s: float = 30.0) -> str:
         proc.kill()
         output, _ = proc.communicate()
     return output
+
+
+def load_bench(name: str):
+    """Import ``bench/<name>.py`` (not a package) as a module, for its smoke test."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, REPO_ROOT / 'bench' / f'{name}.py')
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

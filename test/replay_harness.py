@@ -32,6 +32,7 @@ from spheroplat_ros.core.replay_check import (
 from spheroplat_ros.core.run_folder import RunFolder
 from spheroplat_ros.nodes.recorder_node import RecorderNode
 from spheroplat_ros.nodes.state_node import StateNode
+from spheroplat_ros.nodes.state_replay import drain_into_recorder
 
 #: Real CANopen traffic of other installations (extdata/canopen/hilch_traces/SOURCES.md).
 HILCH = Path(__file__).resolve().parents[2] / 'shared' / 'extdata' / 'canopen' / 'hilch_traces'
@@ -93,25 +94,21 @@ def record_state_run(path, open_bus: Callable[[], can.BusABC], duration_s: float
         while time.monotonic() < settle:
             executor.spin_once(timeout_sec=0.01)
         began = time.monotonic()
-        cycle = 0
+        cycle = sent = 0
         while (t := cycle * CYCLE_S) <= duration_s:
             for frame in cycle_frames(t, cycle):
                 buses[2].send(frame)
+                sent += 1
             cycle += 1
             executor.spin_once(timeout_sec=0.0)  # at least once a cycle, even when late
             while time.monotonic() < began + cycle * CYCLE_S:
                 executor.spin_once(timeout_sec=0.0005)
         # Every cycle the state node closed is published and recorded: on a slow (an
         # emulated) CPU the executor may still be well behind the bus.
-        def recorded_all() -> bool:
-            report = state.tracker_report()
-            return (report['cycles published'] == report['cycles'] == str(cycle)
-                    and recorder.rows['joint_states'] == cycle)
-
-        end = time.monotonic() + 120.0
-        while not recorded_all():
-            assert time.monotonic() < end, (state.tracker_report(), recorder.rows)
-            executor.spin_once(timeout_sec=0.01)
+        drain_into_recorder(executor, state, recorder, sent, limit_s=120.0)
+        report = state.tracker_report()
+        assert (report['cycles published'] == report['cycles'] == str(cycle)
+                and recorder.rows['joint_states'] == cycle), (report, recorder.rows)
     finally:
         recorder.close()
         executor.shutdown()

@@ -83,7 +83,7 @@ def replay_into_state_node(
             if time.monotonic() > end:
                 raise TimeoutError('the replay did not end')
             executor.spin_once(timeout_sec=0.005)
-        _drain(executor, state, listener, len(messages))
+        drain_into_recorder(executor, state, listener, len(messages))
     finally:
         thread.join(timeout=5.0)
         listener.close()
@@ -98,8 +98,8 @@ def replay_into_state_node(
     return folder, result[0]
 
 
-def _drain(executor: SingleThreadedExecutor, state: StateNode, listener: RecorderNode,
-           frames: int, limit_s: float = 30.0) -> None:
+def drain_into_recorder(executor: SingleThreadedExecutor, state: StateNode,
+                        listener: RecorderNode, frames: int, limit_s: float = 30.0) -> None:
     """Spin until the listener has every cycle the node made of the log (or ``limit_s``).
 
     The node must have taken all ``frames`` frames and published every cycle it closed:

@@ -1,21 +1,16 @@
 """bench/bench_cueing.py runs at tiny sizes and its naive reference agrees (no timing)."""
 
-import importlib.util
 import json
 
 import numpy as np
 import pytest
 
-from conftest import REPO_ROOT
+from conftest import load_bench
 
 
 @pytest.fixture(scope='module')
 def bench():
-    spec = importlib.util.spec_from_file_location(
-        'bench_cueing', REPO_ROOT / 'bench' / 'bench_cueing.py')
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_bench('bench_cueing')
 
 
 def test_naive_lfilter_washout_gives_the_same_setpoints(bench):

@@ -1,22 +1,17 @@
 """bench/bench_kinematics.py runs at tiny sizes and its naive reference agrees (no timing)."""
 
-import importlib.util
 import json
 import math
 
 import numpy as np
 import pytest
 
-from conftest import REPO_ROOT
+from conftest import load_bench
 
 
 @pytest.fixture(scope='module')
 def bench():
-    spec = importlib.util.spec_from_file_location(
-        'bench_kinematics', REPO_ROOT / 'bench' / 'bench_kinematics.py')
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_bench('bench_kinematics')
 
 
 def test_naive_reference_agrees_with_the_closed_form(bench):

@@ -188,21 +188,32 @@ def _wait_received(h: Harness, cycles: int) -> None:
         time.sleep(0.01)
 
 
+def _every_joint_state(h: Harness) -> list:
+    """Subscribe deep enough for every message of a test; return once matched."""
+    every: list = []
+    h.listener.create_subscription(JointState, 'joint_states', every.append, 1000)
+    h.spin_until(lambda: h.node.count_subscribers('joint_states') >= 2)
+    return every
+
+
 def _positions(h: Harness, got: list) -> list[tuple[float, float]]:
     return [(m.position[0], m.position[1]) for m in got]
 
 
+def _in_rad(sent: list[tuple[int, int]]) -> list[tuple[float, float]]:
+    """(yaw, crank) counts as sent -> the positions (rad) the node must publish."""
+    return [(SCALING['yaw'].to_rad(y), SCALING['crank'].to_rad(c)) for y, c in sent]
+
+
 def test_every_cycle_is_published_once_in_order_even_after_a_stall(harness):
     h = harness()
-    every: list = []
-    h.listener.create_subscription(JointState, 'joint_states', every.append, 1000)
-    h.spin_until(lambda: h.node.count_subscribers('joint_states') >= 2)
+    every = _every_joint_state(h)
     # 300 cycles (1.2 s of bus time) arrive while the executor does not run at all.
     sent = _send_cycles(h, 300, 50.0)
     _wait_received(h, 300)
     h.spin_until(lambda: len(every) >= 300)
     h.executor.spin_once(timeout_sec=0.2)
-    expected = [(SCALING['yaw'].to_rad(y), SCALING['crank'].to_rad(c)) for y, c in sent]
+    expected = _in_rad(sent)
     assert _positions(h, every) == expected  # every cycle, once, in order, to the count
     stamps = [Time.from_msg(m.header.stamp).nanoseconds for m in every]
     assert stamps == sorted(stamps)
@@ -212,14 +223,9 @@ def test_every_cycle_is_published_once_in_order_even_after_a_stall(harness):
 
 def test_a_cycle_is_stamped_when_its_tpdo1s_reached_the_bus(harness):
     h = harness()
-    every: list = []
-    h.listener.create_subscription(JointState, 'joint_states', every.append, 100)
-    h.spin_until(lambda: h.node.count_subscribers('joint_states') >= 2)
+    every = _every_joint_state(h)
     measured = time.time() - 0.3  # the bus took them 0.3 s ago; the node sees them now
-    for k in range(3):
-        h.send(0x080, b'', measured + 0.004 * k)
-        for joint in ('yaw', 'crank'):
-            h.send(0x180 + NODE[joint], encode_tpdo1(0x1627, 100 * k), measured + 0.004 * k)
+    _send_cycles(h, 3, measured)
     h.spin_until(lambda: len(every) >= 3)
     stamps = [Time.from_msg(m.header.stamp).nanoseconds * 1e-9 for m in every]
     assert stamps == pytest.approx([measured + 0.004 * k for k in range(3)], abs=1e-6)
@@ -227,23 +233,19 @@ def test_a_cycle_is_stamped_when_its_tpdo1s_reached_the_bus(harness):
 
 def test_every_nth_cycle_is_published_counted_from_the_first(harness):
     h = harness(**{'state.cycles_per_publish': 5})
-    every: list = []
-    h.listener.create_subscription(JointState, 'joint_states', every.append, 1000)
-    h.spin_until(lambda: h.node.count_subscribers('joint_states') >= 2)
+    every = _every_joint_state(h)
     sent = _send_cycles(h, 23, 55.0)
     _wait_received(h, 23)
     h.spin_until(lambda: len(every) >= 5)
     h.executor.spin_once(timeout_sec=0.2)
-    expected = [(SCALING['yaw'].to_rad(y), SCALING['crank'].to_rad(c)) for y, c in sent[::5]]
+    expected = _in_rad(sent[::5])
     assert _positions(h, every) == expected  # cycles 0, 5, 10, 15, 20
     assert h.node.tracker_report()['cycles published'] == '5'
 
 
 def test_a_silent_drive_still_closes_cycles_at_sync_marked_incomplete(harness):
     h = harness(**{'state.diagnostic_period': 0.1})
-    every: list = []
-    h.listener.create_subscription(JointState, 'joint_states', every.append, 1000)
-    h.spin_until(lambda: h.node.count_subscribers('joint_states') >= 2)
+    every = _every_joint_state(h)
     sent = _send_cycles(h, 20, 60.0, yaw_only_from=10)
     h.send(0x080, b'', 60.08)  # the SYNC that closes the last cycle
     _wait_received(h, 20)
@@ -256,9 +258,7 @@ def test_a_silent_drive_still_closes_cycles_at_sync_marked_incomplete(harness):
 
 def test_a_full_backlog_drops_the_oldest_cycles_and_says_so(harness):
     h = harness(**{'state.cycle_backlog': 20, 'state.diagnostic_period': 0.1})
-    every: list = []
-    h.listener.create_subscription(JointState, 'joint_states', every.append, 1000)
-    h.spin_until(lambda: h.node.count_subscribers('joint_states') >= 2)
+    every = _every_joint_state(h)
     sent = _send_cycles(h, 50, 70.0)
     _wait_received(h, 50)
 
@@ -267,7 +267,7 @@ def test_a_full_backlog_drops_the_oldest_cycles_and_says_so(harness):
                    for array in h.got['diagnostics'] for s in array.status)
 
     h.spin_until(lambda: len(every) >= 20 and warned())
-    expected = [(SCALING['yaw'].to_rad(y), SCALING['crank'].to_rad(c)) for y, c in sent[30:]]
+    expected = _in_rad(sent[30:])
     assert _positions(h, every) == expected  # the newest 20, the oldest 30 counted
     drives = next(s for a in h.got['diagnostics'] for s in a.status
                   if 'drives' in s.name and 'dropped' in s.message)
