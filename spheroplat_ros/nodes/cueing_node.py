@@ -41,6 +41,7 @@ from rcl_interfaces.msg import (
 )
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
@@ -248,7 +249,12 @@ class CueingNode(Node):
             message.name = JOINT_NAMES
             message.position = [out.yaw.position, out.crank.position]
             message.velocity = [out.yaw.velocity, out.crank.velocity]
-            self._publisher.publish(message)
+            try:
+                self._publisher.publish(message)
+            except _rclpy.RCLError:
+                if self.context.ok():
+                    raise
+                return  # SIGINT/SIGTERM shut the context down under this callback
             self.published += 1
             self._next_time = t + period
             steps += 1
