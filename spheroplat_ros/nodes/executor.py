@@ -1,0 +1,83 @@
+"""A multi-threaded executor that hands each ready callback to its thread pool once.
+
+rclpy 7.1 (the Jazzy wheel, 7.1.6) has a performance bug in ``MultiThreadedExecutor``
+(ros2/rclpy#1452; fixed upstream by ros2/rclpy#1547, not in this wheel). Its wait loop
+yields the tasks "in progress" again before it waits, and a task handed to the thread
+pool but not yet started counts as in progress. So the spin thread hands the same task
+to the pool again and again, keeps every copy in a list it scans on each turn, and holds
+the GIL while the pool's threads wait to start the first copy. Measured on the driver
+node (tests' harness, 20 ms cycle, setpoints every 10 ms, 3 s): 5622 control-timer and
+4888 setpoint hand-outs for about 150 cycles and 300 setpoints, 1361 copies pending, the
+whole process stalled for up to 2 s at a time, and the driver's setpoint watchdog ramping
+the platform to neutral again and again. That is a safety defect on a machine a person
+sits on, not a matter of speed.
+
+:class:`QueueOnceMultiThreadedExecutor` keeps rclpy's wait loop and changes only what
+``spin_once`` does with what it yields: a task already waiting in the pool is not queued
+again, and the spin thread waits (at most ``QUEUED_TASK_WAIT_S``) for the pool to start
+it instead of spinning. A task leaves the "waiting" set when a pool thread starts it, so
+a coroutine callback that awaits (and so must be resumed) is queued again when it is
+yielded again. ``bench/bench_executor.py`` measures both executors side by side.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+
+from rclpy.context import Context
+from rclpy.executors import (
+    ConditionReachedException,
+    ExternalShutdownException,
+    MultiThreadedExecutor,
+    ShutdownException,
+    TimeoutException,
+    TimeoutObject,
+)
+from rclpy.task import Task
+
+QUEUED_TASK_WAIT_S = 0.01  # s: longest the spin thread waits for the pool to start a task
+
+
+class QueueOnceMultiThreadedExecutor(MultiThreadedExecutor):
+    """``MultiThreadedExecutor`` without the repeated hand-out of queued tasks.
+
+    Same constructor and use as rclpy's (``num_threads``, ``context``); every callback
+    group keeps its meaning. Callback exceptions still propagate out of ``spin``.
+    """
+
+    def __init__(self, num_threads: int | None = None, *,
+                 context: Context | None = None) -> None:
+        super().__init__(num_threads, context=context)
+        self._waiting_changed = threading.Condition()
+        self._waiting: set[Task] = set()  # handed to the pool, not started by it yet
+
+    def _run(self, task: Task) -> None:
+        """Pool thread: the task is started, so a later yield of it may queue it again."""
+        with self._waiting_changed:
+            self._waiting.discard(task)
+            self._waiting_changed.notify_all()
+        task()
+
+    def _spin_once_impl(self, timeout_sec: float | TimeoutObject | None = None,
+                        wait_condition: Callable[[], bool] = lambda: False) -> None:
+        try:
+            task = self.wait_for_ready_callbacks(timeout_sec, None, wait_condition)[0]
+        except (ExternalShutdownException, ShutdownException, TimeoutException,
+                ConditionReachedException):
+            return  # as rclpy's: spin() checks the context and the shutdown flag
+        with self._waiting_changed:
+            if task in self._waiting:
+                # Already queued. Let the pool start it rather than spin on the GIL; the
+                # bound keeps a saturated pool from holding off shutdown.
+                self._waiting_changed.wait_for(lambda: task not in self._waiting,
+                                               QUEUED_TASK_WAIT_S)
+                return
+            self._waiting.add(task)
+        self._executor.submit(self._run, task)
+        if task not in self._futures:
+            self._futures.append(task)
+        for future in self._futures[:]:
+            if future.done():
+                self._futures.remove(future)
+                future.result()  # a callback's exception ends the spin, as in rclpy
