@@ -3,8 +3,9 @@
 On the host (python-can's virtual bus, the simulated drives in-process), at 250 Hz and
 1 kHz, each row drives the same two simulated drives:
 
-* ``driver node (MT, Python SYNC)``: the shipped DriverNode on a MultiThreadedExecutor,
-  SYNC sent by its control timer;
+* ``driver node (MT, Python SYNC)``: the shipped DriverNode on its multi-threaded
+  executor (``QueueOnceMultiThreadedExecutor``, see bench_executor.py), SYNC sent by its
+  control timer;
 * ``driver node (MT, periodic SYNC)``: the same with ``driver.use_bcm_sync``: SYNC from a
   periodic task (python-can's thread on the virtual bus; the kernel's BCM on socketcan),
   the cycle run on each SYNC seen by the receive thread;
@@ -48,7 +49,7 @@ import canopen
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.context import Context
-from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -71,6 +72,7 @@ from spheroplat_ros.core.sim_drive import (  # noqa: E402
     drive_object_dictionary,
 )
 from spheroplat_ros.nodes.driver_node import DriverNode  # noqa: E402
+from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor  # noqa: E402
 
 _channels = itertools.count()
 STEP = 0.002  # rad: the setpoint step whose RPDO1 the latency waits for
@@ -220,7 +222,7 @@ def row_driver_node(context: Context, period: float, periodic_sync: bool, second
         node = DriverNode(bus=bus, context=context, parameter_overrides=[
             Parameter(k, value=v) for k, v in overrides.items()])
         publisher_node, publish = setpoint_publisher(context)
-        executor = MultiThreadedExecutor(num_threads=4, context=context)
+        executor = QueueOnceMultiThreadedExecutor(num_threads=4, context=context)
         executor.add_node(node)
         try:
             with spinning(executor):
@@ -371,7 +373,7 @@ def row_canopen(context: Context, period: float, seconds: float, samples: int) -
         sub_node = rclpy.create_node('bench_canopen', context=context)
         sub_node.create_subscription(JointState, 'platform/setpoint', on_setpoint, 10)
         publisher_node, publish = setpoint_publisher(context)
-        executor = MultiThreadedExecutor(num_threads=2, context=context)
+        executor = QueueOnceMultiThreadedExecutor(num_threads=2, context=context)
         executor.add_node(sub_node)
         try:
             with spinning(executor):

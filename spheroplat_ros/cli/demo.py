@@ -147,12 +147,12 @@ class DemoRun:
                  motion: Any) -> None:
         import numpy as np
         import rclpy
-        from rclpy.executors import MultiThreadedExecutor
 
         from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
         from spheroplat_ros.nodes.cueing_node import CueingNode
         from spheroplat_ros.nodes.drive_publisher_node import DrivePublisherNode
         from spheroplat_ros.nodes.driver_node import DriverNode
+        from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor
         from spheroplat_ros.nodes.recorder_node import RecorderNode
         from spheroplat_ros.nodes.sim_drive_node import SimDriveNode
         from spheroplat_ros.nodes.state_node import StateNode
@@ -200,7 +200,7 @@ class DemoRun:
                       self.drive, self.operator]
         # Several threads: the driver's lifecycle start-up blocks while its cycle timer,
         # in a callback group of its own, must keep running (driver_node).
-        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        self.executor = QueueOnceMultiThreadedExecutor(num_threads=4, context=self.context)
         for node in self.nodes:
             self.executor.add_node(node)
 

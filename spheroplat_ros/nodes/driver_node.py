@@ -46,7 +46,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.timer import Timer
@@ -69,6 +69,7 @@ from spheroplat_ros.core.drive_master import (
     parse_setpoint,
 )
 from spheroplat_ros.core.supervision import Fault
+from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor
 
 _I32 = (-(2**31), 2**31 - 1)
 #: Warnings about refused setpoints at most this often (s).
@@ -166,7 +167,8 @@ class DriverNode(LifecycleNode):
         self._control_timer: Timer | None = None
 
         # Callback groups, each mutually exclusive (as in ros2/examples callback_group.py),
-        # on a MultiThreadedExecutor:
+        # on a multi-threaded executor (nodes/executor.py: rclpy's, without its repeated
+        # hand-out of queued callbacks, which stalled this node for up to 2 s at a time):
         # * control: the cycle/heartbeat timer. Exclusive so that two cycles never overlap
         #   (one SYNC/RPDO set at a time); alone in its group so that a blocking service or
         #   lifecycle transition (SDO start-up, waiting for operation enabled) never holds
@@ -504,7 +506,7 @@ def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run spheroplat_ros driver``."""
     rclpy.init(args=args)
     node = DriverNode()
-    executor = MultiThreadedExecutor(num_threads=4)
+    executor = QueueOnceMultiThreadedExecutor(num_threads=4)
     executor.add_node(node)
     try:
         executor.spin()

@@ -12,7 +12,6 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState, GetState
-from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -24,6 +23,7 @@ from spheroplat_ros.core.pdo import decode_rpdo1
 from spheroplat_ros.core.sim_drive import FaultKind, SimulatedDrives
 from spheroplat_ros.core.supervision import FaultCause
 from spheroplat_ros.nodes.driver_node import PARAMETERS, DriverNode
+from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor
 
 _channels = itertools.count()
 DEADLINE = 20.0  # s: a safety net against a hang, not a timing check
@@ -64,7 +64,7 @@ class Harness:
         self.client.create_subscription(DiagnosticArray, 'diagnostics',
                                         self.diagnostics.append, 10)
         self.setpoints = self.client.create_publisher(JointState, 'platform/setpoint', 10)
-        self.executor = MultiThreadedExecutor(num_threads=4, context=context)
+        self.executor = QueueOnceMultiThreadedExecutor(num_threads=4, context=context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.client)
         self._spinner = threading.Thread(target=self.executor.spin, daemon=True)
