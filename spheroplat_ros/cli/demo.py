@@ -39,6 +39,11 @@ DEMO_OVERRIDES = {
     'demo.cycles_per_publish': ('state.cycles_per_publish',),
 }
 
+#: The state node's counts the run manifest keeps (its /diagnostics names): what it
+#: received, closed, published and dropped, against the recorder's rows.
+STATE_COUNTS = ('frames', 'cycles', 'incomplete cycles', 'cycles published',
+                'cycles dropped (backlog full)')
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``spheroplat demo``."""
@@ -196,6 +201,7 @@ class DemoRun:
         self.max_recoveries = int(params['demo.max_recoveries'])
         self.recoveries: list[str] = []
         self._recovery: Any = None
+        self.state_counts: dict[str, int] = {}  # the state node's, at close (STATE_COUNTS)
         self.nodes = [self.recorder, self.sim, self.state, self.driver, self.cueing,
                       self.drive, self.operator]
         # Several threads: the driver's lifecycle start-up blocks while its cycle timer,
@@ -267,8 +273,9 @@ class DemoRun:
         The CAN log is cut first; the driver and the drives are destroyed, so the bus
         goes quiet; the cueing and the drive publisher leave the executor; the state node
         publishes the cycles it still holds, and the recorder takes what they all
-        published before: in one process the executor can run seconds behind the 250 Hz
-        topics, and those rows are part of the run.
+        published before: in one process the executor can run behind the 250 Hz topics,
+        and those rows are part of the run. The state node's counts are kept for the
+        manifest (``state_counts``).
         """
         import rclpy
 
@@ -283,6 +290,8 @@ class DemoRun:
         for node in (self.cueing, self.drive):
             self.executor.remove_node(node)
         self._drain_recorder()
+        report = self.state.tracker_report()
+        self.state_counts = {key: int(report[key]) for key in STATE_COUNTS}
         self.recorder.close()
         self.executor.shutdown()
         for node in reversed(self.nodes):
@@ -370,7 +379,8 @@ def run(args: argparse.Namespace) -> int:
                'name': motion.name, 'convention': args.convention or ''},
         durations_s=durations, counts=folder.count_rows(),
         extra={'demo_overrides': overrides,
-               'driver_faults': faults, 'driver_recoveries': recoveries},
+               'driver_faults': faults, 'driver_recoveries': recoveries,
+               'state_node': demo.state_counts},
     )
     folder.write_manifest(manifest)
     scores = finish(folder, manifest, args)

@@ -112,13 +112,16 @@ def test_a_replay_speed_that_is_not_above_zero_is_refused_before_playing(speed, 
 
 
 def test_the_recorded_joint_states_hold_every_published_cycle_of_the_log(demo_run):
-    # One process runs every node of the demo, and its executor falls behind the 250 Hz
-    # topics; the state node publishes every 5th cycle there (demo.cycles_per_publish),
-    # and the recorder gets every one it published.
+    # One process runs every node of the demo at 250 Hz. The state node publishes every
+    # cycle it closes (demo.cycles_per_publish 1), and the recorder keeps each of them.
     folder, _ = demo_run
     params = folder.read_parameters()
-    every = int(params['state.cycles_per_publish'])
-    assert every == int(params['demo.cycles_per_publish']) > 1
+    assert int(params['state.cycles_per_publish']) == int(params['demo.cycles_per_publish']) == 1
+    state = folder.read_manifest().extra['state_node']
+    joints = folder.read_table('joint_states')
+    # Nothing lost between the node and the recorder, nor in the node's backlog.
+    assert state['cycles dropped (backlog full)'] == 0
+    assert len(joints['yaw_rad']) == state['cycles published'] == state['cycles'] > 500
     scaling = {j: JointScaling.from_parameters(params, j) for j in ('yaw', 'crank')}
     tracker = PlatformStateTracker.from_parameters(params)
     index: dict[tuple[int, int], list[int]] = {}  # (yaw, crank) counts -> cycles of the log
@@ -128,17 +131,18 @@ def test_the_recorded_joint_states_hold_every_published_cycle_of_the_log(demo_ru
             pair = (scaling['yaw'].to_counts(cycle.positions[0]),
                     scaling['crank'].to_counts(cycle.positions[1]))
             index.setdefault(pair, []).append(tracker.cycles_closed - 1)
-    joints = folder.read_table('joint_states')
     rows = [(scaling['yaw'].to_counts(y), scaling['crank'].to_counts(c))
             for y, c in zip(joints['yaw_rad'], joints['crank_rad'], strict=True)]
-    # Every recorded row is a cycle of the log (rows after the log was cut aside).
+    # Every recorded row is a cycle of the log (rows after the log was cut aside), and the
+    # node closed as many cycles as the log holds (a few more: the log was cut first).
     logged = [pair in index for pair in rows]
-    assert sum(logged) >= len(rows) - 20 * every and all(logged[:len(rows) // 2])
+    assert sum(logged) >= len(rows) - 100 and all(logged[:len(rows) // 2])
+    assert tracker.cycles_closed - 2 <= state['cycles'] <= tracker.cycles_closed + 100
     # While the platform moves, a pair names one cycle of the log: consecutive rows are
-    # `every` cycles apart. A lost row is a gap of twice that. (The node and the log's
-    # reader may see two threads' frames in another order: a cycle closed one frame
-    # apart shifts the count by one.)
+    # consecutive cycles. (The node and the log's reader may see two threads' frames in
+    # another order: a cycle closed one frame apart shifts the count by one.)
     cycle_of = [index[p][0] if p in index and len(index[p]) == 1 else None for p in rows]
     gaps = [b - a for a, b in itertools.pairwise(cycle_of) if a is not None and b is not None]
-    assert len(gaps) > 50, len(gaps)
-    assert all(every - 1 <= gap <= every + 1 for gap in gaps), sorted(set(gaps))
+    assert len(gaps) > 250, len(gaps)
+    assert all(0 <= gap <= 2 for gap in gaps), sorted(set(gaps))
+    assert gaps.count(1) >= 0.99 * len(gaps), sorted(set(gaps))
