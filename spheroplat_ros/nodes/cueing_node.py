@@ -41,7 +41,6 @@ from rcl_interfaces.msg import (
 )
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
@@ -64,6 +63,7 @@ from spheroplat_ros.core.input_conventions import (
 )
 from spheroplat_ros.core.kinematics import GEOMETRY_PARAMETERS
 from spheroplat_ros.core.limits import LIMIT_PARAMETERS
+from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
 
 #: Input topics in priority order.
 SOURCES = ('imu', 'accel', 'odom')
@@ -223,6 +223,7 @@ class CueingNode(Node):
             self._submit(VehicleSample(now, f, rates), 'odom')
 
     # ------------------------------------------------------------------ output
+    @quiet_at_shutdown
     def _on_timer(self) -> None:
         """Step the cueing for every period due by now and publish each setpoint.
 
@@ -249,12 +250,7 @@ class CueingNode(Node):
             message.name = JOINT_NAMES
             message.position = [out.yaw.position, out.crank.position]
             message.velocity = [out.yaw.velocity, out.crank.velocity]
-            try:
-                self._publisher.publish(message)
-            except _rclpy.RCLError:
-                if self.context.ok():
-                    raise
-                return  # SIGINT/SIGTERM shut the context down under this callback
+            self._publisher.publish(message)
             self.published += 1
             self._next_time = t + period
             steps += 1

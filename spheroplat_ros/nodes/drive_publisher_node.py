@@ -20,6 +20,8 @@ from numpy.typing import ArrayLike, NDArray
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
+from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
+
 
 class DrivePublisherNode(Node):
     """Publishes a drive's samples on ``vehicle/imu`` at their times (s from the start).
@@ -69,6 +71,7 @@ class DrivePublisherNode(Node):
         """Seconds of the drive played so far (negative before the start)."""
         return time.time() - self.start_time_unix_s
 
+    @quiet_at_shutdown
     def _publish_due(self) -> None:
         due = int(np.searchsorted(self.time_s, self.elapsed_s(), side='right'))
         while self.published < due:

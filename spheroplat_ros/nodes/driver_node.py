@@ -70,6 +70,7 @@ from spheroplat_ros.core.drive_master import (
 )
 from spheroplat_ros.core.supervision import Fault
 from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor
+from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
 
 _I32 = (-(2**31), 2**31 - 1)
 #: Warnings about refused setpoints at most this often (s).
@@ -430,6 +431,7 @@ class DriverNode(LifecycleNode):
         return response
 
     # ------------------------------------------------------------------ diagnostics
+    @quiet_at_shutdown
     def _publish_diagnostics(self) -> None:
         master = self.master
         array = DiagnosticArray(status=diagnostic_statuses(

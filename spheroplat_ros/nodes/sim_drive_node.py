@@ -45,6 +45,7 @@ from std_srvs.srv import Trigger
 from spheroplat_ros.core.cia402 import Cia402State
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.sim_drive import FaultKind, SimulatedDrives
+from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
 
 #: The value of ``sim.<joint>.inject_fault`` that ends the lasting injected faults.
 CLEAR = 'clear'
@@ -181,6 +182,7 @@ class SimDriveNode(Node):
         return serve
 
     # ------------------------------------------------------------------ diagnostics
+    @quiet_at_shutdown
     def _publish_diagnostics(self) -> None:
         statuses = []
         for joint, snap in self.drives.snapshot().items():

@@ -86,6 +86,7 @@ from spheroplat_ros.core.platform_state import (
     PlatformState,
     PlatformStateTracker,
 )
+from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
 
 _I32 = (-(2**31), 2**31 - 1)
 #: History depth of the per-cycle topics (0.4 s of cycles at 4 ms).
@@ -283,6 +284,7 @@ class StateNode(Node):
                 state, error = None, str(exc)
             return active, state, error
 
+    @quiet_at_shutdown
     def _publish_cycles(self) -> None:
         """Publish every queued cycle, oldest first (guard condition of the receive thread)."""
         with self._lock:
@@ -292,7 +294,6 @@ class StateNode(Node):
             self._publish_cycle(stamp.to_msg(), cycle)
 
     def _publish_cycle(self, stamp: Any, cycle: CycleSample) -> None:
-        self._cycles_published += 1
         try:
             state = self._tracker.state_of(cycle)
         except LinkageError as error:
@@ -302,9 +303,11 @@ class StateNode(Node):
                 self.get_logger().error(f'no linkage pose for the measured crank: {error}')
             self._linkage_error = str(error)
             self._publish_joints(stamp, ACTIVE_JOINTS, cycle.positions, cycle.velocities)
+            self._cycles_published += 1
             return
         self._linkage_error = ''
         self._publish_joints(stamp, state.joint_names, state.positions, state.velocities)
+        self._cycles_published += 1
 
         pose = PoseStamped()
         pose.header.stamp = stamp
@@ -324,6 +327,7 @@ class StateNode(Node):
         joints.position, joints.velocity = list(positions), list(velocities)
         self._joint_pub.publish(joints)
 
+    @quiet_at_shutdown
     def _publish_markers(self) -> None:
         """Timer: draw the newest published state, if it is new since the last drawing."""
         state = self._latest
@@ -356,6 +360,7 @@ class StateNode(Node):
         marker.points = [Point(x=x, y=y, z=z) for x, y, z in spec.points]
         return marker
 
+    @quiet_at_shutdown
     def _publish_diagnostics(self) -> None:
         active, state, error = self._snapshot()
         report = self.tracker_report()

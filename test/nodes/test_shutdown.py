@@ -1,0 +1,106 @@
+"""Every publishing callback of the shipped nodes, run after the context shut down.
+
+SIGINT/SIGTERM shut the context down from rclpy's signal handler, whichever callback is
+running; a publish after that raises RCLError. Here the context is shut down for real
+(rclpy.shutdown), then each callback that publishes is called: it must end quietly. The
+same error with the context still up must be raised, not hidden.
+"""
+
+import itertools
+
+import can
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from std_msgs.msg import Int32
+
+from spheroplat_ros.core.config import load_parameters
+from spheroplat_ros.core.pdo import encode_tpdo1
+from spheroplat_ros.nodes.cueing_node import CueingNode
+from spheroplat_ros.nodes.drive_publisher_node import DrivePublisherNode
+from spheroplat_ros.nodes.driver_node import DriverNode
+from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
+from spheroplat_ros.nodes.sim_drive_node import SimDriveNode
+from spheroplat_ros.nodes.state_node import StateNode
+
+PARAMS = load_parameters()
+_channels = itertools.count()
+
+
+class Talker(rclpy.node.Node):
+    def __init__(self, context):
+        super().__init__('talker', context=context)
+        self.publisher = self.create_publisher(Int32, 'talk', 1)
+        self.sent = 0
+
+    @quiet_at_shutdown
+    def talk(self):
+        self.publisher.publish(Int32(data=self.sent))
+        self.sent += 1
+        return 'talked'
+
+    @quiet_at_shutdown
+    def fail(self):
+        raise _rclpy.RCLError('an error of the middleware')
+
+
+@pytest.fixture
+def own_context():
+    """A context this test shuts down itself (the shared fixture's would be shut down)."""
+    context = Context()
+    rclpy.init(context=context)
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
+def test_the_decorator_swallows_the_error_only_after_shutdown(own_context):
+    talker = Talker(own_context)
+    assert talker.talk() == 'talked'
+    with pytest.raises(_rclpy.RCLError, match='middleware'):
+        talker.fail()  # the context is up: a real failure, raised
+    rclpy.shutdown(context=own_context)
+    with pytest.raises(_rclpy.RCLError, match='context is invalid'):
+        talker.publisher.publish(Int32())  # what the callbacks meet
+    assert talker.talk() is None and talker.sent == 1
+    assert talker.fail() is None
+    talker.destroy_node()
+
+
+def _virtual_bus():
+    return can.Bus(interface='virtual', channel=f'shutdown-test-{next(_channels)}')
+
+
+def test_every_publishing_callback_ends_quietly_after_shutdown(own_context):
+    buses = [_virtual_bus() for _ in range(3)]
+    cueing = CueingNode(context=own_context)
+    times = np.arange(0.0, 2.0, 0.01)
+    drive = DrivePublisherNode(times, np.zeros((times.size, 3)), np.zeros((times.size, 3)),
+                               start_time_unix_s=0.0, period_s=0.01, context=own_context)
+    driver = DriverNode(bus=buses[0], context=own_context)
+    sim = SimDriveNode(bus=buses[1], context=own_context)
+    state = StateNode(bus=buses[2], context=own_context)
+    nodes = [cueing, drive, driver, sim, state]
+    # A whole drive cycle reaches the state node: it waits in its outbox for publishing.
+    state._on_frame(can.Message(arbitration_id=0x080, data=b'', is_extended_id=False,
+                                timestamp=1.0))
+    for joint in ('yaw', 'crank'):
+        node_id = int(PARAMS[f'drives.{joint}.node_id'])
+        state._on_frame(can.Message(arbitration_id=0x180 + node_id,
+                                    data=encode_tpdo1(0x1627, 1000), is_extended_id=False,
+                                    timestamp=1.001))
+    assert state.tracker_report()['cycles'] == '1'
+    callbacks = [cueing._on_timer, drive._publish_due, driver._publish_diagnostics,
+                 sim._publish_diagnostics, state._publish_cycles, state._publish_markers,
+                 state._publish_diagnostics]
+    try:
+        rclpy.shutdown(context=own_context)
+        for callback in callbacks:
+            assert callback() is None, callback.__qualname__
+        assert state.tracker_report()['cycles published'] == '0'
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        for bus in buses:
+            bus.shutdown()
