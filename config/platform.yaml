@@ -141,7 +141,7 @@
       tpdo_missing_cycles: 250      # -> can.tpdo_missing_cycles: 1 s at the 4 ms cycle
       heartbeat_period: 0.5         # s -> can.master_/drive_heartbeat_period (lost at 1.5 s)
       setpoint_timeout: 0.5         # s -> driver.setpoint_timeout
-      following_error_scale: 10     # x drives.*.following_error_window (a starved sim thread)
+      following_error_scale: 1      # x drives.*.following_error_window (1: the platform's own)
       cycles_per_publish: 1         # -> state.cycles_per_publish: every drive cycle (250 Hz)
       max_recoveries: 3             # driver/recover calls after a fault, then it stays stopped
       switch_interval: 0.001        # s, sys.setswitchinterval: the lock changes hands sooner
