@@ -202,6 +202,7 @@ class DemoRun:
         self.recoveries: list[str] = []
         self._recovery: Any = None
         self.state_counts: dict[str, int] = {}  # the state node's, at close (STATE_COUNTS)
+        self.published_counts: dict[str, int] = {}  # per recorded topic, at close
         self.nodes = [self.recorder, self.sim, self.state, self.driver, self.cueing,
                       self.drive, self.operator]
         # Several threads: the driver's lifecycle start-up blocks while its cycle timer,
@@ -258,12 +259,25 @@ class DemoRun:
         except ValueError:
             return math.nan
 
+    def published(self) -> dict[str, int]:
+        """Messages published so far on each topic the recorder writes a table of."""
+        cycles = int(self.state.tracker_report()['cycles published'])
+        return {'vehicle': self.drive.published, 'setpoint': self.cueing.published,
+                'joint_states': cycles, 'head_pose': cycles}
+
     def _drain_recorder(self, limit_s: float = 30.0) -> None:
-        """Spin the recorder until its row counts stop growing for 0.5 s (or limit_s)."""
+        """Spin until the recorder holds every message published (or stops getting any).
+
+        The publishers have stopped; the state node still publishes what it holds, so
+        its count is read again each turn. Rows quiet for 0.5 s end the wait too: a
+        message published before the recorder's subscription matched never arrives.
+        """
         end = time.monotonic() + limit_s
         rows, quiet_since = self.recorder.rows, time.monotonic()
         while time.monotonic() < end and time.monotonic() - quiet_since < 0.5:
             self.spin_for(0.05)
+            if all(self.recorder.rows[t] >= n for t, n in self.published().items()):
+                return
             if self.recorder.rows != rows:
                 rows, quiet_since = self.recorder.rows, time.monotonic()
 
@@ -292,6 +306,7 @@ class DemoRun:
         self._drain_recorder()
         report = self.state.tracker_report()
         self.state_counts = {key: int(report[key]) for key in STATE_COUNTS}
+        self.published_counts = self.published()
         self.recorder.close()
         self.executor.shutdown()
         for node in reversed(self.nodes):
@@ -380,7 +395,7 @@ def run(args: argparse.Namespace) -> int:
         durations_s=durations, counts=folder.count_rows(),
         extra={'demo_overrides': overrides,
                'driver_faults': faults, 'driver_recoveries': recoveries,
-               'state_node': demo.state_counts},
+               'state_node': demo.state_counts, 'published': demo.published_counts},
     )
     folder.write_manifest(manifest)
     scores = finish(folder, manifest, args)

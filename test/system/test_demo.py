@@ -111,6 +111,14 @@ def test_a_replay_speed_that_is_not_above_zero_is_refused_before_playing(speed, 
     assert 'replaying' not in result.stdout
 
 
+def test_the_recorder_holds_every_message_published_on_its_topics(demo_run):
+    manifest = demo_run[0].read_manifest()
+    published = manifest.extra['published']
+    assert set(published) == {'vehicle', 'setpoint', 'joint_states', 'head_pose'}
+    assert {topic: manifest.counts[topic] for topic in published} == published
+    assert published['setpoint'] > 250 * DRIVE_S  # the cueing's 250 Hz, start-up included
+
+
 def test_the_recorded_joint_states_hold_every_published_cycle_of_the_log(demo_run):
     # One process runs every node of the demo at 250 Hz. The state node publishes every
     # cycle it closes (demo.cycles_per_publish 1), and the recorder keeps each of them.
