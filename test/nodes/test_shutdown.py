@@ -12,7 +12,6 @@ import can
 import numpy as np
 import pytest
 import rclpy
-from rclpy.context import Context
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from std_msgs.msg import Int32
 
@@ -46,21 +45,12 @@ class Talker(rclpy.node.Node):
         raise _rclpy.RCLError('an error of the middleware')
 
 
-@pytest.fixture
-def own_context():
-    """A context this test shuts down itself (the shared fixture's would be shut down)."""
-    context = Context()
-    rclpy.init(context=context)
-    yield context
-    rclpy.try_shutdown(context=context)
-
-
-def test_the_decorator_swallows_the_error_only_after_shutdown(own_context):
-    talker = Talker(own_context)
+def test_the_decorator_swallows_the_error_only_after_shutdown(context):
+    talker = Talker(context)
     assert talker.talk() == 'talked'
     with pytest.raises(_rclpy.RCLError, match='middleware'):
         talker.fail()  # the context is up: a real failure, raised
-    rclpy.shutdown(context=own_context)
+    rclpy.shutdown(context=context)
     with pytest.raises(_rclpy.RCLError, match='context is invalid'):
         talker.publisher.publish(Int32())  # what the callbacks meet
     assert talker.talk() is None and talker.sent == 1
@@ -72,15 +62,15 @@ def _virtual_bus():
     return can.Bus(interface='virtual', channel=f'shutdown-test-{next(_channels)}')
 
 
-def test_every_publishing_callback_ends_quietly_after_shutdown(own_context):
+def test_every_publishing_callback_ends_quietly_after_shutdown(context):
     buses = [_virtual_bus() for _ in range(3)]
-    cueing = CueingNode(context=own_context)
+    cueing = CueingNode(context=context)
     times = np.arange(0.0, 2.0, 0.01)
     drive = DrivePublisherNode(times, np.zeros((times.size, 3)), np.zeros((times.size, 3)),
-                               start_time_unix_s=0.0, period_s=0.01, context=own_context)
-    driver = DriverNode(bus=buses[0], context=own_context)
-    sim = SimDriveNode(bus=buses[1], context=own_context)
-    state = StateNode(bus=buses[2], context=own_context)
+                               start_time_unix_s=0.0, period_s=0.01, context=context)
+    driver = DriverNode(bus=buses[0], context=context)
+    sim = SimDriveNode(bus=buses[1], context=context)
+    state = StateNode(bus=buses[2], context=context)
     nodes = [cueing, drive, driver, sim, state]
     # A whole drive cycle reaches the state node: it waits in its outbox for publishing.
     state._on_frame(can.Message(arbitration_id=0x080, data=b'', is_extended_id=False,
@@ -95,7 +85,7 @@ def test_every_publishing_callback_ends_quietly_after_shutdown(own_context):
                  sim._publish_diagnostics, state._publish_cycles, state._publish_markers,
                  state._publish_diagnostics]
     try:
-        rclpy.shutdown(context=own_context)
+        rclpy.shutdown(context=context)
         for callback in callbacks:
             assert callback() is None, callback.__qualname__
         assert state.tracker_report()['cycles published'] == '0'
