@@ -105,6 +105,15 @@ def _copy(message: can.Message, **changes: Any) -> can.Message:
     return can.Message(**fields)
 
 
+def on_channel(messages: Iterable[can.Message], channel: str) -> list[can.Message]:
+    """Return the frames as logged on ``channel`` (a log renamed to another bus's name).
+
+    >>> [m.channel for m in on_channel([can.Message(channel='vcan0')], 'can0')]
+    ['can0']
+    """
+    return [_copy(message, channel=channel) for message in messages]
+
+
 def frames_between(
     messages: Sequence[can.Message], start_s: float, end_s: float
 ) -> list[can.Message]:

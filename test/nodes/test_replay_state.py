@@ -6,6 +6,7 @@ import itertools
 
 import can
 import pytest
+from conftest import REPO_ROOT
 from replay_harness import (
     HILCH,
     PARAMS,
@@ -64,3 +65,17 @@ def test_replay_with_foreign_canopen_traffic_still_reproduces_them(recorded, tmp
     replayed = _replay_into_state_node(messages, tmp_path / 'replay')
     assert_replay_reproduces(recorded, replayed, messages)
     assert_same_cycles(recorded, replayed)
+
+
+DEMO_SLICE = REPO_ROOT / 'test' / 'data' / 'demo_run_slice'
+
+
+def test_a_demo_runs_can_log_replayed_gives_back_its_cycles(tmp_path):
+    # A slice of a real `spheroplat demo` run (test/data/demo_run_slice): its state node
+    # recorded every cycle, and the replay publishes the same cycles, bit for bit.
+    demo = RunFolder(DEMO_SLICE, create=False)
+    messages = read_can_log(demo.can_log)
+    replayed = _replay_into_state_node(messages, tmp_path / 'replay')
+    assert_replay_reproduces(demo, replayed, messages)
+    assert_same_cycles(demo, replayed)
+    assert len(demo.read_table('joint_states')) == 74

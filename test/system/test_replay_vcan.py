@@ -229,3 +229,4 @@ def test_a_demo_runs_can_log_replayed_on_vcan0_reproduces_its_joint_states(tmp_p
     assert state.proc.returncode == 0, output
     assert 'Traceback' not in output, output
     assert_replay_reproduces(demo, replayed, messages)
+    assert_same_cycles(demo, replayed)

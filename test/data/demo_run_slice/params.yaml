@@ -34,7 +34,7 @@
         gear_ratio: 50.0
         direction: 1
         zero_offset: 0
-        following_error_window: 200000
+        following_error_window: 20000
         max_velocity: 2.0
         max_acceleration: 6.0
       crank:
@@ -43,7 +43,7 @@
         gear_ratio: 100.0
         direction: -1
         zero_offset: 0
-        following_error_window: 400000
+        following_error_window: 40000
         max_velocity: 1.5
         max_acceleration: 8.0
     driver:
@@ -55,7 +55,9 @@
       autostart: true
       diagnostics_period: 0.5
     state:
-      publish_rate: 50.0
+      marker_rate: 30.0
+      cycle_backlog: 1000
+      cycles_per_publish: 1
       diagnostic_period: 1.0
       trail_length: 200
       velocity_samples: 4
@@ -120,7 +122,8 @@
       tpdo_missing_cycles: 250
       heartbeat_period: 0.5
       setpoint_timeout: 0.5
-      following_error_scale: 10
+      following_error_scale: 1
+      cycles_per_publish: 1
       max_recoveries: 3
       switch_interval: 0.001
       startup_limit: 20.0
