@@ -6,7 +6,6 @@ import itertools
 
 import can
 import pytest
-from conftest import REPO_ROOT
 from replay_harness import (
     HILCH,
     PARAMS,
@@ -18,6 +17,8 @@ from replay_harness import (
 from spheroplat_ros.core.can_log import mix_foreign_traffic, read_can_log
 from spheroplat_ros.core.run_folder import RunFolder
 from spheroplat_ros.nodes.state_replay import replay_into_state_node
+
+from conftest import REPO_ROOT
 
 _channels = itertools.count()
 # Played at its own pace: the state node publishes every cycle, whatever its timing.
