@@ -8,7 +8,8 @@ and the cycles per second it got through:
 
 * ``python-can Notifier, counting frames``: the receive path alone, the reference;
 * ``+ PlatformStateTracker``: the core, feeding every frame and taking closed cycles;
-* ``state node, SingleThreadedExecutor`` / ``MultiThreadedExecutor``: the node,
+* ``state node, SingleThreadedExecutor`` / ``MultiThreadedExecutor`` /
+  ``QueueOnceMultiThreadedExecutor`` (spheroplat_ros/nodes/executor.py): the node,
   publishing joint_states, head pose and head deviation for every cycle (markers at their
   rate), until it has published them all. (rclpy's EventsExecutor cannot run it: it
   does not serve guard conditions, ros2/rclpy#1391, and the node's receive thread wakes
@@ -111,6 +112,7 @@ def state_node(executor_kind: str, backlog: int) -> Callable[
         from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
         from rclpy.parameter import Parameter
 
+        from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor
         from spheroplat_ros.nodes.state_node import StateNode
 
         context = Context()
@@ -118,7 +120,8 @@ def state_node(executor_kind: str, backlog: int) -> Callable[
         # The whole burst may wait: a burst is not a bus, and the point is the cost.
         node = StateNode(bus=bus, context=context, parameter_overrides=[
             Parameter('state.cycle_backlog', value=backlog)])
-        kinds = {'single': SingleThreadedExecutor, 'multi': MultiThreadedExecutor}
+        kinds = {'single': SingleThreadedExecutor, 'multi': MultiThreadedExecutor,
+                 'queue-once': QueueOnceMultiThreadedExecutor}
         executor = kinds[executor_kind](context=context)
         executor.add_node(node)
         spinner = threading.Thread(target=executor.spin, daemon=True)
@@ -142,6 +145,7 @@ def run(cycles: int) -> list[dict]:
         '+ PlatformStateTracker': tracker_only,
         'state node, SingleThreadedExecutor': state_node('single', cycles),
         'state node, MultiThreadedExecutor': state_node('multi', cycles),
+        'state node, QueueOnceMultiThreadedExecutor': state_node('queue-once', cycles),
     }
     rows = [measure(name, frames, cycles, setup) for name, setup in setups.items()]
     reference = rows[0]['cpu_us_per_cycle']

@@ -8,7 +8,8 @@ import sys
 from conftest import REPO_ROOT
 
 ROWS = ['python-can Notifier, counting frames', '+ PlatformStateTracker',
-        'state node, SingleThreadedExecutor', 'state node, MultiThreadedExecutor']
+        'state node, SingleThreadedExecutor', 'state node, MultiThreadedExecutor',
+        'state node, QueueOnceMultiThreadedExecutor']
 
 
 def test_bench_state_tiny(ros_env, tmp_path):
