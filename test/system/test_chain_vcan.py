@@ -1,0 +1,170 @@
+"""The whole chain as separate processes on a real SocketCAN vcan0: Imu in, platform moves.
+
+``cueing``, ``driver`` (autostart), ``sim_drive`` and ``state`` run as four processes,
+as ``launch/sim.launch.py`` starts them. The test publishes a simulator's
+``vehicle/imu`` over DDS and reads back what the platform did from the state node,
+which decodes the drives' TPDO1s on vcan0: a sustained 2 m/s² forward specific force
+tilts the chair back to asin(gain·2/g) (the cueing's tilt coordination), the head stays
+inside its r-sphere, and the chair comes back to neutral when the input stops. Runs
+where vcan0 exists:
+
+    tools/vcan_vm.sh .venv/bin/python -m pytest -m vcan test/system/test_chain_vcan.py
+
+The VM emulates its CPU and runs four node processes on two virtual cores: a 50 ms CAN
+cycle with wider supervision times (as test_driver_vcan.py), setpoints at 50 Hz and a
+1 s setpoint timeout. What is asserted is behaviour, not timing.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Float64
+
+from spheroplat_ros.core.config import load_parameters
+from spheroplat_ros.core.input_conventions import STANDARD_GRAVITY
+from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
+
+from conftest import PLATFORM_YAML, REPO_ROOT, fresh_domain_env, stop_process
+
+pytestmark = pytest.mark.vcan
+PARAMS = load_parameters(PLATFORM_YAML)
+KINEMATICS = PlatformKinematics(LinkageGeometry.from_parameters(PARAMS))
+DEADLINE = 120.0  # s: a guard against a hang (the VM emulates the CPU), not a timing
+FORCE = 2.0  # m/s², forward specific force of the simulated vehicle
+BUS = ['-p', 'can.interface:=socketcan', '-p', 'can.channel:=vcan0']
+VM_TIMING = [
+    '-p', 'can.cycle_period:=0.05', '-p', 'can.tpdo_missing_cycles:=30',
+    '-p', 'can.master_heartbeat_period:=1.0', '-p', 'can.drive_heartbeat_period:=1.0',
+    '-p', 'drives.yaw.following_error_window:=200000',
+    '-p', 'drives.crank.following_error_window:=400000',
+    '-p', 'driver.sdo_timeout:=3.0', '-p', 'driver.startup_timeout:=60.0',
+]
+NODES = {
+    'sim_drive': ('spheroplat_ros.nodes.sim_drive_node',
+                  [*BUS, *VM_TIMING, '-p', 'sim.integration_step:=0.002']),
+    'driver': ('spheroplat_ros.nodes.driver_node',
+               [*BUS, *VM_TIMING, '-p', 'driver.autostart:=true',
+                '-p', 'driver.use_bcm_sync:=true', '-p', 'driver.setpoint_timeout:=1.0']),
+    'state': ('spheroplat_ros.nodes.state_node', [*BUS, *VM_TIMING]),
+    'cueing': ('spheroplat_ros.nodes.cueing_node', ['-p', 'cueing.output_rate:=50.0']),
+}
+REPORT = REPO_ROOT / 'build' / 'vcan' / 'chain_tilt.json'
+
+
+def tilt_of(crank_rad: float) -> float:
+    return float(KINEMATICS.tilt(crank_rad))
+
+
+class Chain:
+    """The four processes and the test's node: a simulator's IMU out, the platform in."""
+
+    def __init__(self) -> None:
+        self.env = fresh_domain_env()
+        self.procs = {name: subprocess.Popen(
+            [sys.executable, '-m', module, '--ros-args', '--params-file', str(PLATFORM_YAML),
+             *extra], env=self.env, cwd=REPO_ROOT, stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT, text=True) for name, (module, extra) in NODES.items()}
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=int(self.env['ROS_DOMAIN_ID']))
+        self.node = rclpy.create_node('chain_vcan_test', context=self.context)
+        self.joints: list[tuple[float, float]] = []  # (yaw, crank) rad, measured
+        self.deviations: list[float] = []  # m, head from its neutral point
+        self.driver_bus = ''
+        self.node.create_subscription(JointState, 'joint_states', self._on_joints, 1000)
+        self.node.create_subscription(Float64, 'platform/head_deviation',
+                                      lambda m: self.deviations.append(m.data), 1000)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)
+        self.imu = self.node.create_publisher(Imu, 'vehicle/imu', 10)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def _on_joints(self, message: JointState) -> None:
+        position = dict(zip(message.name, message.position, strict=True))
+        self.joints.append((position['yaw'], position['crank']))
+
+    def _on_diagnostics(self, message: DiagnosticArray) -> None:
+        for status in message.status:
+            if status.name == 'driver: bus':
+                self.driver_bus = status.message
+
+    def tilt(self) -> float:
+        return tilt_of(self.joints[-1][1]) if self.joints else math.nan
+
+    def wait(self, condition, what: str, force: float | None = None) -> None:
+        """Spin (publishing the IMU at 50 Hz if ``force`` is given) until ``condition()``."""
+        end = time.monotonic() + DEADLINE
+        next_publish = time.monotonic()
+        while not condition():
+            for name, proc in self.procs.items():
+                if proc.poll() is not None:
+                    pytest.fail(f'{name} exited with {proc.returncode}:\n{proc.stdout.read()}')
+            assert time.monotonic() < end, f'timed out waiting for {what}'
+            if force is not None and time.monotonic() >= next_publish:
+                message = Imu()
+                message.header.stamp = self.node.get_clock().now().to_msg()
+                message.linear_acceleration.x = force
+                message.linear_acceleration.z = STANDARD_GRAVITY
+                self.imu.publish(message)
+                next_publish += 0.02
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def close(self) -> dict[str, tuple[int, str]]:
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        # The cueing first (setpoints stop), the driver (brakes, disables), then the rest.
+        outputs = {}
+        for name in ('cueing', 'driver', 'state', 'sim_drive'):
+            output = stop_process(self.procs[name], 60.0)
+            outputs[name] = (self.procs[name].returncode, output)
+        return outputs
+
+
+@pytest.fixture(scope='module')
+def chain():
+    if not Path('/sys/class/net/vcan0').exists():
+        pytest.fail('no vcan0 here: run inside tools/vcan_vm.sh')
+    chain = Chain()
+    yield chain
+    for name, (code, output) in chain.close().items():
+        assert code == 0, f'{name} exited with {code}:\n{output[-4000:]}'
+        assert 'Traceback' not in output, f'{name}:\n{output[-4000:]}'
+
+
+def test_a_sustained_forward_force_tilts_the_platform_back_and_it_returns(chain):
+    chain.wait(lambda: chain.driver_bus.startswith('active') and len(chain.joints) > 5,
+               'the driver active and joint states from the state node')
+    assert abs(chain.tilt()) < 1e-3  # at neutral before any input
+    target = -math.asin(float(PARAMS['cueing.tilt.gain']) * FORCE / STANDARD_GRAVITY)
+    start, started = len(chain.joints), time.monotonic()
+    chain.wait(lambda: chain.tilt() < 0.98 * target, 'the measured tilt toward asin(gain·2/g)',
+               force=FORCE)
+    tilt_s = time.monotonic() - started
+    tilts = np.array([tilt_of(c) for _, c in chain.joints[start:]])
+    assert np.all(tilts <= 1e-3), tilts.max()  # backwards only: the sign is right
+    assert tilts.min() >= target - math.radians(0.5)  # no overshoot past the cue
+    yaw = np.array([y for y, _ in chain.joints])
+    assert np.max(np.abs(yaw)) < 1e-3  # no rotation in the input, none of the turntable
+    back = len(chain.joints)
+    chain.wait(lambda: abs(chain.tilt()) < math.radians(0.05), 'the return to neutral')
+    assert max(tilt_of(c) for _, c in chain.joints[back:]) < math.radians(0.5)
+    radius = float(PARAMS['limits.head_radius'])
+    assert chain.deviations and max(chain.deviations) <= radius
+    assert chain.driver_bus.startswith('active'), chain.driver_bus  # no fault on the way
+    REPORT.parent.mkdir(parents=True, exist_ok=True)
+    REPORT.write_text(json.dumps({
+        'target_tilt_deg': math.degrees(target), 'min_tilt_deg': math.degrees(tilts.min()),
+        'seconds_to_98_percent': tilt_s, 'joint_states': len(chain.joints),
+        'max_head_deviation_mm': 1e3 * max(chain.deviations)}, indent=2))
