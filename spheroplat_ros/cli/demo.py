@@ -423,12 +423,19 @@ def score_lines(scores: dict[str, Any]) -> list[str]:
                      f"{measured['max_head_deviation_mm']:.1f} mm from neutral "
                      f"({verdict} r = {measured['head_radius_mm']:.0f} mm)")
     cueing = scores.get('cueing') or {}
+    measured_cueing = (scores.get('measured_cueing') or {}).get('channels', {})
     for name in cueing.get('rendered_channels', []):
         channel = cueing['channels'][name]
         correlation = channel.get('correlation')
-        if correlation is not None:
-            lines.append(f'cueing {name}: perceived correlation {correlation:.2f}, '
-                         f"false cues {channel.get('false_cues')}")
+        if correlation is None:
+            continue
+        line = (f'cueing {name}: perceived correlation {correlation:.2f}, '
+                f"false cues {channel.get('false_cues')}")
+        measured = measured_cueing.get(name, {})
+        if measured.get('correlation') is not None:
+            line += (f"; measured {measured['correlation']:.2f}, false cues "
+                     f"{measured['false_cues']}, delay {measured['delay_s']:+.3f} s")
+        lines.append(line)
     return lines
 
 

@@ -74,6 +74,7 @@ RENDERED = {
 MAX_DELAY = 5.0  # s, cross-correlation search window
 EPISODE_GAP = 0.2  # s: false cues closer than this are one episode (noise chatter)
 TINY = 0.01  # fraction of a threshold: a perceived signal smaller than this is no signal
+MEASURED_SMOOTHING_S = 0.1  # s, Savitzky–Golay window over measured joint angles
 
 
 @dataclass(frozen=True)
@@ -254,15 +255,15 @@ class Evaluation:
     yaw: FloatArray
 
 
-def evaluate(params: Mapping[str, Any], motion: VehicleMotion,
-             config: CueingConfig | None = None) -> Evaluation:
-    """Run the cueing of ``params`` (``config`` overrides ``cueing.*``) over ``motion``."""
-    washout = ClassicalWashout.from_parameters(params, config)
-    cfg = washout.config
-    run = simulate(washout, motion)
-    dt = cfg.dt
-    head = head_motion(washout, run, cfg.mode)
-    f_vehicle, w_vehicle = vehicle_on_grid(motion, run.time)
+def score_channels(motion: VehicleMotion, time: FloatArray, head: HeadMotion, dt: float
+                   ) -> tuple[dict[str, dict[str, Any]], dict[str, dict[str, FloatArray]]]:
+    """Score every channel of :data:`CHANNELS`: the vehicle against the head, perceived.
+
+    ``time`` (s, on the motion's time base, ``dt`` apart) is where ``head`` was sampled.
+    Returns the scores per channel and the series behind them: ``vehicle``,
+    ``platform`` (raw) and ``vp``, ``pp`` (perceived), each per channel name.
+    """
+    f_vehicle, w_vehicle = vehicle_on_grid(motion, time)
     series = {
         'vehicle': {'specific_force': f_vehicle, 'angular_velocity': w_vehicle},
         'platform': {'specific_force': head.specific_force,
@@ -284,6 +285,66 @@ def evaluate(params: Mapping[str, Any], motion: VehicleMotion,
         flat['vehicle'][name] = series['vehicle'][quantity][:, axis]
         flat['platform'][name] = series['platform'][quantity][:, axis]
         flat['vp'][name], flat['pp'][name] = v, p
+    return channels, flat
+
+
+def measured_run(time_s: FloatArray, yaw: FloatArray, crank: FloatArray, dt: float,
+                 span_s: tuple[float, float] = (-math.inf, math.inf),
+                 smoothing_s: float = MEASURED_SMOOTHING_S) -> CueingRun:
+    """Measured joint angles (rad, at their own times) as a run on a ``dt`` grid.
+
+    The grid is the multiples of ``dt`` in the measured span and in ``span_s``. Positions are
+    interpolated onto it and smoothed by a cubic Savitzky–Golay fit over ``smoothing_s``
+    (``scipy.signal.savgol_filter``), which also gives the rates and accelerations: the
+    encoder's one-count steps, differentiated twice at 4 ms, would otherwise read as
+    head accelerations of the order of the perception thresholds.
+    """
+    finite = np.isfinite(yaw) & np.isfinite(crank)
+    t, yaw, crank = time_s[finite], yaw[finite], crank[finite]
+    first, last = max(t[0], span_s[0]), min(t[-1], span_s[1])
+    grid = np.arange(math.ceil(first / dt), math.floor(last / dt) + 1) * dt
+    window = max(5, 2 * round(smoothing_s / dt / 2) + 1)
+    if grid.size < window:
+        raise ValueError(f'{grid.size} samples on the {dt} s grid: fewer than the '
+                         f'{window} of one smoothing window')
+    fitted = {}
+    for name, angle in (('yaw', yaw), ('crank', crank)):
+        on_grid = np.interp(grid, t, angle)
+        fitted[name] = [signal.savgol_filter(on_grid, window, 3, deriv=k, delta=dt)
+                        for k in (0, 1, 2)]
+    (yaw_g, yaw_rate, yaw_acc), (crank_g, crank_rate, crank_acc) = fitted['yaw'], fitted['crank']
+    return CueingRun(grid, yaw_g, yaw_rate, yaw_acc, crank_g, crank_rate, crank_acc,
+                     np.zeros(grid.size, dtype=bool), 0)
+
+
+def evaluate_measured(params: Mapping[str, Any], motion: VehicleMotion, time_s: FloatArray,
+                      yaw: FloatArray, crank: FloatArray) -> dict[str, Any]:
+    """Score what the platform really did: measured joints against the vehicle's motion.
+
+    ``time_s`` is on the motion's time base. The same channels and perception models
+    as :func:`evaluate`, with the head's motion reconstructed from the measured yaw and
+    crank (:func:`measured_run`) instead of the simulated setpoints; ``delay_s`` then
+    includes the whole chain: cueing, bus and drives.
+    """
+    washout = ClassicalWashout.from_parameters(params)
+    dt = washout.config.dt
+    run = measured_run(time_s, yaw, crank, dt, (0.0, motion.duration))
+    head = head_motion(washout, run, washout.config.mode)
+    channels, _ = score_channels(motion, run.time, head, dt)
+    return {'mode': washout.config.mode, 'duration_s': float(run.time[-1] - run.time[0]),
+            'rendered_channels': list(RENDERED[washout.config.mode]), 'channels': channels,
+            'false_cues': int(sum(int(c['false_cues'] or 0) for c in channels.values()))}
+
+
+def evaluate(params: Mapping[str, Any], motion: VehicleMotion,
+             config: CueingConfig | None = None) -> Evaluation:
+    """Run the cueing of ``params`` (``config`` overrides ``cueing.*``) over ``motion``."""
+    washout = ClassicalWashout.from_parameters(params, config)
+    cfg = washout.config
+    run = simulate(washout, motion)
+    dt = cfg.dt
+    head = head_motion(washout, run, cfg.mode)
+    channels, flat = score_channels(motion, run.time, head, dt)
     limits = washout.limits
     yaw_range = limits['yaw'].range
     yaw_fraction = _range_fraction(run.yaw, yaw_range)

@@ -6,6 +6,10 @@
   over the recorded input (``vehicle.csv`` as a :class:`VehicleMotion`, from its first
   sample): per channel the perceived error, correlation, delay and false cues, and the
   workspace used;
+* ``measured_cueing``: the same channels scored on what the platform really did:
+  :func:`spheroplat_ros.core.evaluation.evaluate_measured` of the measured joints
+  (``joint_states.csv``) against the recorded input; its ``delay_s`` includes the whole
+  chain (cueing, bus, drives);
 * ``tracking``: the measured joints (``joint_states.csv``) against the setpoints
   (``setpoint.csv``, interpolated at the measured times): RMS and largest error (rad and
   deg) per joint, over the span both cover;
@@ -89,12 +93,17 @@ def evaluate_run(folder: RunFolder) -> dict[str, Any]:
     tables = folder.read_tables()
     vehicle, setpoint = tables['vehicle'], tables['setpoint']
     joints, head = tables['joint_states'], tables['head_pose']
-    scores: dict[str, Any] = {}
+    scores: dict[str, Any] = {'cueing': None, 'measured_cueing': None}
     if len(vehicle) >= 2:
         motion = _motion_from_table(vehicle, folder.name)
         scores['cueing'] = evaluation.evaluate(params, motion).summary
+        try:
+            scores['measured_cueing'] = evaluation.evaluate_measured(
+                params, motion, joints.time_s - vehicle.time_s[0], joints['yaw_rad'],
+                joints['crank_rad'])
+        except (ValueError, IndexError) as exc:
+            logger.warning('%s: no measured cueing scores: %s', folder.path, exc)
     else:
-        scores['cueing'] = None
         logger.warning('%s: no vehicle input recorded, no cueing scores', folder.path)
     scores['tracking'] = {
         joint: tracking_error(setpoint.time_s, setpoint[f'{joint}_rad'], joints.time_s,

@@ -9,13 +9,18 @@ import pytest
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.cueing import GRAVITY, ClassicalWashout, CueingConfig
 from spheroplat_ros.core.evaluation import (
+    CHANNELS,
     CueingRun,
     evaluate,
+    evaluate_measured,
     head_motion,
+    measured_run,
     plot,
     score_channel,
+    simulate,
 )
-from spheroplat_ros.core.manoeuvres import VehicleMotion, braking_stop
+from spheroplat_ros.core.joint_scaling import JointScaling
+from spheroplat_ros.core.manoeuvres import VehicleMotion, braking_stop, demo_drive
 
 PARAMS = load_parameters()
 DT = 0.004
@@ -107,3 +112,43 @@ def test_braking_evaluation_correlates_and_the_plot_renders(tmp_path):
                                  tilt_rate_limit=math.radians(6.0))
     f = evaluate(PARAMS, braking_stop(), faster).summary['channels']['specific_force_x']
     assert f['delay_s'] < c['delay_s'] and f['rms_error'] < c['rms_error']
+
+
+@pytest.mark.parametrize('make_motion', [braking_stop, demo_drive])
+def test_the_setpoints_scored_as_measured_joints_give_the_simulated_scores(make_motion):
+    # Ground truth: the cueing's own setpoints, quantised to encoder counts as a drive
+    # reports them and sampled at 4 ms, fed through the measured path (interpolation,
+    # Savitzky-Golay, head motion) score as the simulation does.
+    motion = make_motion()
+    simulated = evaluate(PARAMS, motion).summary['channels']
+    run = simulate(ClassicalWashout.from_parameters(PARAMS), motion)
+    counts = {}
+    for joint, angle in (('yaw', run.yaw), ('crank', run.crank)):
+        scaling = JointScaling.from_parameters(PARAMS, joint)
+        counts[joint] = scaling.to_rad_array(np.array([scaling.to_counts(a) for a in angle]))
+    measured = evaluate_measured(PARAMS, motion, run.time, counts['yaw'],
+                                 counts['crank'])['channels']
+    assert set(measured) == set(CHANNELS)
+    for name, want in simulated.items():
+        got = measured[name]
+        assert got['false_cues'] == want['false_cues'], name
+        assert got['rms_error'] == pytest.approx(want['rms_error'], rel=0.01, abs=1e-4), name
+        if want['correlation'] is None:
+            assert got['correlation'] is None, name
+        else:
+            assert got['correlation'] == pytest.approx(want['correlation'], abs=1e-3), name
+            assert abs(got['delay_s'] - want['delay_s']) <= 2 * DT + 1e-9, name
+
+
+def test_a_measured_run_is_smooth_and_on_the_grid():
+    # One-count steps of a slow ramp: the fit gives the ramp's rate, not the steps'.
+    scaling = JointScaling.from_parameters(PARAMS, 'crank')
+    t = np.arange(0.0, 2.0, DT) + 0.0013  # the drives' own sample times
+    crank = scaling.to_rad_array(np.array([scaling.to_counts(0.01 * x) for x in t]))
+    run = measured_run(t, np.zeros_like(t), crank, DT)
+    assert np.allclose(run.time / DT, np.round(run.time / DT))
+    assert run.time[0] >= t[0] and run.time[-1] <= t[-1]
+    np.testing.assert_allclose(run.crank_rate[10:-10], 0.01, rtol=0.02)
+    assert np.max(np.abs(run.crank_acceleration[10:-10])) < 0.05
+    with pytest.raises(ValueError, match='smoothing window'):
+        measured_run(t[:10], np.zeros(10), crank[:10], DT)

@@ -84,6 +84,24 @@ def test_measured_joints_follow_the_setpoints(demo_run):
     assert scores['cueing']['manoeuvre'] == 'run'
 
 
+def test_the_measured_motion_cues_as_the_simulated_cueing_did(demo_run):
+    # evaluation.json scores the cueing twice: simulated over the input, and on the
+    # joints the drives reported. The platform renders what the cueing computed, a few
+    # cycles later (the chain's delay: cueing, bus, drives).
+    scores = json.loads(demo_run[0].file('evaluation.json').read_text())
+    simulated, measured = scores['cueing']['channels'], scores['measured_cueing']['channels']
+    compared = 0
+    for name in scores['cueing']['rendered_channels']:
+        if simulated[name]['correlation'] is None:
+            continue
+        compared += 1
+        assert measured[name]['correlation'] == pytest.approx(
+            simulated[name]['correlation'], abs=0.1), name
+        lag = measured[name]['delay_s'] - simulated[name]['delay_s']
+        assert -0.02 <= lag <= 0.25, (name, lag)
+    assert compared >= 1
+
+
 def test_the_animation_has_the_frames_the_manifest_counts(demo_run):
     folder, _ = demo_run
     counts = folder.read_manifest().counts
