@@ -433,8 +433,11 @@ def score_lines(scores: dict[str, Any]) -> list[str]:
                 f"false cues {channel.get('false_cues')}")
         measured = measured_cueing.get(name, {})
         if measured.get('correlation') is not None:
+            # The perceived delays include the cueing's own (tilt coordination is slow);
+            # their difference is what the chain (cueing node, CAN, drives) adds.
             line += (f"; measured {measured['correlation']:.2f}, false cues "
-                     f"{measured['false_cues']}, delay {measured['delay_s']:+.3f} s")
+                     f"{measured['false_cues']}, "
+                     f"{measured['delay_s'] - channel['delay_s']:+.3f} s behind")
         lines.append(line)
     return lines
 

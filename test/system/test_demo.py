@@ -4,6 +4,7 @@ and whose CAN log replayed to a state node reproduces the recorded joint states.
 
 import itertools
 import json
+import re
 import subprocess
 import sys
 
@@ -88,8 +89,12 @@ def test_the_measured_motion_cues_as_the_simulated_cueing_did(demo_run):
     # evaluation.json scores the cueing twice: simulated over the input, and on the
     # joints the drives reported. The platform renders what the cueing computed, a few
     # cycles later (the chain's delay: cueing, bus, drives).
-    scores = json.loads(demo_run[0].file('evaluation.json').read_text())
+    folder, result = demo_run
+    scores = json.loads(folder.file('evaluation.json').read_text())
     simulated, measured = scores['cueing']['channels'], scores['measured_cueing']['channels']
+    assert re.search(r'^cueing \w+: perceived correlation -?[0-9.]+, false cues \d+; '
+                     r'measured -?[0-9.]+, false cues \d+, [+-][0-9.]+ s behind$',
+                     result.stdout, re.MULTILINE), result.stdout
     compared = 0
     for name in scores['cueing']['rendered_channels']:
         if simulated[name]['correlation'] is None:
