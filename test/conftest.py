@@ -22,12 +22,36 @@ os.environ['ROS_DOMAIN_ID'] = str(_BASE_DOMAIN)
 _domains = itertools.count(1)
 
 
+def next_domain() -> int:
+    """A ROS domain id no other context or process group of this test process has had."""
+    return (_BASE_DOMAIN + next(_domains)) % 230
+
+
 def fresh_domain_env() -> dict[str, str]:
     """Return an environment for a new process group, with a ROS domain of its own."""
     env = dict(os.environ)
-    env['ROS_DOMAIN_ID'] = str((_BASE_DOMAIN + next(_domains)) % 230)
+    env['ROS_DOMAIN_ID'] = str(next_domain())
     env['PYTHONUNBUFFERED'] = '1'
     return env
+
+
+def private_context():
+    """A new rclpy context, initialised in a ROS domain of its own.
+
+    In-process node tests give each test such a context. In one shared domain, a test's
+    clients also discover the participants of the tests before it, which destroy their
+    nodes as they end. rmw_fastrtps counts a service available only while it sees as
+    many request readers as response writers for it, so a stale half of an earlier
+    test's service (same node name, same service) can leave every client of the next
+    test not ready until the stale participant's lease runs out (20 s). Seen: 2 of 14
+    runs of test_driver_node.py timed out waiting for driver/get_state.
+    """
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context, domain_id=next_domain())
+    return context
 
 
 @pytest.fixture
@@ -46,10 +70,8 @@ def platform_yaml() -> Path:
 def context():
     """A private rclpy context: an in-process node test's DDS participants live and die with it."""
     import rclpy
-    from rclpy.context import Context
 
-    private = Context()
-    rclpy.init(context=private)
+    private = private_context()
     yield private
     rclpy.try_shutdown(context=private)
 

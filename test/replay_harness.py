@@ -34,6 +34,8 @@ from spheroplat_ros.nodes.recorder_node import RecorderNode
 from spheroplat_ros.nodes.state_node import StateNode
 from spheroplat_ros.nodes.state_replay import drain_into_recorder
 
+from conftest import private_context
+
 #: Real CANopen traffic of other installations (extdata/canopen/hilch_traces/SOURCES.md).
 HILCH = Path(__file__).resolve().parents[2] / 'shared' / 'extdata' / 'canopen' / 'hilch_traces'
 PARAMS = load_parameters()
@@ -70,9 +72,7 @@ def record_state_run(path, open_bus: Callable[[], can.BusABC], duration_s: float
                      context: Context | None = None) -> RunFolder:
     """Drive the bus for ``duration_s`` at the cycle rate while state + recorder run."""
     own_context = context is None
-    context = context or Context()
-    if own_context:
-        rclpy.init(context=context)
+    context = context or private_context()
     folder = RunFolder(path)
     folder.write_parameters(PARAMS)
     buses = [open_bus() for _ in range(3)]

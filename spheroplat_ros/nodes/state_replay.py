@@ -41,18 +41,22 @@ def replay_into_state_node(
     params_file: str | Path | None = None,
     speed: float = 1.0,
     on_frame: Callable[[int, can.Message], None] | None = None,
+    domain_id: int | None = None,
 ) -> tuple[RunFolder, ReplayStats]:
     """Play ``messages`` to a state node; its joint states and head pose go to ``out``.
 
     ``open_bus()`` opens a socket on the bus to use (two are opened: the node's and the
     player's). ``params`` are the run's parameters (geometry for the recorder's head
-    deviation); ``params_file`` is handed to the node as ``--params-file``.
+    deviation); ``params_file`` is handed to the node as ``--params-file``. ``domain_id``
+    (default: ``ROS_DOMAIN_ID``) keeps the replay's topics apart from other participants:
+    the wait for the recorder to see the state node counts every ``joint_states``
+    publisher and subscriber of the domain.
     """
     context = Context()
     args = ['spheroplat_replay', '--ros-args', '--log-level', 'warn']
     if params_file is not None:
         args += ['--params-file', str(params_file)]
-    rclpy.init(context=context, args=args)
+    rclpy.init(context=context, args=args, domain_id=domain_id)
     node_bus, player = open_bus(), open_bus()
     folder = RunFolder(out)
     kinematics = PlatformKinematics(LinkageGeometry.from_parameters(params))

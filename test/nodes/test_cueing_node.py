@@ -9,7 +9,6 @@ import rclpy
 from geometry_msgs.msg import AccelStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.srv import SetParameters
-from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu, JointState
@@ -17,14 +16,15 @@ from sensor_msgs.msg import Imu, JointState
 from spheroplat_ros.core.input_conventions import STANDARD_GRAVITY
 from spheroplat_ros.nodes.cueing_node import CueingNode
 
+from conftest import private_context
+
 DEADLINE = 20.0  # s: a guard against a hang, not a timing check
 G = STANDARD_GRAVITY
 
 
 @pytest.fixture
 def rig():
-    ctx = Context()
-    rclpy.init(context=ctx)
+    ctx = private_context()
     node = CueingNode(context=ctx)
     peer = rclpy.create_node('cueing_test_peer', context=ctx)
     got: list[JointState] = []

@@ -18,7 +18,7 @@ from spheroplat_ros.core.can_log import mix_foreign_traffic, read_can_log
 from spheroplat_ros.core.run_folder import RunFolder
 from spheroplat_ros.nodes.state_replay import replay_into_state_node
 
-from conftest import REPO_ROOT
+from conftest import REPO_ROOT, next_domain
 
 _channels = itertools.count()
 # Played at its own pace: the state node publishes every cycle, whatever its timing.
@@ -38,7 +38,7 @@ def recorded(tmp_path_factory):
 
 def _replay_into_state_node(messages, out) -> RunFolder:
     folder, stats = replay_into_state_node(messages, _virtual(), out, PARAMS,
-                                           speed=REPLAY_SPEED)
+                                           speed=REPLAY_SPEED, domain_id=next_domain())
     assert stats.frames == len(messages)
     return folder
 

@@ -26,6 +26,8 @@ from spheroplat_ros.core.pdo import encode_tpdo1
 from spheroplat_ros.core.platform_state import JOINT_NAMES
 from spheroplat_ros.nodes.state_node import StateNode
 
+from conftest import private_context
+
 PARAMS = load_parameters()
 KIN = PlatformKinematics(LinkageGeometry.from_parameters(PARAMS))
 SCALING = {j: JointScaling.from_parameters(PARAMS, j) for j in ('yaw', 'crank')}
@@ -83,8 +85,7 @@ class Harness:
 
 @pytest.fixture
 def harness():
-    context = Context()
-    rclpy.init(context=context)
+    context = private_context()
     made = []
 
     def make(**overrides) -> Harness:
@@ -342,8 +343,7 @@ def test_unreachable_crank_publishes_the_drives_and_no_made_up_pose(harness):
 def test_bad_parameters_are_refused_at_start(name, value):
     from rclpy.exceptions import InvalidParameterValueException
 
-    context = Context()
-    rclpy.init(context=context)
+    context = private_context()
     bus = can.Bus(interface='virtual', channel=f'state-node-test-{next(_channels)}')
     try:
         with pytest.raises(InvalidParameterValueException):
