@@ -47,9 +47,11 @@ class Harness:
         # a following error the default windows (~0.019 rad) trip on, 3 cycles are too
         # few for the drives' TPDO1s, and a 0.3 s heartbeat (0.9 s consumer timeout) was
         # seen to starve under a full suite run (EMCY 0x8130). The rules themselves are
-        # tested deterministically in test/core. A 20 ms cycle: at 4 ms, the Python SYNC
-        # timer, four executor threads and the drives' thread starved this test's own
-        # publishing thread of the GIL (setpoints 150 ms apart: the watchdog rightly fired).
+        # tested deterministically in test/core. A 20 ms cycle: at 4 ms on rclpy's
+        # MultiThreadedExecutor this test's own publishing thread was starved (setpoints
+        # 150 ms apart: the watchdog rightly fired); that was rclpy#1452 (nodes/executor.py).
+        # On the queue-once executor, 4 ms with the shipped windows still tripped the
+        # simulated drive's following error once in 10 runs (53356 counts, its thread late).
         overrides = {'can.interface': 'virtual', 'can.channel': channel,
                      'can.cycle_period': 0.02,
                      'driver.use_bcm_sync': use_bcm, 'driver.diagnostics_period': 0.1,
