@@ -14,10 +14,10 @@ sits on, not a matter of speed.
 
 :class:`QueueOnceMultiThreadedExecutor` keeps rclpy's wait loop and changes only what
 ``spin_once`` does with what it yields: a task already waiting in the pool is not queued
-again, and the spin thread waits (at most ``QUEUED_TASK_WAIT_S``) for the pool to start
-it instead of spinning. A task leaves the "waiting" set when a pool thread starts it, so
-a coroutine callback that awaits (and so must be resumed) is queued again when it is
-yielded again. ``bench/bench_executor.py`` measures both executors side by side.
+again, and the spin thread waits (at most ``QUEUED_TASK_WAIT_S``) for the pool to run
+it instead of spinning. A task leaves the "waiting" set when the pool thread returns from
+it, so a coroutine callback that awaits (and so must be resumed) is queued again when it
+is yielded again. ``bench/bench_executor.py`` measures both executors side by side.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ from rclpy.executors import (
 )
 from rclpy.task import Task
 
-QUEUED_TASK_WAIT_S = 0.01  # s: longest the spin thread waits for the pool to start a task
+QUEUED_TASK_WAIT_S = 0.01  # s: longest the spin thread waits for the pool to run a task
 
 
 class QueueOnceMultiThreadedExecutor(MultiThreadedExecutor):
@@ -50,14 +50,22 @@ class QueueOnceMultiThreadedExecutor(MultiThreadedExecutor):
                  context: Context | None = None) -> None:
         super().__init__(num_threads, context=context)
         self._waiting_changed = threading.Condition()
-        self._waiting: set[Task] = set()  # handed to the pool, not started by it yet
+        self._waiting: set[Task] = set()  # handed to the pool, not returned from it yet
 
     def _run(self, task: Task) -> None:
-        """Pool thread: the task is started, so a later yield of it may queue it again."""
-        with self._waiting_changed:
-            self._waiting.discard(task)
-            self._waiting_changed.notify_all()
-        task()
+        """Pool thread: run the task; once it returned, a later yield may queue it again.
+
+        Not before: between a pool thread taking the task and the task marking itself
+        executing, the spin thread would see it neither waiting nor running. While it
+        runs, rclpy's wait loop does not yield it. A coroutine that returned at an
+        ``await`` is pending again, and queued again when yielded again.
+        """
+        try:
+            task()
+        finally:
+            with self._waiting_changed:
+                self._waiting.discard(task)
+                self._waiting_changed.notify_all()
 
     def _spin_once_impl(self, timeout_sec: float | TimeoutObject | None = None,
                         wait_condition: Callable[[], bool] = lambda: False) -> None:

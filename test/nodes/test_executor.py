@@ -36,13 +36,15 @@ class BlockedPool:
         self.executor.add_node(self.node)
         self.blocking, self.released = threading.Event(), threading.Event()
         self.ticks = 0
-        self.submitted: dict[int, int] = {}  # id(task) -> times handed to the pool
+        # task -> times handed to the pool (the task itself as the key: an id() could be
+        # reused by a later task once the first is gone)
+        self.submitted: dict[object, int] = {}
         pool = self.executor._executor
         submit = pool.submit
 
         def counting_submit(fn, *args):
             task = args[0] if args else fn
-            self.submitted[id(task)] = self.submitted.get(id(task), 0) + 1
+            self.submitted[task] = self.submitted.get(task, 0) + 1
             return submit(fn, *args)
 
         pool.submit = counting_submit
