@@ -94,6 +94,25 @@ def stop_process(proc, timeout_s: float = 30.0) -> str:
     return output
 
 
+def run_bench_tiny(name: str, env: dict[str, str], out_dir: Path, *args: str):
+    """Run ``bench/<name>.py --tiny`` as its own process; return (its JSON report, stdout).
+
+    Fails the calling test, with everything the bench printed, when it exits non-zero or
+    prints a traceback.
+    """
+    import json
+    import subprocess
+    import sys
+
+    out = out_dir / f'{name}.json'
+    proc = subprocess.run([sys.executable, f'bench/{name}.py', '--tiny', *args, '--out', str(out)],
+                          check=False, cwd=REPO_ROOT, env=env, capture_output=True, text=True,
+                          timeout=240)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert 'Traceback' not in proc.stderr, proc.stderr
+    return json.loads(out.read_text()), proc.stdout
+
+
 def load_bench(name: str):
     """Import ``bench/<name>.py`` (not a package) as a module, for its smoke test."""
     import importlib.util

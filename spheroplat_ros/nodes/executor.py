@@ -76,7 +76,7 @@ class QueueOnceMultiThreadedExecutor(MultiThreadedExecutor):
             return  # as rclpy's: spin() checks the context and the shutdown flag
         with self._waiting_changed:
             if task in self._waiting:
-                # Already queued. Let the pool start it rather than spin on the GIL; the
+                # Already queued. Let the pool run it rather than spin on the GIL; the
                 # bound keeps a saturated pool from holding off shutdown.
                 self._waiting_changed.wait_for(lambda: task not in self._waiting,
                                                QUEUED_TASK_WAIT_S)

@@ -303,11 +303,9 @@ class StateNode(Node):
                 self.get_logger().error(f'no linkage pose for the measured crank: {error}')
             self._linkage_error = str(error)
             self._publish_joints(stamp, ACTIVE_JOINTS, cycle.positions, cycle.velocities)
-            self._cycles_published += 1
             return
         self._linkage_error = ''
         self._publish_joints(stamp, state.joint_names, state.positions, state.velocities)
-        self._cycles_published += 1
 
         pose = PoseStamped()
         pose.header.stamp = stamp
@@ -326,6 +324,7 @@ class StateNode(Node):
         joints.name = list(names)
         joints.position, joints.velocity = list(positions), list(velocities)
         self._joint_pub.publish(joints)
+        self._cycles_published += 1  # a cycle counts as published once its joints went out
 
     @quiet_at_shutdown
     def _publish_markers(self) -> None:
