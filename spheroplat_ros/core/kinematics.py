@@ -237,6 +237,15 @@ class PlatformKinematics:
                 'the neutral pose is flat: the ground pivots lie on the coupler line, '
                 'a singular position from which the linkage cannot be driven'
             )
+        links = sorted((g.ground_link, g.input_crank, g.coupler, g.output_crank))
+        if math.isclose(links[0] + links[3], links[1] + links[2], rel_tol=1e-9):
+            # Grashof's change point: somewhere in its motion all four links lie in one
+            # line, where the assembly branch is undefined and the chair could flip to the
+            # other one. (Found by hypothesis: l0 = 2, l1 = 1, l2 = 0.1, l3 = 1.1.)
+            raise AssemblyError(
+                f'a change-point linkage (shortest + longest = the other two: '
+                f'{links[0]:g} + {links[3]:g} = {links[1]:g} + {links[2]:g}): its links '
+                'fold into one line, where the assembly branch is undefined')
         y0 = math.sqrt(height_sq) * (1.0 if g.assembly == 'above' else -1.0)
         centre_x = xb + g.coupler / 2.0
         #: Ground pivots A and D in the linkage plane (m).

@@ -609,3 +609,12 @@ def test_a_kept_pose_cannot_be_changed_by_its_caller():
     array_pose = kin.forward(np.array([0.1]))
     array_pose.head[0, 0] = 99.0  # a caller's own arrays stay writable
     assert kin.forward(0.1).head[0] != 99.0
+
+
+@pytest.mark.parametrize('lengths', [(2.0, 1.0, 0.1, 1.1), (1.2, 1.0, 0.5, 0.7)])
+def test_a_change_point_linkage_is_refused(lengths):
+    # Found by hypothesis (the first): shortest + longest = the other two, so the links
+    # fold into one line somewhere, where the branch is undefined; forward() then failed
+    # at that point inside the range it had claimed.
+    with pytest.raises(AssemblyError, match='change-point linkage'):
+        PlatformKinematics(LinkageGeometry(*lengths, 1.22, assembly='above'))
