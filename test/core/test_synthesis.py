@@ -185,9 +185,15 @@ def test_pareto_fronts_trade_envelope_for_deviation(result):
     above, below = result.pareto['above'], result.pareto['below']
     assert min(d.head_deviation for d in above) > 5 * REQ.head_radius
     assert min(d.head_deviation for d in below) < REQ.head_radius
+    # Both fronts are sampled at the same budgets ε, and a point sits on its budget: its
+    # deviation is ε·(1 - 1e-4) whichever the assembly, so an 'above' and a 'below' point
+    # of one ε tie but for the last bits, which the CPU and BLAS decide (SLSQP calls BLAS,
+    # and OpenBLAS picks its kernels per CPU). "No more deviation" is therefore up to the
+    # search's own slack on a budget, 1e-6 of it; the budgets lie ≥ 1/3 apart.
     for point in above:
-        stiller = [d for d in below if d.head_deviation <= point.head_deviation]
-        assert min(d.envelope_area for d in stiller) < point.envelope_area
+        stiller = [d for d in below if d.head_deviation <= point.head_deviation * (1 + 1e-6)]
+        assert stiller, point.head_deviation
+        assert min(d.envelope_area for d in stiller) < point.envelope_area, point.head_deviation
 
 
 def test_impossible_requirements_raise_a_clear_error():
