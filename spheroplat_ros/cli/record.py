@@ -88,6 +88,7 @@ def run(args: argparse.Namespace) -> int:
 
     import can
 
+    from spheroplat_ros.core.can_bus import open_bus
     from spheroplat_ros.core.config import load_parameters, use_loopback_dds
     from spheroplat_ros.core.run_folder import BusInfo, RunFolder
 
@@ -100,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     bus = None
     if not args.no_can:
         try:
-            bus = can.Bus(interface=interface, channel=channel)
+            bus = open_bus(interface, channel)
         except (OSError, can.CanError, ValueError) as exc:
             print(f'spheroplat record: cannot open CAN {interface} {channel}: {exc} '
                   '(--no-can records the ROS side only)')

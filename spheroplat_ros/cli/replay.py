@@ -35,6 +35,7 @@ if TYPE_CHECKING:
     import can
 
 
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``spheroplat replay``."""
     parser.add_argument('run', type=Path, help='run folder (with can.log) or a candump log')
@@ -108,14 +109,15 @@ def check(target: Path, messages: list[can.Message], args: argparse.Namespace) -
     if not target.is_dir():
         print('spheroplat replay: --check needs a run folder (with joint_states.csv)')
         return 1
-    import can
+
+    from spheroplat_ros.core.can_bus import open_bus
 
     folder = RunFolder(target, create=False)
     params = folder.read_parameters()
     speed = args.speed
     bar = ProgressLine('replay', len(messages))
     replayed, stats = replay_into_state_node(
-        messages, lambda: can.Bus(interface=args.interface, channel=args.channel), folder.file(
+        messages, lambda: open_bus(args.interface, args.channel), folder.file(
             'replay_check'), params, params_file=folder.file(PARAMS_FILE), speed=speed,
         on_frame=lambda i, _m: bar.update(i + 1, f'frame {i + 1}'))
     bar.close(f'{stats.frames} frames in {stats.wall_s:.1f} s')
@@ -176,6 +178,7 @@ def run(args: argparse.Namespace) -> int:
     import can
 
     from spheroplat_ros.cli.progress import ProgressLine
+    from spheroplat_ros.core.can_bus import open_bus
     from spheroplat_ros.core.can_log import replay
     from spheroplat_ros.core.run_folder import RunFolderError
 
@@ -196,7 +199,7 @@ def run(args: argparse.Namespace) -> int:
     if args.canplayer:
         return play_with_canplayer(messages, args.channel, args.speed)
     try:
-        bus = can.Bus(interface=args.interface, channel=args.channel)
+        bus = open_bus(args.interface, args.channel)
     except (OSError, can.CanError, ValueError) as exc:
         print(f'spheroplat replay: cannot open {args.interface} {args.channel}: {exc}')
         return 1

@@ -115,6 +115,12 @@ from spheroplat_ros.core.pdo import (
     encode_rpdo1,
     encode_sync,
 )
+from spheroplat_ros.core.realtime import (
+    RealtimeGrant,
+    RealtimeThread,
+    ReceiveThread,
+    check_priority,
+)
 from spheroplat_ros.core.supervision import (
     COMMUNICATION_RULES,
     CYCLE_RULES,
@@ -215,6 +221,8 @@ class MasterConfig:
     startup_timeout: float = 5.0
     sdo_timeout: float = 0.3
     quick_stop_option: int = QuickStopOption.QUICK_STOP_RAMP_STAY
+    #: SCHED_FIFO priority of the receive and cycle threads (``rt.priority``; 0: normal)
+    realtime_priority: int = 0
 
     def __post_init__(self) -> None:
         positive = ('cycle_period', 'master_heartbeat_period', 'drive_heartbeat_period',
@@ -228,6 +236,7 @@ class MasterConfig:
         if self.tpdo_missing_cycles < 1:
             raise ValueError('tpdo_missing_cycles must be at least 1')
         QuickStopOption(self.quick_stop_option)  # raises ValueError for an unknown code
+        check_priority(self.realtime_priority)
         ids = [d.node_id for d in self.drives] + [self.master_node_id]
         if len(set(ids)) != len(ids):
             raise ValueError(f'node ids must differ: drives and master use {ids}')
@@ -296,6 +305,7 @@ class MasterConfig:
             startup_timeout=float(get('driver.startup_timeout')),
             sdo_timeout=float(get('driver.sdo_timeout')),
             quick_stop_option=int(get('driver.quick_stop_option')),
+            realtime_priority=int(params.get('rt.priority', 0)),
         )
 
 
@@ -449,21 +459,29 @@ class DriveMaster:
         self._last_heartbeat_sent: float | None = None
         self._send_failed = False
         self._pending_faults: list[Fault] = []
-        self._notifier: can.Notifier | None = None
+        self._receiver: ReceiveThread | None = None
 
     # ------------------------------------------------------------------ receive path
-    def open(self) -> None:
-        """Start the receive thread (python-can's Notifier) on the bus."""
+    def open(self) -> RealtimeGrant | None:
+        """Start the receive thread on the bus (real-time where permitted); return its grant.
+
+        In BCM mode each SYNC seen there runs the cycle's RPDOs, so it is on the cycle path.
+        """
         with self._lock:
-            if self._notifier is None:
-                self._notifier = can.Notifier(self.bus, [_Receiver(self)], timeout=0.05)
+            if self._receiver is None:
+                self._receiver = ReceiveThread(
+                    self.bus, lambda msg: self.handle_frame(msg, self.clock()),
+                    self.handle_receive_error, 'drive-receive',
+                    self.config.realtime_priority).start()
+            receiver = self._receiver
+        return receiver.grant
 
     def poll(self, now: float | None = None) -> int:
         """Process every frame waiting on the bus (instead of :meth:`open`'s thread).
 
         For deterministic tests with a manual clock; returns the number of frames.
         """
-        if self._notifier is not None:
+        if self._receiver is not None:
             raise MasterError('poll() competes with the receive thread of open()')
         count = 0
         while True:
@@ -1122,28 +1140,11 @@ class DriveMaster:
         """Stop cycling and receiving; the caller shuts the bus down (it owns it)."""
         self.stop_cycle()
         with self._lock:
-            notifier, self._notifier = self._notifier, None
+            receiver, self._receiver = self._receiver, None
             self.phase = MasterPhase.CLOSED
             self._armed = frozenset()
-        if notifier is not None:
-            notifier.stop(timeout=1.0)
-
-
-class _Receiver(can.Listener):
-    """The receive thread's entry into the master (python-can Notifier listener)."""
-
-    def __init__(self, master: DriveMaster) -> None:
-        self.master = master
-
-    def on_message_received(self, msg: can.Message) -> None:
-        self.master.handle_frame(msg, self.master.clock())
-
-    def on_error(self, exc: Exception) -> None:
-        self.master.handle_receive_error(exc)
-        time.sleep(0.01)  # a socket reports an error once; never spin on a broken one
-
-    def stop(self) -> None:
-        """Nothing to release: the master's owner shuts the bus down."""
+        if receiver is not None:
+            receiver.stop(timeout=1.0)
 
 
 def _booted(drive: _Drive) -> bool:
@@ -1168,23 +1169,35 @@ def interpolation_period(period: float) -> tuple[int, int]:
 
 
 class CycleRunner:
-    """A plain thread that calls :meth:`DriveMaster.tick` and :meth:`~DriveMaster.cycle`.
+    """The cycle's own thread: calls :meth:`DriveMaster.cycle` and :meth:`~DriveMaster.tick`.
 
-    For tests, benchmarks and use without ROS; the driver node uses a ROS timer instead.
-    Sleeps to absolute deadlines (``period`` s apart), so lateness does not accumulate.
+    The driver node runs its cycle here, not on an executor timer: nothing on the cycle
+    path waits for rclpy, DDS or another callback. The thread asks for SCHED_FIFO
+    ``priority`` (default: the master's ``realtime_priority``; see
+    :mod:`~spheroplat_ros.core.realtime`). Sleeps to absolute deadlines (``period`` s
+    apart), so lateness does not accumulate; a cycle more than a period late restarts
+    the deadlines from now and is counted in :attr:`late_cycles`.
     """
 
-    def __init__(self, master: DriveMaster, period: float | None = None) -> None:
+    def __init__(self, master: DriveMaster, period: float | None = None,
+                 priority: int | None = None) -> None:
         self.master = master
         self.period = master.config.tick_period if period is None else period
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name='drive-cycle', daemon=True)
+        self._thread = RealtimeThread(
+            self._run, 'drive-cycle',
+            master.config.realtime_priority if priority is None else priority)
         self.late_cycles = 0  #: cycles that started more than one period late
 
     def start(self) -> CycleRunner:
         """Start the thread; return self."""
         self._thread.start()
         return self
+
+    @property
+    def grant(self) -> RealtimeGrant | None:
+        """What scheduling the cycle thread got (after :meth:`start`)."""
+        return self._thread.wait_granted()
 
     def _run(self) -> None:
         deadline = time.monotonic()
@@ -1202,4 +1215,5 @@ class CycleRunner:
     def stop(self) -> None:
         """Stop the thread and wait for it."""
         self._stop.set()
-        self._thread.join(timeout=2.0)
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)

@@ -95,6 +95,7 @@ from spheroplat_ros.core.cia402 import (
 from spheroplat_ros.core.frame_time import arrival_time
 from spheroplat_ros.core.joint_scaling import JointScaling
 from spheroplat_ros.core.pdo import ErrorRegister
+from spheroplat_ros.core.realtime import RealtimeGrant, RealtimeThread
 from spheroplat_ros.core.sdo_server import (
     Access,
     DataType,
@@ -916,7 +917,7 @@ class SimulatedDrives:
                 raise ValueError(f'two drives with node id {config.node_id}')
             self.drives[config.name] = SimulatedDrive(bus, config, clock)
         self.lock = threading.RLock()
-        self._thread: threading.Thread | None = None
+        self._thread: RealtimeThread | None = None
         self._stop = threading.Event()
 
     @classmethod
@@ -1008,15 +1009,20 @@ class SimulatedDrives:
             for drive in self.drives.values():
                 drive.handle(msg, now)
 
-    def start(self, power_on: bool = True) -> None:
-        """Run the drives in a daemon thread on the real clock (``power_on`` first)."""
+    def start(self, power_on: bool = True, priority: int = 0) -> RealtimeGrant | None:
+        """Run the drives in a daemon thread on the real clock (``power_on`` first).
+
+        The thread asks for SCHED_FIFO ``priority`` (0: normal scheduling), as a real
+        drive's control loop has the CPU when it needs it; returns what it got.
+        """
         if self._thread is not None:
             raise RuntimeError('already running')
         if power_on:
             self.power_on()
         self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name='sim_drives', daemon=True)
+        self._thread = RealtimeThread(self._run, 'sim_drives', priority)
         self._thread.start()
+        return self._thread.wait_granted()
 
     def close(self) -> None:
         """Stop the thread (if any); the bus stays the caller's to shut down."""

@@ -7,7 +7,12 @@ A lifecycle node (rclpy.lifecycle) around :class:`~spheroplat_ros.core.drive_mas
 
 * **configure** opens the bus (``can.interface`` / ``can.channel``, vcan0 by default) and
   runs the start-up: NMT reset communication, boot-up, SDO configuration, NMT start;
-  the control timer starts (the master's heartbeat, supervision).
+  the cycle thread starts (the master's heartbeat, supervision).
+* **the cycle** runs on threads of its own, never on the executor: the receive thread
+  (every frame, and in BCM mode the RPDOs of each SYNC) and the cycle thread (SYNC
+  unless the kernel sends it, RPDOs, supervision, heartbeat). Each asks for
+  SCHED_FIFO ``rt.priority`` (0: off) and logs in one line what it got
+  (:mod:`spheroplat_ros.core.realtime`, docs/realtime.md).
 * **activate** starts the SYNC/RPDO cycle and enables both drives (0x06, 0x07, 0x0F).
 * **deactivate** brakes the joints to rest within their limits and disables the drives.
 * **cleanup** / **shutdown** release the bus and everything on it.
@@ -53,6 +58,7 @@ from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from spheroplat_ros.core.can_bus import open_bus
 from spheroplat_ros.core.canopen_ids import NmtState
 from spheroplat_ros.core.cia402 import Cia402State
 from spheroplat_ros.core.config import load_parameters
@@ -67,6 +73,11 @@ from spheroplat_ros.core.drive_master import (
     MasterStatus,
     SetpointError,
     parse_setpoint,
+)
+from spheroplat_ros.core.realtime import (
+    PRIORITY_RANGE_OR_OFF,
+    RT_PRIORITY_DESCRIPTION,
+    RealtimeGrant,
 )
 from spheroplat_ros.core.supervision import Fault
 from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor
@@ -145,6 +156,7 @@ PARAMETERS: dict[str, tuple[str, dict[str, Any], bool]] = {
     'driver.autostart': (DRIVER_PARAMETERS['driver.autostart'][1], {}, True),
     'driver.diagnostics_period': (DRIVER_PARAMETERS['driver.diagnostics_period'][1],
                                   _floats(0.01, 60.0), True),
+    'rt.priority': (RT_PRIORITY_DESCRIPTION, _ints(*PRIORITY_RANGE_OR_OFF), True),
 }
 
 
@@ -165,25 +177,21 @@ class DriverNode(LifecycleNode):
         self._injected_bus = bus
         self._bus: can.BusABC | None = None
         self.master: DriveMaster | None = None
-        self._control_timer: Timer | None = None
+        self._cycle: CycleRunner | None = None
 
+        # The cycle is not an executor callback: it runs on the CycleRunner's thread (and
+        # the master's receive thread), real-time where permitted, so that neither the
+        # executor nor DDS nor a blocking service can hold it up; enabling *needs* the
+        # cycle to run while a lifecycle transition blocks.
         # Callback groups, each mutually exclusive (as in ros2/examples callback_group.py),
         # on a multi-threaded executor (nodes/executor.py: rclpy's, without its repeated
         # hand-out of queued callbacks, which stalled this node for up to 2 s at a time):
-        # * control: the cycle/heartbeat timer. Exclusive so that two cycles never overlap
-        #   (one SYNC/RPDO set at a time); alone in its group so that a blocking service or
-        #   lifecycle transition (SDO start-up, waiting for operation enabled) never holds
-        #   it up: enabling *needs* the cycle to run meanwhile.
         # * setpoint: the platform/setpoint subscription. Exclusive so setpoints are taken
         #   in order; apart from the control group so a burst of them never delays a cycle.
         # * services: driver/init, driver/halt, driver/recover and the diagnostics timer.
         #   Exclusive so the requests never interleave (recover and init both restart the
         #   drives); they block for seconds, so they get their own thread.
         # The lifecycle transitions run in the node's default group (rclpy's choice).
-        # CAN receive is not an executor callback: rclpy cannot wait on a CAN socket, so
-        # python-can's Notifier thread reads the bus and records each frame in the master
-        # (under its lock); in BCM mode each SYNC seen there runs the cycle's RPDOs.
-        self._control_group = MutuallyExclusiveCallbackGroup()
         self._setpoint_group = MutuallyExclusiveCallbackGroup()
         self._service_group = MutuallyExclusiveCallbackGroup()
 
@@ -244,21 +252,17 @@ class DriverNode(LifecycleNode):
         try:
             # The kernel's BCM frames reach our raw socket by themselves; python-can's
             # thread-based periodic sender (other interfaces) only with our own messages.
-            self._bus = self._injected_bus or can.Bus(
-                interface=interface, channel=str(params['can.channel']),
+            self._bus = self._injected_bus or open_bus(
+                interface, str(params['can.channel']),
                 receive_own_messages=config.use_bcm_sync and interface != 'socketcan')
         except (can.CanError, OSError, ValueError) as exc:
             self.get_logger().error(f"configure: cannot open {interface}:{params['can.channel']}:"
                                     f' {exc}')
             return TransitionCallbackReturn.FAILURE
         self.master = DriveMaster(self._bus, config, on_fault=self._on_fault)
-        self.master.open()
-        timer = self._control_timer
-        if timer is not None and timer.timer_period_ns == round(config.tick_period * 1e9):
-            timer.reset()  # the one of an earlier configure, idle since its cleanup
-        else:
-            self._control_timer = self.create_timer(
-                config.tick_period, self._on_control_timer, callback_group=self._control_group)
+        self._log_grant(self.master.open())
+        self._cycle = CycleRunner(self.master).start()
+        self._log_grant(self._cycle.grant)
         try:
             self.master.start_up()
         except MasterError as exc:
@@ -317,21 +321,30 @@ class DriverNode(LifecycleNode):
         self._release()
         return TransitionCallbackReturn.SUCCESS
 
+    def _log_grant(self, grant: RealtimeGrant | None) -> None:
+        if grant is None:
+            self.get_logger().error('a cycle thread did not start')
+        elif grant.refused:
+            self.get_logger().warning(grant.describe())
+        else:
+            self.get_logger().info(grant.describe())
+
     def _release(self, graceful: bool = False) -> None:
-        # From here on the control timer does nothing (no master) and cancels itself (see
-        # _on_control_timer); only the CycleRunner below cycles.
         master, self.master = self.master, None
+        cycle, self._cycle = self._cycle, None
         if master is not None:
             if graceful and master.cycling:
-                self._stop_outside_the_executor(master)
+                self._stop_gracefully(master, cycle)
+            if cycle is not None:
+                cycle.stop()
             master.close()
         bus, self._bus = self._bus, None
         if bus is not None and bus is not self._injected_bus:
             bus.shutdown()
 
-    def _stop_outside_the_executor(self, master: DriveMaster) -> None:
-        """Brake and disable with a core thread as the cycle (the executor may be gone)."""
-        runner = CycleRunner(master).start()
+    def _stop_gracefully(self, master: DriveMaster, cycle: CycleRunner | None) -> None:
+        """Brake and disable while the cycle thread runs (the executor may be gone)."""
+        runner = cycle if cycle is not None else CycleRunner(master).start()
         try:
             master.disable()
         except MasterError as exc:
@@ -339,7 +352,8 @@ class DriverNode(LifecycleNode):
             master.halt()
             time.sleep(0.2)  # a few cycles of quick stop commands
         finally:
-            runner.stop()
+            if runner is not cycle:
+                runner.stop()
 
     def _run_autostart(self) -> None:
         if self._autostart is not None:
@@ -351,19 +365,6 @@ class DriverNode(LifecycleNode):
             self.get_logger().error('autostart: activate failed; staying inactive')
 
     # ------------------------------------------------------------------ callbacks
-    def _on_control_timer(self) -> None:
-        master = self.master
-        if master is None:
-            # Released: idle until the next configure resets it. Cancelled here, in its
-            # own callback: cancelled (or destroyed) from another thread while a
-            # multi-threaded executor is about to take it, rclpy raises 'timer is
-            # canceled' in the executor's thread, which ends its spin.
-            if self._control_timer is not None:
-                self._control_timer.cancel()
-            return
-        master.cycle()
-        master.tick()
-
     def _on_setpoint(self, msg: JointState) -> None:
         master = self.master
         if master is None:

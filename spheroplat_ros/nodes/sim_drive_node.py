@@ -42,8 +42,10 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
+from spheroplat_ros.core.can_bus import open_bus
 from spheroplat_ros.core.cia402 import Cia402State
 from spheroplat_ros.core.config import load_parameters
+from spheroplat_ros.core.realtime import PRIORITY_RANGE_OR_OFF, RT_PRIORITY_DESCRIPTION
 from spheroplat_ros.core.sim_drive import FaultKind, SimulatedDrives
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
 
@@ -98,6 +100,7 @@ _PARAMETERS: dict[str, tuple[str, dict[str, Any], bool]] = {
                                  _range(0.0, 1.0), True),
     'sim.integration_step': ('s, motor model time step', _range(1e-5, 0.01), True),
     'sim.diagnostic_period': ('s, period of /diagnostics', _range(0.05, 60.0), True),
+    'rt.priority': (RT_PRIORITY_DESCRIPTION, _range(*PRIORITY_RANGE_OR_OFF, True), True),
     **{name: spec for joint in _KNOWN_JOINTS for name, spec in _joint_parameters(joint).items()},
 }
 
@@ -119,8 +122,8 @@ class SimDriveNode(Node):
         joints = list(params['sim.joints'])
 
         self._owns_bus = bus is None
-        self._bus = bus if bus is not None else can.Bus(
-            interface=str(params['can.interface']), channel=str(params['can.channel']),
+        self._bus = bus if bus is not None else open_bus(
+            str(params['can.interface']), str(params['can.channel']),
             receive_own_messages=False)
         self.drives = SimulatedDrives.from_parameters(self._bus, params, joints)
         for joint in joints:
@@ -130,10 +133,15 @@ class SimDriveNode(Node):
             self.create_service(Trigger, f'~/{joint}/clear_faults', self._injector(joint, None))
         self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_timer(float(params['sim.diagnostic_period']), self._publish_diagnostics)
-        self.drives.start()
+        grant = self.drives.start(priority=int(params['rt.priority']))
         nodes = ', '.join(f'{j} (node {self.drives[j].node_id})' for j in joints)
         self.get_logger().info(
             f"simulating {nodes} on {params['can.interface']}:{params['can.channel']}")
+        if grant is None or grant.refused:
+            self.get_logger().warning(grant.describe() if grant else
+                                      'the drives thread did not start')
+        else:
+            self.get_logger().info(grant.describe())
 
     # ------------------------------------------------------------------ parameters
     def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:

@@ -30,7 +30,8 @@ cycle's newest TPDO1 reached the bus (the bus's timestamp, when the node's clock
 system's and the timestamp is plausible; else the node's time when the cycle closed).
 The markers, which are for looking at, follow the newest state at ``state.marker_rate``.
 
-Threads: the python-can Notifier owns the receive thread. It feeds the tracker under a
+Threads: a receive thread of its own (:class:`~spheroplat_ros.core.realtime.ReceiveThread`,
+SCHED_FIFO ``rt.priority`` where the OS permits). It feeds the tracker under a
 lock and, when a cycle closed, queues it with its stamp and wakes the executor through a
 guard condition; it publishes nothing. The executor drains the queue (publishing every
 queued cycle, so its own latency never loses one; ``state.cycle_backlog`` cycles at most,
@@ -69,6 +70,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Float64
 from visualization_msgs.msg import Marker, MarkerArray
 
+from spheroplat_ros.core.can_bus import open_bus
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.frame_time import arrival_time
 from spheroplat_ros.core.joint_scaling import SCALING_PARAMETERS
@@ -85,6 +87,11 @@ from spheroplat_ros.core.platform_state import (
     CycleSample,
     PlatformState,
     PlatformStateTracker,
+)
+from spheroplat_ros.core.realtime import (
+    PRIORITY_RANGE_OR_OFF,
+    RT_PRIORITY_DESCRIPTION,
+    ReceiveThread,
 )
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
 
@@ -128,7 +135,12 @@ _PARAMETERS: dict[str, tuple[str, tuple[float, float] | None, bool]] = {
     'state.max_sample_gap': ('s, a longer gap between TPDO1s restarts the velocity window',
                              (1e-4, 60.0), True),
     'state.frame_id': ('frame of the head pose and the markers', None, True),
+    'rt.priority': (RT_PRIORITY_DESCRIPTION, PRIORITY_RANGE_OR_OFF, True),
 }
+
+#: The /diagnostics key of how many readers the joint_states publisher has matched (a
+#: recorder started first knows from it when it will hear every cycle).
+JOINT_STATE_READERS = 'joint_states readers'
 
 _SHAPES = {
     Shape.CUBE: Marker.CUBE,
@@ -198,10 +210,21 @@ class StateNode(Node):
                           callback_group=group)
 
         self._owns_bus = bus is None
-        self._bus = bus if bus is not None else can.Bus(
-            interface=str(params['can.interface']), channel=str(params['can.channel']))
-        # recv timeout 0.1 s: stop() joins the receive thread within that.
-        self._notifier = can.Notifier(self._bus, [self._on_frame], timeout=0.1)
+        self._bus = bus if bus is not None else open_bus(
+            str(params['can.interface']), str(params['can.channel']))
+        # The receive path on a thread of its own, SCHED_FIFO rt.priority where permitted:
+        # a cycle's stamp is its bus time either way, but a receive thread kept off the
+        # CPU falls behind the bus; recv timeout 0.1 s: stop() joins it within that.
+        self._receive_error: Exception | None = None
+        self._receiver = ReceiveThread(self._bus, self._on_frame, self._on_receive_error,
+                                       'state-receive', int(params['rt.priority']),
+                                       poll_s=0.1).start()
+        grant = self._receiver.grant
+        if grant is None or grant.refused:
+            self.get_logger().warning(grant.describe() if grant else
+                                      'the receive thread did not start')
+        else:
+            self.get_logger().info(grant.describe())
         self.get_logger().info(
             f"listening on {params['can.interface']}:{params['can.channel']} for the yaw "
             f"(node {params['drives.yaw.node_id']}) and crank "
@@ -236,6 +259,12 @@ class StateNode(Node):
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------------ CAN side
+    def _on_receive_error(self, exc: Exception) -> None:
+        """Receive thread: keep the error for /diagnostics; the thread reads on."""
+        if self._receive_error is None:
+            self.get_logger().error(f'CAN receive failed: {exc}')
+        self._receive_error = exc
+
     def _on_frame(self, message: can.Message) -> None:
         """Receive thread: feed the tracker (it never raises on traffic), queue cycles."""
         with self._lock:
@@ -366,11 +395,11 @@ class StateNode(Node):
         with self._lock:
             malformed = self._tracker.counters.malformed
             dropped = self._cycles_dropped
-        receive_error = self._notifier.exception
+        receive_error = self._receive_error
         drives = DiagnosticStatus(name='spheroplat state: drives', hardware_id='can')
         if receive_error is not None:
             drives.level, drives.message = DiagnosticStatus.ERROR, \
-                f'CAN receive stopped: {receive_error}'
+                f'CAN receive failed: {receive_error}'
         elif active is None:
             drives.level, drives.message = DiagnosticStatus.STALE, 'waiting for both TPDO1s'
         elif dropped > self._dropped_reported:
@@ -388,6 +417,8 @@ class StateNode(Node):
         self._malformed_reported = malformed
         self._dropped_reported = dropped
         drives.values = [KeyValue(key=k, value=v) for k, v in report.items()]
+        drives.values.append(KeyValue(key=JOINT_STATE_READERS,
+                                      value=str(self._joint_pub.get_subscription_count())))
 
         head = DiagnosticStatus(name='spheroplat state: head sphere', hardware_id='platform')
         if state is None:
@@ -419,9 +450,9 @@ class StateNode(Node):
 
     def destroy_node(self) -> None:
         """Stop the receive thread, release a bus the node opened, then the node."""
-        notifier = getattr(self, '_notifier', None)
-        if notifier is not None:
-            notifier.stop()
+        receiver = getattr(self, '_receiver', None)
+        if receiver is not None:
+            receiver.stop()
         if getattr(self, '_owns_bus', False):
             self._bus.shutdown()
         super().destroy_node()

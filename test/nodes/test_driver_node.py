@@ -176,13 +176,11 @@ def test_lifecycle_follow_setpoints_deactivate_cleanup(harness):
     assert h.transition(Transition.TRANSITION_CLEANUP)
     assert h.state() == State.PRIMARY_STATE_UNCONFIGURED
     assert h.node.master is None
-    timer = h.node._control_timer
-    h.wait(timer.is_canceled, 'the idle control timer cancelled')
-    # Configured again, the same control timer cycles again: the drives follow.
+    assert h.node._cycle is None  # the cycle thread stopped with the cleanup
+    # Configured again, a new cycle thread cycles: the drives follow.
     activate(h)
     h.stream_until(-0.1, 0.05, lambda: h.at(-0.1, 0.05), 'the setpoint reached again')
     assert h.node.master.faults == ()
-    assert h.node._control_timer is timer
 
 
 def test_malformed_setpoints_are_refused_and_the_watchdog_ramps_home(harness):

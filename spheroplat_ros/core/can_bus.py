@@ -1,0 +1,67 @@
+"""Open the platform's CAN bus from the ``can.interface`` / ``can.channel`` parameters.
+
+Every node and tool opens its bus here, so one parameter pair names the same bus for
+all of them. Three python-can interfaces are in use:
+
+* ``socketcan``: the kernel's SocketCAN (``vcan0`` in tests, ``can0`` on the platform);
+* ``udp_multicast``: python-can's CAN over UDP multicast, for separate processes on a
+  host without SocketCAN (needs ``msgpack``). The channel is the IPv4 multicast group,
+  optionally with the UDP port: ``239.74.163.1:43201``. Every socket on the host bound
+  to a port gets the datagrams of every group joined there, so two runs side by side
+  need different *ports*, not only different groups. A sender's own socket receives
+  what it sends (multicast loop-back), so ``receive_own_messages`` is not needed (python-can
+  refuses it for this interface) and is dropped;
+* ``virtual``: python-can's in-process bus (unit tests, the one-process demo).
+
+>>> bus_arguments('udp_multicast', '239.74.163.1:43201')
+{'interface': 'udp_multicast', 'channel': '239.74.163.1', 'port': 43201}
+>>> bus_arguments('socketcan', 'vcan0', receive_own_messages=True)
+{'interface': 'socketcan', 'channel': 'vcan0', 'receive_own_messages': True}
+>>> bus_arguments('udp_multicast', '239.74.163.1:0')
+Traceback (most recent call last):
+...
+ValueError: udp_multicast channel '239.74.163.1:0': the port must be 1..65535
+"""
+
+from __future__ import annotations
+
+import ipaddress
+from typing import Any
+
+import can
+
+UDP_MULTICAST = 'udp_multicast'
+#: python-can's default port of the udp_multicast interface.
+UDP_DEFAULT_PORT = 43113
+
+
+def split_udp_channel(channel: str) -> tuple[str, int]:
+    """(multicast group, port) of a ``udp_multicast`` channel ``GROUP[:PORT]``."""
+    group, _, port_text = channel.partition(':')
+    try:
+        address = ipaddress.IPv4Address(group)
+        port = int(port_text) if port_text else UDP_DEFAULT_PORT
+    except ValueError as exc:
+        raise ValueError(f'{UDP_MULTICAST} channel {channel!r}: want an IPv4 multicast '
+                         f'group and optionally a port, e.g. 239.74.163.1:43201 ({exc})'
+                         ) from exc
+    if not address.is_multicast:
+        raise ValueError(f'{UDP_MULTICAST} channel {channel!r}: {group} is not a multicast '
+                         'group (224.0.0.0/4)')
+    if not 1 <= port <= 65535:
+        raise ValueError(f'{UDP_MULTICAST} channel {channel!r}: the port must be 1..65535')
+    return group, port
+
+
+def bus_arguments(interface: str, channel: str, **options: Any) -> dict[str, Any]:
+    """Return the keyword arguments of ``can.Bus`` ``interface`` / ``channel``."""
+    if interface == UDP_MULTICAST:
+        group, port = split_udp_channel(channel)
+        options.pop('receive_own_messages', None)
+        return {'interface': interface, 'channel': group, 'port': port, **options}
+    return {'interface': interface, 'channel': channel, **options}
+
+
+def open_bus(interface: str, channel: str, **options: Any) -> can.BusABC:
+    """Open the bus (see :func:`bus_arguments`); python-can's errors pass through."""
+    return can.Bus(**bus_arguments(interface, channel, **options))

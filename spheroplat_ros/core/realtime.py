@@ -1,0 +1,230 @@
+"""Real-time scheduling for the threads on the control path, where the OS allows it.
+
+Three loops carry the platform's 4 ms cycle, each on a thread of its own: the driver's
+cycle (SYNC unless the kernel's BCM sends it, RPDOs, supervision, heartbeat) and its CAN
+receive path, the state node's CAN receive path, and each simulated drive's control
+loop. On an ordinary, shared machine a normal-priority thread can be kept off the CPU
+for tens of ms by any busy process beside it; the cycle then misses its SYNC, its TPDOs
+or its heartbeat and the drives quick-stop. Under ``SCHED_FIFO`` the kernel runs the
+thread the moment it is ready, ahead of every normal process (docs/realtime.md).
+
+:func:`make_current_thread_realtime` asks for it for the calling thread (Linux
+schedules threads, not processes: ``sched_setscheduler(0, ...)`` changes the caller
+only) and, once per process, for ``mlockall`` so that a page fault never stalls the
+cycle. Either may be refused (no ``CAP_SYS_NICE``, no ``rtprio`` in limits.conf, a
+container); then the thread keeps normal scheduling, and the :class:`RealtimeGrant`
+says so and why, for one warning line in the node's log.
+
+:class:`RealtimeThread` is a daemon thread that does this first thing in ``run()``;
+:class:`ReceiveThread` is one that reads a CAN bus and hands each frame to a callback
+(python-can's ``Notifier`` owns its thread, which we cannot make real-time).
+
+>>> grant = RealtimeGrant('drive-cycle', 50, 'SCHED_OTHER', 0, False,
+...                       'SCHED_FIFO 50 refused: Operation not permitted')
+>>> grant.describe()
+'drive-cycle: normal scheduling (SCHED_FIFO 50 refused: Operation not permitted)'
+>>> grant.realtime, grant.refused
+(False, True)
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import functools
+import logging
+import os
+import sys
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import can
+
+logger = logging.getLogger(__name__)
+
+#: ``rt.priority``'s default: SCHED_FIFO 50, the middle of 1..99, as ros2_control uses.
+DEFAULT_PRIORITY = 50
+#: The description every node declares ``rt.priority`` with.
+RT_PRIORITY_DESCRIPTION = ('SCHED_FIFO priority of the cycle threads (1..99; 0: normal '
+                           'scheduling); refused by the OS, they run normally with a warning')
+#: SCHED_FIFO priorities Linux accepts (sched_get_priority_min/max for SCHED_FIFO).
+PRIORITY_RANGE = (1, 99)
+#: What ``rt.priority`` may be set to: 0 (off) or a SCHED_FIFO priority.
+PRIORITY_RANGE_OR_OFF = (0, PRIORITY_RANGE[1])
+#: mlockall(2) flags, <sys/mman.h>: lock what is mapped now and what is mapped later.
+MCL_CURRENT, MCL_FUTURE = 1, 2
+#: s, ``sys.setswitchinterval`` in a process with a real-time thread. Every Python
+#: thread shares one interpreter lock; a ready real-time thread waits for it up to the
+#: switch interval (5 ms by default, longer than the cycle) before the holder is asked
+#: to let go. 0.5 ms keeps that wait well inside a 4 ms cycle.
+REALTIME_SWITCH_INTERVAL_S = 0.0005
+
+@dataclass(frozen=True)
+class RealtimeGrant:
+    """What scheduling a thread asked for and got."""
+
+    thread: str  #: the thread's name
+    requested: int  #: the SCHED_FIFO priority asked for (0: none asked)
+    policy: str  #: 'SCHED_FIFO' when granted, else 'SCHED_OTHER'
+    priority: int  #: the SCHED_FIFO priority (0 with SCHED_OTHER)
+    memory_locked: bool  #: whether the process's memory is locked (mlockall)
+    reason: str = ''  #: why real-time or the memory lock was refused ('' when both held)
+
+    @property
+    def realtime(self) -> bool:
+        """Whether the thread runs under SCHED_FIFO."""
+        return self.policy == 'SCHED_FIFO'
+
+    @property
+    def refused(self) -> bool:
+        """Whether real-time was asked for and not granted (the node warns)."""
+        return self.requested > 0 and not self.realtime
+
+    def describe(self) -> str:
+        """Return the one line a node logs about this thread."""
+        if not self.realtime:
+            return f'{self.thread}: normal scheduling ({self.reason})'
+        memory = 'memory locked' if self.memory_locked else f'memory not locked ({self.reason})'
+        return f'{self.thread}: SCHED_FIFO priority {self.priority}, {memory}'
+
+
+def check_priority(priority: int) -> int:
+    """Return ``priority`` if it is 0 (off) or a SCHED_FIFO priority, else raise ValueError.
+
+    >>> check_priority(50), check_priority(0)
+    (50, 0)
+    >>> check_priority(100)
+    Traceback (most recent call last):
+    ...
+    ValueError: rt.priority must be 0 (off) or 1..99, not 100
+    """
+    low, high = PRIORITY_RANGE
+    if priority != 0 and not low <= priority <= high:
+        raise ValueError(f'rt.priority must be 0 (off) or {low}..{high}, not {priority}')
+    return int(priority)
+
+
+@functools.cache
+def _lock_memory() -> tuple[bool, str]:
+    """Lock the memory once per process (cached): whether it is locked, and why not."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6', use_errno=True)
+        if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
+            return True, ''
+        return False, f'mlockall: {os.strerror(ctypes.get_errno())}'
+    except (OSError, AttributeError) as exc:
+        return False, f'mlockall: {exc}'
+
+
+def make_current_thread_realtime(priority: int, lock_memory: bool = True) -> RealtimeGrant:
+    """Ask for SCHED_FIFO ``priority`` for the calling thread (0: do not ask).
+
+    Never raises for a refusal: the grant says what the thread has. When granted, the
+    process's switch interval drops to :data:`REALTIME_SWITCH_INTERVAL_S` (if longer).
+    """
+    name = threading.current_thread().name
+    priority = check_priority(priority)
+    if priority == 0:
+        return RealtimeGrant(name, 0, 'SCHED_OTHER', 0, False, 'rt.priority is 0')
+    if not hasattr(os, 'sched_setscheduler'):
+        return RealtimeGrant(name, priority, 'SCHED_OTHER', 0, False,
+                             f'no SCHED_FIFO on {sys.platform}')
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as exc:
+        return RealtimeGrant(name, priority, 'SCHED_OTHER', 0, False,
+                             f'SCHED_FIFO {priority} refused: {exc.strerror}; see '
+                             'docs/realtime.md (rtprio in limits.conf)')
+    if sys.getswitchinterval() > REALTIME_SWITCH_INTERVAL_S:
+        sys.setswitchinterval(REALTIME_SWITCH_INTERVAL_S)
+    locked, reason = _lock_memory() if lock_memory else (False, 'rt.lock_memory is false')
+    return RealtimeGrant(name, priority, 'SCHED_FIFO', priority, locked, reason)
+
+
+def current_policy() -> tuple[str, int]:
+    """(policy name, priority) of the calling thread, as the kernel has it."""
+    policy = os.sched_getscheduler(0)
+    names = {os.SCHED_FIFO: 'SCHED_FIFO', os.SCHED_RR: 'SCHED_RR', os.SCHED_OTHER: 'SCHED_OTHER'}
+    return names.get(policy, str(policy)), os.sched_getparam(0).sched_priority
+
+
+class RealtimeThread(threading.Thread):
+    """A daemon thread that asks for SCHED_FIFO before running ``target``.
+
+    ``grant`` holds what it got once :meth:`wait_granted` returns; the owner logs it.
+    """
+
+    def __init__(self, target: Callable[[], None], name: str, priority: int,
+                 lock_memory: bool = True) -> None:
+        super().__init__(name=name, daemon=True)
+        self._body = target
+        self.priority = check_priority(priority)
+        self.lock_memory = lock_memory
+        self.grant: RealtimeGrant | None = None
+        self._granted = threading.Event()
+
+    def run(self) -> None:
+        """Ask for the scheduling, then run the body."""
+        try:
+            self.grant = make_current_thread_realtime(self.priority, self.lock_memory)
+        finally:
+            self._granted.set()
+        if self.grant.refused:
+            logger.debug('%s', self.grant.describe())
+        self._body()
+
+    def wait_granted(self, timeout: float = 2.0) -> RealtimeGrant | None:
+        """Wait until the thread has asked; return its grant (None if it never started)."""
+        self._granted.wait(timeout)
+        return self.grant
+
+
+class ReceiveThread:
+    """Read ``bus`` on a (real-time) thread and call ``on_frame(msg)`` for every frame.
+
+    ``on_error(exc)`` gets a receive error (the bus down, a socket error); the thread
+    then waits ``error_backoff_s`` and reads on, never spinning on a broken socket.
+    ``poll_s`` bounds how late :meth:`stop` is seen. The bus stays the owner's.
+    """
+
+    def __init__(self, bus: can.BusABC, on_frame: Callable[[can.Message], None],
+                 on_error: Callable[[Exception], None], name: str, priority: int,
+                 lock_memory: bool = True, poll_s: float = 0.05,
+                 error_backoff_s: float = 0.01) -> None:
+        self.bus = bus
+        self._on_frame = on_frame
+        self._on_error = on_error
+        self._poll_s = poll_s
+        self._backoff_s = error_backoff_s
+        self._stop = threading.Event()
+        self.thread = RealtimeThread(self._run, name, priority, lock_memory)
+
+    def start(self) -> ReceiveThread:
+        """Start reading; return self."""
+        self.thread.start()
+        return self
+
+    @property
+    def grant(self) -> RealtimeGrant | None:
+        """What scheduling the thread got (after it started)."""
+        return self.thread.wait_granted()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                msg = self.bus.recv(timeout=self._poll_s)
+            except (can.CanError, OSError, ValueError) as exc:
+                if self._stop.is_set():
+                    return
+                self._on_error(exc)
+                self._stop.wait(self._backoff_s)
+                continue
+            if msg is not None:
+                self._on_frame(msg)
+
+    def stop(self, timeout: float = 1.0) -> None:
+        """Stop reading and wait for the thread (at most ``timeout`` s)."""
+        self._stop.set()
+        if self.thread.is_alive() and self.thread is not threading.current_thread():
+            self.thread.join(timeout)
