@@ -58,6 +58,13 @@
         following_error_window: 40000  # counts, ~0.019 rad at the joint
         max_velocity: 1.5           # rad/s
         max_acceleration: 8.0       # rad/s²
+    # --- real-time scheduling (docs/realtime.md) ---------------------------------------
+    rt:
+      # SCHED_FIFO priority of the threads on the cycle path: the driver's cycle and
+      # receive threads, the state node's receive thread, the simulated drives' loop.
+      # 0: normal scheduling. Refused by the OS (no rtprio), they run normally with a
+      # warning. With it granted, the process's memory is locked too (mlockall).
+      priority: 50
     # --- CAN driver (issue 4): the CANopen master's own parameters -----------------------
     driver:
       setpoint_timeout: 0.1     # s without a platform/setpoint -> ramp to neutral, then hold
@@ -133,17 +140,9 @@
         yaw_rate_limit: 0.020943951023931952      # rad/s (1.2°/s), below the yaw threshold
         yaw_acceleration_limit: 0.03490658503988659  # rad/s² (2°/s²)
         deadband: 0.1               # m/s², below it the linkage plane holds its heading
-    # --- spheroplat demo (issue 5): the whole chain in one Python process --------------
+    # --- spheroplat demo (issue 5): the whole chain, its nodes as processes -------------
+    # The chain runs with the platform's own cycle and supervision above (docs/realtime.md).
     demo:
-      # Every node of the demo shares one interpreter, and a busy machine stalls it for
-      # tens to hundreds of ms now and then; the demo's run therefore supervises with
-      # these (written into its params.yaml), the platform's own values above stay strict.
-      tpdo_missing_cycles: 250      # -> can.tpdo_missing_cycles: 1 s at the 4 ms cycle
-      heartbeat_period: 0.5         # s -> can.master_/drive_heartbeat_period (lost at 1.5 s)
-      setpoint_timeout: 0.5         # s -> driver.setpoint_timeout
-      following_error_scale: 1      # x drives.*.following_error_window (1: the platform's own)
-      cycles_per_publish: 1         # -> state.cycles_per_publish: every drive cycle (250 Hz)
       max_recoveries: 3             # driver/recover calls after a fault, then it stays stopped
-      switch_interval: 0.001        # s, sys.setswitchinterval: the lock changes hands sooner
       startup_limit: 20.0           # s for the platform to come up before the drive starts
       tail: 1.0                     # s recorded after the drive's last sample

@@ -4,9 +4,13 @@ A built-in vehicle (:func:`spheroplat_ros.core.manoeuvres.demo_drive`: pull away
 change, slalom, braking stop; or a recorded drive with ``--input FILE.csv``) is published
 as sensor_msgs/Imu on ``vehicle/imu`` the way a simulator bridge would (REP 145, FLU,
 gravity included) -> ``cueing`` -> ``driver`` -> two simulated CiA 402 drives on a CAN
-bus -> ``state``, with a recorder beside them. The bus is SocketCAN ``vcan0`` where the
-kernel has it and python-can's in-process virtual bus otherwise; a line says which. All
-nodes run in this process on one executor, each with its own socket on the bus.
+bus -> ``state``. The nodes run as processes of their own, as ``launch/sim.launch.py``
+starts them (:data:`spheroplat_ros.chain.CHAIN`), with the recorder (``spheroplat
+record``) beside them; each logs into the run folder's ``logs/``. The bus is SocketCAN
+``vcan0`` where the kernel has it, else python-can's ``udp_multicast`` interface on
+loopback (a group and a port of this run's own); a line says which. ``--bus virtual``
+runs every node in this one process on python-can's in-process bus instead (it needs
+looser supervision, see :data:`ONE_PROCESS_OVERRIDES`).
 
 It leaves in ``--out`` (default ``runs/demo``): can.log, the CSVs, params.yaml, run.json,
 evaluation.json (the cueing scores of the recorded input against the measured joints),
@@ -31,13 +35,23 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-#: The demo: block of platform.yaml -> the parameters of the run it overrides.
-DEMO_OVERRIDES = {
-    'demo.tpdo_missing_cycles': ('can.tpdo_missing_cycles',),
-    'demo.heartbeat_period': ('can.master_heartbeat_period', 'can.drive_heartbeat_period'),
-    'demo.setpoint_timeout': ('driver.setpoint_timeout',),
-    'demo.cycles_per_publish': ('state.cycles_per_publish',),
+#: ``--bus virtual`` only: every node in one interpreter shares one lock, and a busy
+#: 2-core host stalls that process for tens of ms now and then; with the platform's own
+#: supervision (3-cycle TPDO timeout, 0.1 s heartbeats) a 60 s one-process demo faulted
+#: 3 times (TPDO1 missing; a heartbeat lost after 0.32 s). The process chain (vcan0,
+#: udp) runs with platform.yaml's values, unchanged.
+ONE_PROCESS_OVERRIDES: dict[str, Any] = {
+    'can.tpdo_missing_cycles': 250,  # 1 s at the 4 ms cycle
+    'can.master_heartbeat_period': 0.5,  # s, lost at 1.5 s
+    'can.drive_heartbeat_period': 0.5,
+    'driver.setpoint_timeout': 0.5,  # s
 }
+#: The UDP multicast group of the demo's bus (administratively scoped, 239/8); the port
+#: is one the kernel hands out free, so two runs side by side never hear each other.
+UDP_GROUP = '239.74.163.1'
+#: s, sys.setswitchinterval of the one-process demo: the interpreter lock changes hands
+#: sooner between its nodes' threads.
+ONE_PROCESS_SWITCH_INTERVAL_S = 0.001
 
 #: The state node's counts the run manifest keeps (its /diagnostics names): what it
 #: received, closed, published and dropped, against the recorder's rows.
@@ -58,8 +72,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='play only the first S seconds of the drive')
     parser.add_argument('--params', type=Path, default=None,
                         help='parameters file (default: the shipped config/platform.yaml)')
-    parser.add_argument('--bus', choices=('auto', 'vcan0', 'virtual'), default='auto',
-                        help='CAN bus: vcan0 when it opens, else virtual (default auto)')
+    parser.add_argument('--bus', choices=('auto', 'vcan0', 'udp', 'virtual'), default='auto',
+                        help='CAN bus: vcan0 when it opens, else udp (python-can '
+                             'udp_multicast on loopback); virtual: every node in this '
+                             'process (default auto)')
     parser.add_argument('--fps', type=float, default=12.0,
                         help='animation frames per second (default 12)')
     parser.add_argument('--no-animation', action='store_true',
@@ -71,40 +87,64 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 class DemoBus:
     """Which bus the demo runs on; :meth:`open` gives each node a socket of its own."""
 
-    kind: str  #: 'vcan0' or 'virtual'
+    kind: str  #: 'vcan0', 'udp' or 'virtual'
     interface: str
     channel: str
     why: str
 
     def open(self, receive_own_messages: bool = False) -> Any:
         """Open a new bus instance on the demo's channel."""
-        import can
+        from spheroplat_ros.core.can_bus import open_bus
 
-        return can.Bus(interface=self.interface, channel=self.channel,
-                       receive_own_messages=receive_own_messages)
+        return open_bus(self.interface, self.channel,
+                        receive_own_messages=receive_own_messages)
+
+    @property
+    def one_process(self) -> bool:
+        """Whether every node runs in the demo's process (the virtual bus)."""
+        return self.kind == 'virtual'
 
     def describe(self) -> str:
         """Return the line the demo prints about its bus."""
         if self.kind == 'vcan0':
             return 'CAN bus: SocketCAN vcan0 (the kernel has it; `candump vcan0` shows it)'
+        if self.kind == 'udp':
+            return (f'CAN bus: python-can udp_multicast {self.channel} on loopback, between '
+                    f'the node processes ({self.why})')
         return (f'CAN bus: python-can virtual bus {self.channel!r}, in this process only '
                 f'({self.why})')
 
 
+def free_udp_port() -> int:
+    """Return a UDP port the kernel reports free now (for the run's multicast bus)."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(('', 0))
+        return int(probe.getsockname()[1])
+
+
+def udp_bus(why: str) -> DemoBus:
+    """Return the udp_multicast bus of a run: the demo's group on a port of its own."""
+    return DemoBus('udp', 'udp_multicast', f'{UDP_GROUP}:{free_udp_port()}', why)
+
+
 def choose_bus(wanted: str = 'auto') -> DemoBus:
-    """Try SocketCAN vcan0 (unless ``wanted`` is 'virtual'); fall back to the virtual bus."""
+    """Try SocketCAN vcan0 (for 'auto' and 'vcan0'); else python-can's udp_multicast."""
     import can
 
-    virtual = f'spheroplat-demo-{os.getpid()}-{time.monotonic_ns()}'
     if wanted == 'virtual':
+        virtual = f'spheroplat-demo-{os.getpid()}-{time.monotonic_ns()}'
         return DemoBus('virtual', 'virtual', virtual, '--bus virtual')
+    if wanted == 'udp':
+        return udp_bus('--bus udp')
     try:
         probe = can.Bus(interface='socketcan', channel='vcan0')
     except (OSError, can.CanError, ValueError, ImportError) as exc:
         if wanted == 'vcan0':
             raise SystemExit(
                 f'spheroplat demo: --bus vcan0 but vcan0 does not open: {exc}') from exc
-        return DemoBus('virtual', 'virtual', virtual, f'no SocketCAN vcan0 here: {exc}')
+        return udp_bus(f'no SocketCAN vcan0 here: {exc}')
     probe.shutdown()
     return DemoBus('vcan0', 'socketcan', 'vcan0', 'vcan0 opened')
 
@@ -128,18 +168,15 @@ def load_motion(args: argparse.Namespace) -> Any:
 
 def effective_parameters(args: argparse.Namespace, bus: DemoBus) -> dict[str, Any]:
     """Return the parameters with the demo's choices: its bus, a driver that starts."""
+    from spheroplat_ros.chain import bus_parameters
     from spheroplat_ros.core.config import load_parameters
 
     params = load_parameters(args.params)
-    for name, targets in DEMO_OVERRIDES.items():
-        for target in targets:
-            params[target] = params[name]
-    scale = float(params['demo.following_error_scale'])
-    for joint in ('yaw', 'crank'):
-        window = f'drives.{joint}.following_error_window'
-        params[window] = round(scale * int(params[window]))
-    params['can.interface'] = bus.interface
-    params['can.channel'] = bus.channel
+    if bus.one_process:
+        params.update(ONE_PROCESS_OVERRIDES)
+        params['driver.use_bcm_sync'] = True  # python-can's SYNC thread, heard as our own
+    params.update({k: v for k, v in bus_parameters(bus.interface, bus.channel).items()
+                   if k.startswith('can.') or not bus.one_process})
     params['driver.autostart'] = True
     return params
 
@@ -246,6 +283,11 @@ class DemoRun:
         return (f'driver fault: {self.recoveries[-1]}; calling driver/recover '
                 f'({len(self.recoveries)} of at most {self.max_recoveries})')
 
+    def faults(self) -> list[str]:
+        """Return the driver's latched faults."""
+        master = self.driver.master
+        return [str(f) for f in master.faults] if master is not None else []
+
     def latest_joints(self) -> tuple[float, float]:
         """Last measured (yaw, tilt) in rad, from the recorder."""
         return self.recorder.last_joint_position('yaw'), self._tilt(
@@ -317,7 +359,7 @@ class DemoRun:
         rclpy.try_shutdown(context=self.context)
 
 
-def play(run: DemoRun, motion: Any, startup_limit_s: float, tail_s: float) -> dict[str, float]:
+def play(run: Any, motion: Any, startup_limit_s: float, tail_s: float) -> dict[str, float]:
     """Boot the platform, play the drive with a progress line, record ``tail_s`` more."""
     from spheroplat_ros.cli.progress import ProgressLine
 
@@ -365,12 +407,17 @@ def run(args: argparse.Namespace) -> int:
     print(f'drive: {motion.description} ({float(motion.time[-1]):.1f} s, {source})', flush=True)
 
     switch_interval = sys.getswitchinterval()
-    sys.setswitchinterval(float(params['demo.switch_interval']))
-    demo = DemoRun(folder, params, bus, motion)
+    if bus.one_process:
+        sys.setswitchinterval(ONE_PROCESS_SWITCH_INTERVAL_S)
+        demo: Any = DemoRun(folder, params, bus, motion)
+    else:
+        from spheroplat_ros.cli.demo_chain import ProcessDemoRun
+
+        demo = ProcessDemoRun(folder, params, bus, motion)
     try:
         durations = play(demo, motion, float(params['demo.startup_limit']),
                          float(params['demo.tail']))
-        faults = [str(f) for f in (demo.driver.master.faults if demo.driver.master else ())]
+        faults = demo.faults()
         recoveries = list(demo.recoveries)
     except RuntimeError as exc:
         print(f'spheroplat demo: {exc}')

@@ -1,0 +1,234 @@
+"""The demo's chain as processes: sim_drive, state, driver, cueing and the recorder.
+
+:class:`ProcessDemoRun` starts the nodes of :data:`spheroplat_ros.chain.CHAIN` (as
+``launch/sim.launch.py`` does) and ``spheroplat record`` as processes of their own, on
+a bus that crosses processes (SocketCAN vcan0, or python-can's ``udp_multicast``), each
+logging into the run folder's ``logs/``. This process plays the drive on
+``vehicle/imu`` and is the operator: it watches the driver's ``diagnostics`` and calls
+``driver/recover`` after a fault. It never touches the cycle: the driver's, the drives'
+and the state node's cycle threads are in the other processes, real-time where the OS
+permits. The interface is :class:`~spheroplat_ros.cli.demo.DemoRun`'s, so the same
+``play()`` runs either.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from typing import Any
+
+from spheroplat_ros.chain import CHAIN, ChainProcesses, bus_parameters, node_command
+from spheroplat_ros.chain import node as chain_node
+from spheroplat_ros.nodes.state_node import JOINT_STATE_READERS
+
+#: Keys of the driver's 'driver: bus' diagnostic status the operator reads.
+_PHASE, _FAULTS = 'phase', 'faults'
+#: s: a node process stopped with SIGINT is killed past this.
+_STOP_TIMEOUT_S = 20.0
+#: s: the recorder's subscriptions must be in the graph by then.
+_RECORDER_START_S = 30.0
+
+
+class ProcessDemoRun:
+    """The chain as processes, the drive and the operator in this one."""
+
+    def __init__(self, folder: Any, params: dict[str, Any], demo_bus: Any, motion: Any) -> None:
+        import numpy as np
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile
+        from sensor_msgs.msg import JointState
+        from std_srvs.srv import Trigger
+
+        from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
+        from spheroplat_ros.nodes.drive_publisher_node import DrivePublisherNode
+
+        self.folder = folder
+        self.motion = motion
+        self._params = params
+        self.kinematics = PlatformKinematics(LinkageGeometry.from_parameters(params))
+        self.start_time_unix_s = time.time()
+        params_file = str(folder.file('params.yaml'))
+        self.processes = ChainProcesses(folder.path / 'logs', os.environ)
+        overrides = bus_parameters(demo_bus.interface, demo_bus.channel)
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, args=['spheroplat_demo', '--ros-args',
+                                                '--log-level', 'warn'])
+        sample_period = float(np.median(np.diff(motion.time))) if motion.time.size > 1 else 0.01
+        self.drive = DrivePublisherNode(motion.time, motion.specific_force,
+                                        motion.angular_velocity, start_time_unix_s=math.inf,
+                                        period_s=min(max(sample_period, 0.002), 0.02),
+                                        context=self.context)
+        self.operator = rclpy.create_node('demo_operator', context=self.context)
+        self.recover_client = self.operator.create_client(Trigger, 'driver/recover')
+        self.max_recoveries = int(params['demo.max_recoveries'])
+        self.recoveries: list[str] = []
+        self._recovery: Any = None
+        self._driver: dict[str, str] = {}  # the driver's latest 'driver: bus' values
+        self._state: dict[str, str] = {}  # the state node's latest 'drives' values
+        self._state_at = -math.inf  # monotonic time of that report
+        self._joints: dict[str, float] = {}
+        self.joint_messages = 0
+        self.operator.create_subscription(DiagnosticArray, '/diagnostics',
+                                          self._on_diagnostics, 50)
+        self.operator.create_subscription(JointState, 'joint_states', self._on_joints,
+                                          QoSProfile(depth=1000))
+        self.state_counts: dict[str, int] = {}
+        self.published_counts: dict[str, int] = {}
+        self.returncodes: dict[str, int] = {}
+        self.executor = SingleThreadedExecutor(context=self.context)
+        for node in (self.drive, self.operator):
+            self.executor.add_node(node)
+        # The recorder first, and the chain once its subscriptions are in the graph: a
+        # publisher created after them matches them while the drives boot, so the
+        # recorder hears the platform from its first cycle (DDS discovery between
+        # processes takes a second or two here).
+        self.processes.start('recorder', [sys.executable, '-m', 'spheroplat_ros.cli.main',
+                                          'record', '--out', str(folder.path),
+                                          '--params', params_file])
+        if not self.spin_for(_RECORDER_START_S, self._recorder_listening):
+            self._check_processes()
+            raise RuntimeError(f'the recorder did not subscribe within {_RECORDER_START_S} s')
+        # Every node but the driver; the driver, which starts the cycles, once the state
+        # node reports the recorder (and us) among its joint_states readers.
+        for entry in CHAIN:
+            if entry.name != 'driver':
+                self.processes.start(entry.name, node_command(entry, params_file, overrides))
+        if not self.spin_for(_RECORDER_START_S, self._state_heard):
+            self._check_processes()
+            raise RuntimeError('the state node did not match the recorder within '
+                               f'{_RECORDER_START_S} s')
+        self.processes.start('driver', node_command(chain_node('driver'), params_file,
+                                                    overrides))
+
+    def _state_heard(self) -> bool:
+        self._check_processes()
+        return int(self._state.get(JOINT_STATE_READERS, '0')) >= 2
+
+    def _recorder_listening(self) -> bool:
+        self._check_processes()
+        return all(self.operator.count_subscribers(topic) >= 1 for topic in
+                   ('vehicle/imu', 'platform/setpoint', 'platform/head_pose')) \
+            and self.operator.count_subscribers('joint_states') >= 2  # with ours
+
+    # ------------------------------------------------------------------ what it hears
+    def _on_diagnostics(self, message: Any) -> None:
+        for status in message.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if status.name == 'driver: bus':
+                self._driver = values
+            elif status.name == 'spheroplat state: drives':
+                self._state, self._state_at = values, time.monotonic()
+
+    def _on_joints(self, message: Any) -> None:
+        self._joints = dict(zip(message.name, message.position, strict=False))
+        self.joint_messages += 1
+
+    def faults(self) -> list[str]:
+        """Return the driver's latched faults, as it last reported them."""
+        text = self._driver.get(_FAULTS, '-')
+        return [] if text in ('-', '') else text.split('; ')
+
+    def platform_ready(self) -> bool:
+        """Both drives enabled, joint states flowing, the recorder and the cueing listening."""
+        self._check_processes()
+        return (self._driver.get(_PHASE) == 'enabled' and self.joint_messages > 0
+                and self.operator.count_subscribers('vehicle/imu') >= 2  # cueing, recorder
+                and self.operator.count_subscribers('platform/setpoint') >= 2)  # + driver
+
+    def _check_processes(self) -> None:
+        exited = self.processes.exited()
+        if exited:
+            name, code = next(iter(exited.items()))
+            raise RuntimeError(f'{name} exited with {code} (see {self.processes.log_dir}/'
+                               f'{name}.log):\n' + self.processes.log(name)[-2000:])
+
+    def spin_for(self, seconds: float, until: Any = None) -> bool:
+        """Spin until ``seconds`` pass or ``until()`` is true; returns whether it was."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            if until is not None and until():
+                return True
+            self.executor.spin_once(timeout_sec=0.02)
+        return bool(until is not None and until())
+
+    def handle_faults(self) -> str | None:
+        """Call driver/recover once per fault (at most max_recoveries); return news."""
+        from std_srvs.srv import Trigger
+
+        self._check_processes()
+        if self._recovery is not None:
+            if not self._recovery.done():
+                return None
+            response, self._recovery = self._recovery.result(), None
+            self._driver = {}  # wait for a report after the recovery
+            return f'driver/recover: {response.message}'
+        faults = self.faults()
+        if not faults or len(self.recoveries) >= self.max_recoveries:
+            return None
+        self.recoveries.append('; '.join(faults))
+        self._recovery = self.recover_client.call_async(Trigger.Request())
+        return (f'driver fault: {self.recoveries[-1]}; calling driver/recover '
+                f'({len(self.recoveries)} of at most {self.max_recoveries})')
+
+    def latest_joints(self) -> tuple[float, float]:
+        """Last measured (yaw, tilt) in rad."""
+        crank = self._joints.get('crank', math.nan)
+        try:
+            tilt = float(self.kinematics.tilt(crank)) if math.isfinite(crank) else math.nan
+        except ValueError:
+            tilt = math.nan
+        return self._joints.get('yaw', math.nan), tilt
+
+    # ------------------------------------------------------------------ the end
+    def close(self) -> None:
+        """Stop the chain from its input to its output, then the recorder.
+
+        The cueing first (no more setpoints), the driver (it brakes to rest and disables
+        the drives, as on Ctrl-C), the drives (the bus goes quiet), then the state node
+        once it has reported its counts with the bus quiet, and the recorder last, after
+        the state node's last cycles reached it.
+        """
+        import rclpy
+
+        stop = self.processes.stop
+        for name in ('cueing', 'driver', 'sim_drive'):
+            if name in self.processes.procs:
+                stop(name, _STOP_TIMEOUT_S)
+        quiet_since = time.monotonic()
+        # Its counts, reported after the bus went quiet (every state.diagnostic_period).
+        self.spin_for(5.0, lambda: self._state_at > quiet_since + 0.1)
+        keys = ('frames', 'cycles', 'incomplete cycles', 'cycles published',
+                'cycles dropped (backlog full)')
+        self.state_counts = {key: int(self._state[key]) for key in keys if key in self._state}
+        stop('state', _STOP_TIMEOUT_S)
+        self.spin_for(1.0)  # the last joint states on their way to the recorder
+        cycles = self.state_counts.get('cycles published', -1)
+        self.published_counts = {'vehicle': self.drive.published, 'joint_states': cycles,
+                                 'head_pose': cycles}
+        stop('recorder', _STOP_TIMEOUT_S)
+        self.published_counts['setpoint'] = setpoint_grid_span(
+            self.folder, 1.0 / float(self._params['cueing.output_rate']))
+        self.returncodes = self.processes.stop_all()
+        self.executor.shutdown()
+        for node in (self.drive, self.operator):
+            node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def setpoint_grid_span(folder: Any, period_s: float) -> int:
+    """Return how many setpoints the cueing published from the first recorded to the last.
+
+    The cueing stamps every setpoint exactly one period after the one before (it
+    publishes the periods a late timer missed), so the stamps of what it published fill
+    a grid; a setpoint lost on its way to the recorder leaves a hole in it. This count
+    is the recorder's row count exactly when none was lost.
+    """
+    times = folder.read_table('setpoint')['time_s'] if folder.table_path('setpoint').is_file() \
+        else []
+    if len(times) == 0:
+        return 0
+    return round((float(times[-1]) - float(times[0])) / period_s) + 1
