@@ -113,6 +113,8 @@ class ChainProcesses:
         self.env = {**env, 'ROS_LOG_DIR': str(self.log_dir / 'ros'), 'PYTHONUNBUFFERED': '1'}
         self.procs: dict[str, Any] = {}
         self.returncodes: dict[str, int] = {}
+        #: CPU time (user + system, s) of each process when it was asked to stop
+        self.cpu_s: dict[str, float] = {}
         self._logs: dict[str, Any] = {}
 
     def start(self, name: str, command: list[str]) -> None:
@@ -139,6 +141,7 @@ class ChainProcesses:
         import subprocess
 
         proc = self.procs[name]
+        self.cpu_s[name] = process_cpu_seconds(proc.pid)
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
         try:
@@ -160,3 +163,19 @@ class ChainProcesses:
     def log(self, name: str) -> str:
         """Return what process ``name`` has logged so far."""
         return (self.log_dir / f'{name}.log').read_text(errors='replace')
+
+
+def process_cpu_seconds(pid: int) -> float:
+    """Return the CPU time (user + system, s) of a running process, NaN if unreadable.
+
+    From ``/proc/<pid>/stat`` (fields 14 and 15, in clock ticks), Linux only.
+    """
+    import math
+    import os
+
+    try:
+        with open(f'/proc/{pid}/stat', encoding='ascii') as handle:
+            fields = handle.read().rsplit(')', 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+    except (OSError, ValueError, IndexError):
+        return math.nan

@@ -442,7 +442,9 @@ def run(args: argparse.Namespace) -> int:
         durations_s=durations, counts=folder.count_rows(),
         extra={'demo_overrides': overrides,
                'driver_faults': faults, 'driver_recoveries': recoveries,
-               'state_node': demo.state_counts, 'published': demo.published_counts},
+               'state_node': demo.state_counts, 'published': demo.published_counts,
+               **({} if bus.one_process else {
+                   'processes': {'returncodes': demo.returncodes, 'cpu_s': demo.cpu_s}})},
     )
     folder.write_manifest(manifest)
     scores = finish(folder, manifest, args)

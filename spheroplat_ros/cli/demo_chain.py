@@ -79,6 +79,7 @@ class ProcessDemoRun:
         self.state_counts: dict[str, int] = {}
         self.published_counts: dict[str, int] = {}
         self.returncodes: dict[str, int] = {}
+        self.cpu_s: dict[str, float] = {}  #: CPU time (s) of each process, at its stop
         self.executor = SingleThreadedExecutor(context=self.context)
         for node in (self.drive, self.operator):
             self.executor.add_node(node)
@@ -213,6 +214,7 @@ class ProcessDemoRun:
         self.published_counts['setpoint'] = setpoint_grid_span(
             self.folder, 1.0 / float(self._params['cueing.output_rate']))
         self.returncodes = self.processes.stop_all()
+        self.cpu_s = dict(self.processes.cpu_s)
         self.executor.shutdown()
         for node in (self.drive, self.operator):
             node.destroy_node()

@@ -52,6 +52,12 @@ RT_PRIORITY_DESCRIPTION = ('SCHED_FIFO priority of the cycle threads (1..99; 0: 
 PRIORITY_RANGE = (1, 99)
 #: What ``rt.priority`` may be set to: 0 (off) or a SCHED_FIFO priority.
 PRIORITY_RANGE_OR_OFF = (0, PRIORITY_RANGE[1])
+#: SCHED_FIFO priority of a node process's other threads (its executor's): the lowest,
+#: below every cycle thread, above every ordinary process. In CPython a real-time
+#: thread is only as prompt as the thread holding the interpreter lock; were that an
+#: ordinary thread, any busy process could preempt it mid-callback and hold the cycle
+#: thread up behind the lock (seen: TPDO1 missing twice in 60 s beside one busy loop).
+BACKGROUND_PRIORITY = 1
 #: mlockall(2) flags, <sys/mman.h>: lock what is mapped now and what is mapped later.
 MCL_CURRENT, MCL_FUTURE = 1, 2
 #: s, ``sys.setswitchinterval`` in a process with a real-time thread. Every Python
@@ -140,6 +146,17 @@ def make_current_thread_realtime(priority: int, lock_memory: bool = True) -> Rea
         sys.setswitchinterval(REALTIME_SWITCH_INTERVAL_S)
     locked, reason = _lock_memory() if lock_memory else (False, 'rt.lock_memory is false')
     return RealtimeGrant(name, priority, 'SCHED_FIFO', priority, locked, reason)
+
+
+def make_process_realtime(cycle_priority: int) -> RealtimeGrant:
+    """In a node's ``main()``: the calling thread at SCHED_FIFO :data:`BACKGROUND_PRIORITY`.
+
+    Threads it starts afterwards (the executor's) inherit the policy (POSIX threads'
+    default, PTHREAD_INHERIT_SCHED). ``cycle_priority`` 0 (``rt.priority`` off) asks for
+    nothing. Only for a process of its own: a test's process keeps normal scheduling.
+    """
+    grant = make_current_thread_realtime(BACKGROUND_PRIORITY if cycle_priority else 0)
+    return grant
 
 
 def current_policy() -> tuple[str, int]:

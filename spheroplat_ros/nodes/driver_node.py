@@ -77,10 +77,10 @@ from spheroplat_ros.core.drive_master import (
 from spheroplat_ros.core.realtime import (
     PRIORITY_RANGE_OR_OFF,
     RT_PRIORITY_DESCRIPTION,
-    RealtimeGrant,
 )
 from spheroplat_ros.core.supervision import Fault
 from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor
+from spheroplat_ros.nodes.realtime_log import claim_process_priority, log_grant
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
 
 _I32 = (-(2**31), 2**31 - 1)
@@ -260,9 +260,9 @@ class DriverNode(LifecycleNode):
                                     f' {exc}')
             return TransitionCallbackReturn.FAILURE
         self.master = DriveMaster(self._bus, config, on_fault=self._on_fault)
-        self._log_grant(self.master.open())
+        log_grant(self.get_logger(), self.master.open(), 'the receive thread')
         self._cycle = CycleRunner(self.master).start()
-        self._log_grant(self._cycle.grant)
+        log_grant(self.get_logger(), self._cycle.grant, 'the cycle thread')
         try:
             self.master.start_up()
         except MasterError as exc:
@@ -320,14 +320,6 @@ class DriverNode(LifecycleNode):
             self.master.halt()
         self._release()
         return TransitionCallbackReturn.SUCCESS
-
-    def _log_grant(self, grant: RealtimeGrant | None) -> None:
-        if grant is None:
-            self.get_logger().error('a cycle thread did not start')
-        elif grant.refused:
-            self.get_logger().warning(grant.describe())
-        else:
-            self.get_logger().info(grant.describe())
 
     def _release(self, graceful: bool = False) -> None:
         master, self.master = self.master, None
@@ -509,6 +501,7 @@ def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run spheroplat_ros driver``."""
     rclpy.init(args=args)
     node = DriverNode()
+    claim_process_priority(node)
     executor = QueueOnceMultiThreadedExecutor(num_threads=4)
     executor.add_node(node)
     try:

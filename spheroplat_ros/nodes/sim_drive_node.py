@@ -47,6 +47,7 @@ from spheroplat_ros.core.cia402 import Cia402State
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.realtime import PRIORITY_RANGE_OR_OFF, RT_PRIORITY_DESCRIPTION
 from spheroplat_ros.core.sim_drive import FaultKind, SimulatedDrives
+from spheroplat_ros.nodes.realtime_log import claim_process_priority, log_grant
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
 
 #: The value of ``sim.<joint>.inject_fault`` that ends the lasting injected faults.
@@ -137,11 +138,7 @@ class SimDriveNode(Node):
         nodes = ', '.join(f'{j} (node {self.drives[j].node_id})' for j in joints)
         self.get_logger().info(
             f"simulating {nodes} on {params['can.interface']}:{params['can.channel']}")
-        if grant is None or grant.refused:
-            self.get_logger().warning(grant.describe() if grant else
-                                      'the drives thread did not start')
-        else:
-            self.get_logger().info(grant.describe())
+        log_grant(self.get_logger(), grant, 'the drives thread')
 
     # ------------------------------------------------------------------ parameters
     def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
@@ -228,6 +225,7 @@ def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run spheroplat_ros sim_drive``."""
     rclpy.init(args=args)
     node = SimDriveNode()
+    claim_process_priority(node)
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -93,6 +93,7 @@ from spheroplat_ros.core.realtime import (
     RT_PRIORITY_DESCRIPTION,
     ReceiveThread,
 )
+from spheroplat_ros.nodes.realtime_log import claim_process_priority, log_grant
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
 
 _I32 = (-(2**31), 2**31 - 1)
@@ -219,12 +220,7 @@ class StateNode(Node):
         self._receiver = ReceiveThread(self._bus, self._on_frame, self._on_receive_error,
                                        'state-receive', int(params['rt.priority']),
                                        poll_s=0.1).start()
-        grant = self._receiver.grant
-        if grant is None or grant.refused:
-            self.get_logger().warning(grant.describe() if grant else
-                                      'the receive thread did not start')
-        else:
-            self.get_logger().info(grant.describe())
+        log_grant(self.get_logger(), self._receiver.grant, 'the receive thread')
         self.get_logger().info(
             f"listening on {params['can.interface']}:{params['can.channel']} for the yaw "
             f"(node {params['drives.yaw.node_id']}) and crank "
@@ -462,6 +458,7 @@ def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run spheroplat_ros state``."""
     rclpy.init(args=args)
     node = StateNode()
+    claim_process_priority(node)
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
