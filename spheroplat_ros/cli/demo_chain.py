@@ -27,6 +27,8 @@ from spheroplat_ros.nodes.state_node import JOINT_STATE_READERS
 _PHASE, _FAULTS = 'phase', 'faults'
 #: s: a node process stopped with SIGINT is killed past this.
 _STOP_TIMEOUT_S = 20.0
+#: s: the state node's counts must have settled by then (it reports every second).
+_SETTLE_S = 10.0
 #: s: the recorder's subscriptions must be in the graph by then.
 _RECORDER_START_S = 30.0
 
@@ -69,7 +71,6 @@ class ProcessDemoRun:
         self._recovery: Any = None
         self._driver: dict[str, str] = {}  # the driver's latest 'driver: bus' values
         self._state: dict[str, str] = {}  # the state node's latest 'drives' values
-        self._state_at = -math.inf  # monotonic time of that report
         self._joints: dict[str, float] = {}
         self.joint_messages = 0
         self.operator.create_subscription(DiagnosticArray, '/diagnostics',
@@ -122,7 +123,7 @@ class ProcessDemoRun:
             if status.name == 'driver: bus':
                 self._driver = values
             elif status.name == 'spheroplat state: drives':
-                self._state, self._state_at = values, time.monotonic()
+                self._state = values
 
     def _on_joints(self, message: Any) -> None:
         self._joints = dict(zip(message.name, message.position, strict=False))
@@ -199,11 +200,20 @@ class ProcessDemoRun:
         for name in ('cueing', 'driver', 'sim_drive'):
             if name in self.processes.procs:
                 stop(name, _STOP_TIMEOUT_S)
-        quiet_since = time.monotonic()
-        # Its counts, reported after the bus went quiet (every state.diagnostic_period).
-        self.spin_for(5.0, lambda: self._state_at > quiet_since + 0.1)
+        # The state node's counts once final: two reports in a row (every
+        # state.diagnostic_period) the same, after the bus went quiet. It may still be
+        # publishing the cycles it queued when the drives stopped.
         keys = ('frames', 'cycles', 'incomplete cycles', 'cycles published',
                 'cycles dropped (backlog full)')
+        reports: list[dict[str, str]] = []
+
+        def settled() -> bool:
+            if self._state and (not reports or self._state is not reports[-1]):
+                reports.append(self._state)
+            return len(reports) >= 2 and all(reports[-1].get(k) == reports[-2].get(k)
+                                             for k in keys)
+        self._state = {}
+        self.spin_for(_SETTLE_S, settled)
         self.state_counts = {key: int(self._state[key]) for key in keys if key in self._state}
         stop('state', _STOP_TIMEOUT_S)
         self.spin_for(1.0)  # the last joint states on their way to the recorder
@@ -211,6 +221,8 @@ class ProcessDemoRun:
         self.published_counts = {'vehicle': self.drive.published, 'joint_states': cycles,
                                  'head_pose': cycles}
         stop('recorder', _STOP_TIMEOUT_S)
+        # The CSVs' times count from the recorder's start (its run.json), not from ours.
+        self.start_time_unix_s = self.folder.read_manifest().start_time_unix_s
         self.published_counts['setpoint'] = setpoint_grid_span(
             self.folder, 1.0 / float(self._params['cueing.output_rate']))
         self.returncodes = self.processes.stop_all()

@@ -1,6 +1,9 @@
-"""`spheroplat demo` end to end, shortened: the whole chain in one process leaves a run
-folder whose measured joints follow the setpoints, with a plot, scores and an animation,
-and whose CAN log replayed to a state node reproduces the recorded joint states."""
+"""`spheroplat demo` end to end, shortened, beside a busy loop: the chain as processes
+(sim_drive, state, driver, cueing, the recorder) leaves a run folder whose measured joints
+follow the setpoints, with a plot, scores and an animation, and whose CAN log replayed to
+a state node reproduces the recorded joint states. The busy loop is there because a
+user's machine is rarely idle: the chain must hold its cycle beside it, with the
+platform's own supervision (no fault, no recovery)."""
 
 import itertools
 import json
@@ -12,12 +15,14 @@ import imageio.v2 as imageio
 import numpy as np
 import pytest
 
+from spheroplat_ros.chain import CHAIN
 from spheroplat_ros.core.can_log import read_can_log
+from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.joint_scaling import JointScaling
 from spheroplat_ros.core.platform_state import PlatformStateTracker
 from spheroplat_ros.core.run_folder import RunFolder
 
-from conftest import REPO_ROOT, fresh_domain_env
+from conftest import PLATFORM_YAML, REPO_ROOT, fresh_domain_env
 
 DRIVE_S = 4.0
 COMMAND_TIMEOUT_S = 300  # a guard against a hang, not a timing check
@@ -32,8 +37,13 @@ def _spheroplat(args, env) -> subprocess.CompletedProcess:
 @pytest.fixture(scope='module')
 def demo_run(tmp_path_factory):
     out = tmp_path_factory.mktemp('demo') / 'run'
-    result = _spheroplat(['demo', '--duration', str(DRIVE_S), '--out', str(out),
-                          '--fps', '4'], fresh_domain_env())
+    hog = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+    try:
+        result = _spheroplat(['demo', '--duration', str(DRIVE_S), '--out', str(out),
+                              '--fps', '4'], fresh_domain_env())
+    finally:
+        hog.kill()
+        hog.wait()
     assert result.returncode == 0, result.stdout + result.stderr
     return RunFolder(out, create=False), result
 
@@ -42,7 +52,7 @@ def test_the_demo_says_which_bus_and_where_the_run_folder_is(demo_run):
     folder, result = demo_run
     assert result.stdout.startswith('CAN bus: ')
     kind = folder.read_manifest().bus.kind
-    expected = {'virtual': 'python-can virtual bus', 'vcan0': 'SocketCAN vcan0'}[kind]
+    expected = {'udp': 'python-can udp_multicast', 'vcan0': 'SocketCAN vcan0'}[kind]
     assert expected in result.stdout.splitlines()[0]
     assert f'run folder: {folder.path}' in result.stdout
     assert 'demo [' in result.stderr  # the progress line
@@ -59,10 +69,35 @@ def test_the_run_folder_has_everything(demo_run):
     assert counts['vehicle'] == pytest.approx(100 * DRIVE_S, abs=2)  # every sample, 100 Hz
     assert counts['can_frames'] > 1000 and counts['joint_states'] > 50
     assert manifest.extra['driver_faults'] == []
-    # The run's params.yaml is what its nodes ran with, demo overrides included.
+    assert manifest.extra['driver_recoveries'] == []
+    # The run's params.yaml is what its nodes ran with: the platform's own cycle and
+    # supervision, only the bus and the driver's autostart the demo's.
     params = folder.read_parameters()
+    shipped = load_parameters(PLATFORM_YAML)
+    assert set(manifest.extra['demo_overrides']) <= {
+        'can.interface', 'can.channel', 'driver.use_bcm_sync', 'driver.autostart'}
+    for name in ('can.cycle_period', 'can.tpdo_missing_cycles', 'can.master_heartbeat_period',
+                 'can.drive_heartbeat_period', 'driver.setpoint_timeout',
+                 'drives.yaw.following_error_window', 'drives.crank.following_error_window'):
+        assert params[name] == shipped[name], name
     assert params['driver.autostart'] is True
     assert params['can.channel'] == manifest.bus.channel
+
+
+def test_every_process_logged_into_the_run_folder_and_ended_cleanly(demo_run):
+    folder, _ = demo_run
+    processes = folder.read_manifest().extra['processes']
+    assert set(processes['returncodes']) == {'recorder', *(n.name for n in CHAIN)}
+    assert all(code == 0 for code in processes['returncodes'].values()), processes
+    for name in processes['returncodes']:
+        log = folder.file(f'logs/{name}.log').read_text()
+        assert log.startswith('$ ') and 'Traceback' not in log, (name, log[-2000:])
+    # Each cycle thread said what scheduling it got (real-time here: the tests run as
+    # root; elsewhere the same line says why not).
+    for name, thread in (('driver', 'drive-cycle'), ('driver', 'drive-receive'),
+                         ('state', 'state-receive'), ('sim_drive', 'sim_drives')):
+        assert re.search(rf'{thread}: (SCHED_FIFO priority 50|normal scheduling \()',
+                         folder.file(f'logs/{name}.log').read_text()), (name, thread)
 
 
 def test_measured_joints_follow_the_setpoints(demo_run):
@@ -119,8 +154,12 @@ def test_the_animation_has_the_frames_the_manifest_counts(demo_run):
 
 def test_replaying_the_demo_log_reproduces_its_joint_states(demo_run, ros_env):
     folder, _ = demo_run
+    # The last 1.5 s of the drive, which starts once the platform is up (the vehicle's
+    # first sample; times are from the run's start).
+    drive_start_s = float(folder.read_table('vehicle')['time_s'][0])
     result = _spheroplat(['replay', str(folder.path), '--check', '--interface', 'virtual',
-                          '--channel', 'demo-replay', '--start', str(DRIVE_S - 1.5),
+                          '--channel', 'demo-replay',
+                          '--start', str(drive_start_s + DRIVE_S - 1.5),
                           '--duration', '1.0'], ros_env)
     assert result.returncode == 0, result.stdout + result.stderr
     assert 'replay reproduces the recorded joint states' in result.stdout
@@ -139,16 +178,21 @@ def test_the_recorder_holds_every_message_published_on_its_topics(demo_run):
     manifest = demo_run[0].read_manifest()
     published = manifest.extra['published']
     assert set(published) == {'vehicle', 'setpoint', 'joint_states', 'head_pose'}
+    # Vehicle samples and cycles as their publishers counted them; setpoints as the span
+    # of the cueing's 4 ms stamp grid (a setpoint lost leaves a hole in it).
     assert {topic: manifest.counts[topic] for topic in published} == published
     assert published['setpoint'] > 250 * DRIVE_S  # the cueing's 250 Hz, start-up included
+    stamps = demo_run[0].read_table('setpoint')['time_s']
+    assert np.allclose(np.diff(stamps), 0.004, atol=1e-6)
 
 
 def test_the_recorded_joint_states_hold_every_published_cycle_of_the_log(demo_run):
-    # One process runs every node of the demo at 250 Hz. The state node publishes every
-    # cycle it closes (demo.cycles_per_publish 1), and the recorder keeps each of them.
+    # The state node publishes every cycle it closes (state.cycles_per_publish 1), and the
+    # recorder, started before it and matched before the driver starts the cycles,
+    # keeps each of them.
     folder, _ = demo_run
     params = folder.read_parameters()
-    assert int(params['state.cycles_per_publish']) == int(params['demo.cycles_per_publish']) == 1
+    assert int(params['state.cycles_per_publish']) == 1
     state = folder.read_manifest().extra['state_node']
     joints = folder.read_table('joint_states')
     # Nothing lost between the node and the recorder, nor in the node's backlog.
@@ -178,3 +222,13 @@ def test_the_recorded_joint_states_hold_every_published_cycle_of_the_log(demo_ru
     assert len(gaps) > 250, len(gaps)
     assert all(0 <= gap <= 2 for gap in gaps), sorted(set(gaps))
     assert gaps.count(1) >= 0.99 * len(gaps), sorted(set(gaps))
+
+
+def test_the_one_process_demo_on_the_virtual_bus_still_runs(tmp_path):
+    # --bus virtual: every node in the demo's process, for when no bus crosses processes.
+    result = _spheroplat(['demo', '--bus', 'virtual', '--duration', '2', '--out',
+                          str(tmp_path / 'run'), '--no-animation'], fresh_domain_env())
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert 'python-can virtual bus' in result.stdout.splitlines()[0]
+    manifest = RunFolder(tmp_path / 'run', create=False).read_manifest()
+    assert manifest.counts['joint_states'] > 50 and manifest.counts['setpoint'] > 500
