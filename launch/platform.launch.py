@@ -2,10 +2,13 @@
 
     ros2 launch spheroplat_ros platform.launch.py imu_topic:=/carla/ego/imu can_channel:=can0
 
-Starts ``cueing`` (simulator accelerations -> joint setpoints), ``driver`` (a lifecycle
-node: the setpoints to the two CiA 402 drives over CAN), ``state`` (joint_states, head
-pose, markers from the bus) and ``robot_state_publisher`` with the URDF generated from
-config/platform.yaml. Every node reads the same parameters file.
+Starts every node of :data:`spheroplat_ros.chain.CHAIN` but the simulated ones:
+``state`` (joint_states, head pose, markers from the bus), ``driver`` (a lifecycle
+node: the setpoints to the two CiA 402 drives over CAN) and ``cueing`` (simulator
+accelerations -> joint setpoints), and ``robot_state_publisher`` with the URDF
+generated from config/platform.yaml. Every node reads the same parameters file; the
+nodes that take the bus get ``can_interface``, ``can_channel`` and ``use_bcm_sync``
+over it.
 
 A person sits on this machine: the driver is configured (bus open, drives checked) but
 only activated, which enables the drives, with ``activate_driver:=true``; otherwise
@@ -26,8 +29,8 @@ from launch_ros.events.lifecycle import ChangeState
 from lifecycle_msgs.msg import Transition
 
 from launch import LaunchDescription
+from spheroplat_ros.chain import CHAIN, PACKAGE
 
-PACKAGE = 'spheroplat_ros'
 #: Input topics of the cueing node that a simulator bridge usually publishes elsewhere:
 #: launch argument -> (the cueing node's own topic name, default, description).
 CUEING_INPUTS = {
@@ -36,15 +39,35 @@ CUEING_INPUTS = {
 }
 
 
+def lifecycle_start(lifecycle_node):
+    """Configure ``lifecycle_node`` at start; activate it once inactive if activate_driver."""
+    activate = RegisterEventHandler(
+        OnStateTransition(
+            target_lifecycle_node=lifecycle_node, goal_state='inactive',
+            entities=[EmitEvent(event=ChangeState(
+                lifecycle_node_matcher=matches_action(lifecycle_node),
+                transition_id=Transition.TRANSITION_ACTIVATE,
+            ))],
+        ),
+        condition=IfCondition(LaunchConfiguration('activate_driver')),
+    )
+    configure = EmitEvent(event=ChangeState(
+        lifecycle_node_matcher=matches_action(lifecycle_node),
+        transition_id=Transition.TRANSITION_CONFIGURE,
+    ))
+    return [activate, configure]  # the handler first, so that it sees the transition
+
+
 def generate_launch_description():
     share = get_package_share_directory(PACKAGE)
     with open(os.path.join(share, 'urdf', 'spheroplat.urdf'), encoding='utf-8') as urdf:
         robot_description = urdf.read()
 
     params_file = LaunchConfiguration('params_file')
-    # The bus for every CAN node, over what the parameters file says.
+    # The bus for every node that takes it, over what the parameters file says.
     can_overrides = {'can.interface': LaunchConfiguration('can_interface'),
-                     'can.channel': LaunchConfiguration('can_channel')}
+                     'can.channel': LaunchConfiguration('can_channel'),
+                     'driver.use_bcm_sync': LaunchConfiguration('use_bcm_sync')}
     arguments = [
         DeclareLaunchArgument('params_file',
                               default_value=os.path.join(share, 'config', 'platform.yaml'),
@@ -53,51 +76,37 @@ def generate_launch_description():
                               description='python-can interface of the drives bus'),
         DeclareLaunchArgument('can_channel', default_value='vcan0',
                               description='CAN channel: vcan0 (simulated), can0 (hardware)'),
+        DeclareLaunchArgument('use_bcm_sync', default_value='true',
+                              choices=['true', 'false'],
+                              description="SYNC from the kernel's broadcast manager; false on "
+                                          'any interface but socketcan, e.g. udp_multicast'),
         DeclareLaunchArgument('activate_driver', default_value='false',
                               choices=['true', 'false'],
                               description='true: enable the drives as soon as configured'),
     ] + [DeclareLaunchArgument(arg, default_value=default, description=text)
          for arg, (_, default, text) in CUEING_INPUTS.items()]
 
-    cueing = Node(
-        package=PACKAGE, executable='cueing', name='cueing', output='screen',
-        parameters=[params_file],
-        remappings=[(topic, LaunchConfiguration(arg))
-                    for arg, (topic, _, _) in CUEING_INPUTS.items()],
-    )
-    driver = LifecycleNode(
-        package=PACKAGE, executable='driver', name='driver', namespace='', output='screen',
-        parameters=[params_file, can_overrides],
-    )
-    configure_driver = EmitEvent(event=ChangeState(
-        lifecycle_node_matcher=matches_action(driver),
-        transition_id=Transition.TRANSITION_CONFIGURE,
-    ))
-    activate_driver = RegisterEventHandler(
-        OnStateTransition(
-            target_lifecycle_node=driver, goal_state='inactive',
-            entities=[EmitEvent(event=ChangeState(
-                lifecycle_node_matcher=matches_action(driver),
-                transition_id=Transition.TRANSITION_ACTIVATE,
-            ))],
-        ),
-        condition=IfCondition(LaunchConfiguration('activate_driver')),
-    )
-    state = Node(
-        package=PACKAGE, executable='state', name='state', output='screen',
-        parameters=[params_file, can_overrides],
-    )
+    nodes = []
+    for entry in CHAIN:
+        if entry.simulated:
+            continue  # sim.launch.py's, never on a robot
+        options = {
+            'package': PACKAGE, 'executable': entry.executable, 'name': entry.name,
+            'output': 'screen',
+            'parameters': [params_file, can_overrides] if entry.takes_bus else [params_file],
+        }
+        if entry.name == 'cueing':
+            options['remappings'] = [(topic, LaunchConfiguration(arg))
+                                     for arg, (topic, _, _) in CUEING_INPUTS.items()]
+        if entry.lifecycle:
+            chain_node = LifecycleNode(namespace='', **options)
+            nodes += [chain_node, *lifecycle_start(chain_node)]
+        else:
+            nodes.append(Node(**options))
+
     robot_state_publisher = Node(
         package='robot_state_publisher', executable='robot_state_publisher',
         name='robot_state_publisher', output='screen',
         parameters=[{'robot_description': robot_description}],
     )
-    return LaunchDescription([
-        *arguments,
-        cueing,
-        driver,
-        activate_driver,
-        configure_driver,
-        state,
-        robot_state_publisher,
-    ])
+    return LaunchDescription([*arguments, *nodes, robot_state_publisher])

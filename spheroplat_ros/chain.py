@@ -61,6 +61,10 @@ def node(name: str) -> ChainNode:
     raise KeyError(f'no node {name!r} in the chain ({", ".join(n.name for n in CHAIN)})')
 
 
+#: The parameters :func:`bus_parameters` sets: only nodes that take the bus get them.
+BUS_PARAMETERS = ('can.interface', 'can.channel', 'driver.use_bcm_sync')
+
+
 def bus_parameters(interface: str, channel: str) -> dict[str, Any]:
     """Parameters naming the bus for every node that takes it.
 
@@ -84,13 +88,13 @@ def node_command(entry: ChainNode, params_file: str, overrides: Mapping[str, Any
                  extra_ros_args: Iterable[str] = ()) -> list[str]:
     """Return the command line that starts ``entry`` with ``params_file`` and ``overrides``.
 
-    ``overrides`` go on as ``-p name:=value``, the bus ones only to nodes that take the
-    bus. ``python -m`` rather than the console script, so that it runs in the same
-    environment as the caller (a venv or a ROS install).
+    ``overrides`` go on as ``-p name:=value``, those of :data:`BUS_PARAMETERS` only to
+    nodes that take the bus. ``python -m`` rather than the console script, so that it
+    runs in the same environment as the caller (a venv or a ROS install).
     """
     args = [python, '-m', entry.module, '--ros-args', '--params-file', str(params_file)]
     for name, value in overrides.items():
-        if name.startswith('can.') and not entry.takes_bus:
+        if name in BUS_PARAMETERS and not entry.takes_bus:
             continue
         args += ['-p', f'{name}:={_ros_value(value)}']
     return [*args, *extra_ros_args]

@@ -39,7 +39,8 @@ def test_a_node_command_carries_the_parameters_file_and_typed_overrides():
     assert pairs == ['can.interface:=udp_multicast', 'can.channel:=239.74.163.1:43201',
                      'driver.use_bcm_sync:=false', 'driver.autostart:=true',
                      "state.frame_id:=''"]
-    # The cueing does not open the bus: no can.* for it.
+    # The cueing does not open the bus: no bus parameter for it.
     cueing = node_command(node('cueing'), 'p.yaml', overrides, python='py')
-    assert not [arg for arg in cueing if arg.startswith('can.')]
+    assert [cueing[i + 1] for i, arg in enumerate(cueing) if arg == '-p'] == [
+        'driver.autostart:=true', "state.frame_id:=''"]
     assert bus_parameters('socketcan', 'vcan0')['driver.use_bcm_sync'] is True

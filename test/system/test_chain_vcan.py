@@ -1,12 +1,12 @@
 """The whole chain as separate processes on a real SocketCAN vcan0: Imu in, platform moves.
 
-``cueing``, ``driver`` (autostart), ``sim_drive`` and ``state`` run as four processes,
-as ``launch/sim.launch.py`` starts them. The test publishes a simulator's
-``vehicle/imu`` over DDS and reads back what the platform did from the state node,
-which decodes the drives' TPDO1s on vcan0: a sustained 2 m/s² forward specific force
-tilts the chair back to asin(gain·2/g) (the cueing's tilt coordination), the head stays
-inside its r-sphere, and the chair comes back to neutral when the input stops. Runs
-where vcan0 exists:
+The nodes of :data:`spheroplat_ros.chain.CHAIN` (``sim_drive``, ``state``, ``driver``
+with autostart, ``cueing``) run as four processes, as ``launch/sim.launch.py`` starts
+them. The test publishes a simulator's ``vehicle/imu`` over DDS and reads back what the
+platform did from the state node, which decodes the drives' TPDO1s on vcan0: a sustained
+2 m/s² forward specific force tilts the chair back to asin(gain·2/g) (the cueing's tilt
+coordination), the head stays inside its r-sphere, and the chair comes back to neutral
+when the input stops. Runs where vcan0 exists:
 
     tools/vcan_vm.sh .venv/bin/python -m pytest -m vcan test/system/test_chain_vcan.py
 
@@ -20,7 +20,6 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -33,6 +32,7 @@ from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64
 
+from spheroplat_ros.chain import CHAIN, bus_parameters, node_command
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.input_conventions import STANDARD_GRAVITY
 from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
@@ -44,7 +44,7 @@ PARAMS = load_parameters(PLATFORM_YAML)
 KINEMATICS = PlatformKinematics(LinkageGeometry.from_parameters(PARAMS))
 DEADLINE = 120.0  # s: a guard against a hang (the VM emulates the CPU), not a timing
 FORCE = 2.0  # m/s², forward specific force of the simulated vehicle
-BUS = ['-p', 'can.interface:=socketcan', '-p', 'can.channel:=vcan0']
+BUS = bus_parameters('socketcan', 'vcan0')  # driver.use_bcm_sync true: the kernel's SYNC
 VM_TIMING = [
     '-p', 'can.cycle_period:=0.05', '-p', 'can.tpdo_missing_cycles:=30',
     '-p', 'can.master_heartbeat_period:=1.0', '-p', 'can.drive_heartbeat_period:=1.0',
@@ -52,15 +52,17 @@ VM_TIMING = [
     '-p', 'drives.crank.following_error_window:=400000',
     '-p', 'driver.sdo_timeout:=3.0', '-p', 'driver.startup_timeout:=60.0',
 ]
-NODES = {
-    'sim_drive': ('spheroplat_ros.nodes.sim_drive_node',
-                  [*BUS, *VM_TIMING, '-p', 'sim.integration_step:=0.002']),
-    'driver': ('spheroplat_ros.nodes.driver_node',
-               [*BUS, *VM_TIMING, '-p', 'driver.autostart:=true',
-                '-p', 'driver.use_bcm_sync:=true', '-p', 'driver.setpoint_timeout:=1.0']),
-    'state': ('spheroplat_ros.nodes.state_node', [*BUS, *VM_TIMING]),
-    'cueing': ('spheroplat_ros.nodes.cueing_node', ['-p', 'cueing.output_rate:=50.0']),
+#: Over the parameters file and the bus, per node of the chain.
+VM_OVERRIDES = {
+    'sim_drive': [*VM_TIMING, '-p', 'sim.integration_step:=0.002'],
+    'driver': [*VM_TIMING, '-p', 'driver.autostart:=true', '-p', 'driver.setpoint_timeout:=1.0'],
+    'state': VM_TIMING,
+    'cueing': ['-p', 'cueing.output_rate:=50.0'],
 }
+#: Node name -> command line, in the chain's start order.
+NODES = {entry.name: node_command(entry, str(PLATFORM_YAML), BUS,
+                                  extra_ros_args=VM_OVERRIDES.get(entry.name, []))
+         for entry in CHAIN}
 REPORT = REPO_ROOT / 'build' / 'vcan' / 'chain_tilt.json'
 
 
@@ -74,9 +76,8 @@ class Chain:
     def __init__(self) -> None:
         self.env = fresh_domain_env()
         self.procs = {name: subprocess.Popen(
-            [sys.executable, '-m', module, '--ros-args', '--params-file', str(PLATFORM_YAML),
-             *extra], env=self.env, cwd=REPO_ROOT, stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT, text=True) for name, (module, extra) in NODES.items()}
+            command, env=self.env, cwd=REPO_ROOT, stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT, text=True) for name, command in NODES.items()}
         self.context = Context()
         rclpy.init(context=self.context, domain_id=int(self.env['ROS_DOMAIN_ID']))
         self.node = rclpy.create_node('chain_vcan_test', context=self.context)
@@ -124,9 +125,10 @@ class Chain:
     def close(self) -> dict[str, tuple[int, str]]:
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
-        # The cueing first (setpoints stop), the driver (brakes, disables), then the rest.
+        # The reverse start order: the cueing first (setpoints stop), the driver (brakes,
+        # disables), then the state node and the drives.
         outputs = {}
-        for name in ('cueing', 'driver', 'state', 'sim_drive'):
+        for name in reversed(NODES):
             output = stop_process(self.procs[name], 60.0)
             outputs[name] = (self.procs[name].returncode, output)
         return outputs

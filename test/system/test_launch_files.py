@@ -5,7 +5,10 @@ launch file may use records how it was called, checked against the real Jazzy si
 (a misspelt keyword or an unknown class fails). The launch files are loaded from an
 install tree laid out from setup.py's data_files, the way ``ros2 launch`` finds them, and
 everything they name is checked: executables against setup.py's console_scripts, files
-against what data_files installs, launch arguments declared with defaults.
+against what data_files installs, launch arguments declared with defaults, the nodes
+against :data:`spheroplat_ros.chain.CHAIN`. The launch files import that module as
+``ros2 launch`` would after sourcing the install: from the package on sys.path (here the
+venv's editable install).
 """
 
 import importlib.util
@@ -19,6 +22,8 @@ from pathlib import Path
 
 import pytest
 import setuptools
+
+from spheroplat_ros import chain
 
 from conftest import REPO_ROOT
 
@@ -214,27 +219,73 @@ class Loaded:
         return self.of('Node') + self.of('LifecycleNode')
 
 
-LAUNCH_FILES = {
-    'platform.launch.py': {'cueing', 'driver', 'state', 'robot_state_publisher'},
-    'sim.launch.py': {'cueing', 'driver', 'state', 'robot_state_publisher', 'sim_drive'},
-}
+def chain_entries(launch_file: str) -> list[chain.ChainNode]:
+    """The CHAIN nodes a launch file starts: sim.launch.py all, platform.launch.py all but
+    the simulated ones."""
+    return [e for e in chain.CHAIN if launch_file == 'sim.launch.py' or not e.simulated]
 
 
-@pytest.mark.parametrize('launch_file', list(LAUNCH_FILES))
+LAUNCH_FILES = ['platform.launch.py', 'sim.launch.py']
+#: The launch argument each bus parameter comes from, on every node that takes the bus.
+BUS_ARGUMENTS = {'can.interface': 'can_interface', 'can.channel': 'can_channel',
+                 'driver.use_bcm_sync': 'use_bcm_sync'}
+
+
+def _overrides(node: Recorded) -> dict:
+    """The parameters a node gets over the parameters file (its dict entries)."""
+    return {k: v for p in node['parameters'] or [] if isinstance(p, dict) for k, v in p.items()}
+
+
+@pytest.mark.parametrize('launch_file', LAUNCH_FILES)
 def test_nodes_are_executables_the_package_installs(installed, launch_file):
     share, scripts = installed
     loaded = Loaded(share / 'launch' / launch_file)
-    executables = set()
     for node in loaded.nodes():
         key = (node['package'], node['executable'])
         assert key in OTHER_EXECUTABLES or (key[0] == PACKAGE and key[1] in scripts), key
-        executables.add(node['executable'])
-    assert executables == LAUNCH_FILES[launch_file]
     names = [n['name'] for n in loaded.nodes()]
     assert len(names) == len(set(names)), f'two nodes share a name: {names}'
 
 
-@pytest.mark.parametrize('launch_file', list(LAUNCH_FILES))
+@pytest.mark.parametrize('launch_file', LAUNCH_FILES)
+def test_the_launch_files_start_the_chain_as_chain_describes_it(installed, launch_file):
+    share, _ = installed
+    loaded = Loaded(share / 'launch' / launch_file)
+    ours = {n['executable']: n for n in loaded.nodes() if n['package'] == PACKAGE}
+    entries = chain_entries(launch_file)
+    assert set(ours) == {e.executable for e in entries}
+    others = {(n['package'], n['executable']) for n in loaded.nodes()} - {
+        (PACKAGE, executable) for executable in ours}
+    assert others == OTHER_EXECUTABLES
+    for entry in entries:
+        node = ours[entry.executable]
+        assert node['name'] == entry.name
+        assert node.kind == ('LifecycleNode' if entry.lifecycle else 'Node'), entry
+        overrides = _overrides(node)
+        if entry.takes_bus:
+            assert {k: v['variable_name'] for k, v in overrides.items()
+                    if k in BUS_ARGUMENTS} == BUS_ARGUMENTS, entry
+        else:
+            assert not set(overrides) & set(BUS_ARGUMENTS), entry
+    # Each lifecycle node is configured at start and activated when asked.
+    changes = [e['event'] for e in loaded.of('EmitEvent')]
+    for entry in (e for e in entries if e.lifecycle):
+        targets = [c['lifecycle_node_matcher']['target_action'] for c in changes]
+        assert targets.count(ours[entry.executable]) == 2, entry
+
+
+@pytest.mark.parametrize('launch_file', LAUNCH_FILES)
+def test_the_launch_files_follow_a_changed_chain(installed, monkeypatch, launch_file):
+    # Nothing listed a second time in a launch file: a node gone from CHAIN is not started.
+    monkeypatch.setattr(chain, 'CHAIN', tuple(e for e in chain.CHAIN if e.name != 'state'))
+    share, _ = installed
+    loaded = Loaded(share / 'launch' / launch_file)
+    started = {n['executable'] for n in loaded.nodes() if n['package'] == PACKAGE}
+    assert started == {e.executable for e in chain_entries(launch_file)}
+    assert 'state' not in started
+
+
+@pytest.mark.parametrize('launch_file', LAUNCH_FILES)
 def test_every_launch_argument_is_declared_with_a_default(installed, launch_file):
     share, _ = installed
     loaded = Loaded(share / 'launch' / launch_file)
@@ -246,9 +297,14 @@ def test_every_launch_argument_is_declared_with_a_default(installed, launch_file
             assert argument['default_value'] in argument['choices'], argument
     used = {r['variable_name'] for r in loaded.of('LaunchConfiguration')}
     assert used <= set(declared), f'used but not declared: {used - set(declared)}'
+    assert {'params_file', 'can_interface', 'can_channel', 'use_bcm_sync', 'activate_driver',
+            'imu_topic'} <= set(declared)
+    # The kernel's SYNC on the default socketcan; a boolean either way.
+    assert declared['use_bcm_sync']['default_value'] == 'true'
+    assert sorted(declared['use_bcm_sync']['choices']) == ['false', 'true']
 
 
-@pytest.mark.parametrize('launch_file', list(LAUNCH_FILES))
+@pytest.mark.parametrize('launch_file', LAUNCH_FILES)
 def test_parameters_files_and_urdf_are_installed_files(installed, launch_file):
     share, _ = installed
     loaded = Loaded(share / 'launch' / launch_file)
@@ -288,14 +344,19 @@ def test_platform_remaps_the_simulator_topics_and_guards_driver_activation(insta
     handler = next(r for r in loaded.of('RegisterEventHandler'))
     assert handler['condition'].kind == 'IfCondition'
     assert handler['condition']['predicate_expression']['variable_name'] == 'activate_driver'
+    assert handler['event_handler']['target_lifecycle_node'] is driver
+    assert handler['event_handler']['goal_state'] == 'inactive'
     transitions = [e['event']['transition_id'] for e in loaded.of('EmitEvent')]
     from lifecycle_msgs.msg import Transition
     assert sorted(transitions) == sorted([Transition.TRANSITION_CONFIGURE,
                                           Transition.TRANSITION_ACTIVATE])
+    # The handler is registered before the configure event is emitted, or it misses it.
+    entities = _load(share / 'launch' / 'platform.launch.py')['initial_entities']
+    kinds = [e.kind for e in entities]
+    assert kinds.index('RegisterEventHandler') < kinds.index('EmitEvent')
     for node in loaded.nodes():
         if node['executable'] in ('driver', 'state'):
-            overrides = next(p for p in node['parameters'] if isinstance(p, dict))
-            assert {'can.interface', 'can.channel'} <= set(overrides)
+            assert {'can.interface', 'can.channel', 'driver.use_bcm_sync'} <= set(_overrides(node))
 
 
 def test_sim_activates_by_default_and_shares_the_bus(installed):
@@ -304,12 +365,13 @@ def test_sim_activates_by_default_and_shares_the_bus(installed):
     sim_args = [r for r in loaded.files['sim.launch.py'] if r.kind == 'DeclareLaunchArgument']
     assert next(a for a in sim_args if a['name'] == 'activate_driver')['default_value'] == 'true'
     sim_drive = next(n for n in loaded.nodes() if n['executable'] == 'sim_drive')
-    overrides = next(p for p in sim_drive['parameters'] if isinstance(p, dict))
-    assert overrides['can.channel']['variable_name'] == 'can_channel'
-    # sim_drive reads platform.launch.py's arguments: it must come after the include.
+    assert _overrides(sim_drive)['can.channel']['variable_name'] == 'can_channel'
+    # The simulated nodes read platform.launch.py's arguments: they must come after the
+    # include.
     entities = _load(share / 'launch' / 'sim.launch.py')['initial_entities']
     order = [e.kind if e.kind != 'Node' else e['executable'] for e in entities]
-    assert order.index('IncludeLaunchDescription') < order.index('sim_drive')
+    for entry in (e for e in chain.CHAIN if e.simulated):
+        assert order.index('IncludeLaunchDescription') < order.index(entry.executable)
     assert {a['name'] for a in sim_args} == {'activate_driver'}
 
 
