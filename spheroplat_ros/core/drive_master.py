@@ -783,7 +783,7 @@ class DriveMaster:
         """One cycle: supervise, controlwords and targets, SYNC (unless the kernel's), RPDOs.
 
         With ``use_bcm_sync`` the cycle runs on each SYNC seen and this call only
-        supervises; call it from the control timer either way.
+        supervises; call it from the cycle thread (:class:`CycleRunner`) either way.
         """
         now = self.clock() if now is None else now
         with self._lock:
@@ -1168,6 +1168,11 @@ def interpolation_period(period: float) -> tuple[int, int]:
     raise ValueError(f'cycle period {period} s has no 0x60C2 encoding')
 
 
+#: A cycle that starts more than this fraction of a period late moves the next one to a
+#: full period after it (CycleRunner).
+LATE_FRACTION = 0.25
+
+
 class CycleRunner:
     """The cycle's own thread: calls :meth:`DriveMaster.cycle` and :meth:`~DriveMaster.tick`.
 
@@ -1175,8 +1180,10 @@ class CycleRunner:
     path waits for rclpy, DDS or another callback. The thread asks for SCHED_FIFO
     ``priority`` (default: the master's ``realtime_priority``; see
     :mod:`~spheroplat_ros.core.realtime`). Sleeps to absolute deadlines (``period`` s
-    apart), so lateness does not accumulate; a cycle more than a period late restarts
-    the deadlines from now and is counted in :attr:`late_cycles`.
+    apart), so small lateness does not accumulate; a cycle more than
+    :data:`LATE_FRACTION` of a period late restarts the deadlines a full period after
+    it (counted in :attr:`late_cycles` when it missed a whole period), so that no two
+    SYNCs are ever less than ``1 - LATE_FRACTION`` periods apart.
     """
 
     def __init__(self, master: DriveMaster, period: float | None = None,
@@ -1187,7 +1194,7 @@ class CycleRunner:
         self._thread = RealtimeThread(
             self._run, 'drive-cycle',
             master.config.realtime_priority if priority is None else priority)
-        self.late_cycles = 0  #: cycles that started more than one period late
+        self.late_cycles = 0  #: cycles that started a period or more late
 
     def start(self) -> CycleRunner:
         """Start the thread; return self."""
@@ -1203,13 +1210,19 @@ class CycleRunner:
         deadline = time.monotonic()
         while not self._stop.is_set():
             self.master.cycle()
+            sent = time.monotonic()  # this cycle's SYNC and RPDOs are out
             self.master.tick()
             deadline += self.period
+            # Late: the next cycle a full period after this one, never a catch-up burst.
+            # Two SYNCs a fraction of a period apart hand the drives' interpolation two
+            # targets in one step, and a drive answering the first after the second looks
+            # like a missing TPDO1 (seen beside a busy loop).
+            if deadline - sent < (1.0 - LATE_FRACTION) * self.period:
+                if deadline - sent < 0.0:
+                    self.late_cycles += 1
+                deadline = sent + self.period
             delay = deadline - time.monotonic()
-            if delay < -self.period:
-                self.late_cycles += 1
-                deadline = time.monotonic()
-            elif delay > 0.0:
+            if delay > 0.0:
                 self._stop.wait(delay)
 
     def stop(self) -> None:

@@ -891,6 +891,10 @@ def _to_i32(value: float) -> int:
 
 
 # --------------------------------------------------------------------------- both drives
+#: s, the shortest the drives' thread waits for a frame between two model steps.
+MIN_LOOP_WAIT_S = 0.0002
+
+
 class SimulatedDrives:
     """Several simulated drives on one bus, stepped together (host tests) or by a thread.
 
@@ -976,8 +980,10 @@ class SimulatedDrives:
             with self.lock:
                 deadlines = [d for d in (drive.next_deadline() for drive in self.drives.values())
                              if d is not None]
-            wait = max_wait if not deadlines else min(max_wait, max(0.0, min(deadlines)
-                                                                     - self.clock()))
+            # Never a zero wait: a real-time thread that cannot keep up with its model
+            # must still give the CPU back between steps (recv returns on a frame anyway).
+            wait = max_wait if not deadlines else min(max_wait, max(MIN_LOOP_WAIT_S, min(
+                deadlines) - self.clock()))
             try:
                 msg = self.bus.recv(timeout=wait)
             except can.CanError as exc:

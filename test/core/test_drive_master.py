@@ -12,6 +12,7 @@ from dataclasses import replace
 from itertools import pairwise
 
 import can
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -20,6 +21,7 @@ from master_harness import Harness, platform_params
 from spheroplat_ros.core.canopen_ids import NmtState
 from spheroplat_ros.core.cia402 import Cia402State, ObjectIndex
 from spheroplat_ros.core.drive_master import (
+    LATE_FRACTION,
     CycleRunner,
     DriveMaster,
     MasterConfig,
@@ -462,7 +464,7 @@ def threaded_enabled(use_bcm_sync):
     sim_bus, master_bus, drives, master = threaded(relaxed_params(), use_bcm_sync=use_bcm_sync)
     runner = CycleRunner(master, period=master.config.cycle_period)
     try:
-        drives.start()
+        drives.start(priority=master.config.realtime_priority)  # as the master's threads
         master.open()
         runner.start()
         master.start_up()
@@ -529,3 +531,41 @@ def test_counts_range_follows_direction():
     assert low == crank.scaling.to_counts(crank.limits.range.upper)
     assert high == crank.scaling.to_counts(crank.limits.range.lower)
     assert crank.clamp_counts(10**9) == high
+
+
+def test_a_late_cycle_is_followed_a_full_period_later_never_by_a_burst():
+    # A cycle thread held up (here: the master's lock held for half a period to five
+    # periods, as a starved thread would be) sends its SYNC late; the next SYNC comes a full period after it,
+    # not at once to catch up: the drives never get two targets a fraction of a period
+    # apart. The spacing is measured on the bus's own timestamps.
+    params = relaxed_params()
+    channel = f'late-{time.monotonic_ns()}'
+    master_bus = can.Bus(interface='virtual', channel=channel)
+    spy = can.Bus(interface='virtual', channel=channel)
+    config = MasterConfig.from_parameters(params)
+    master = DriveMaster(master_bus, config)
+    period = config.cycle_period
+    runner = CycleRunner(master, period=period, priority=0)
+    try:
+        with master._lock:
+            master._cycling = True  # SYNC/RPDO cycling without drives: only the timing
+        runner.start()
+        time.sleep(20 * period)
+        for stall in (0.5, 0.6, 0.7, 0.8, 5.0) * 2:  # periods: late by less than one, and more
+            with master._lock:
+                time.sleep(stall * period)
+            time.sleep(10.3 * period)
+        runner.stop()
+        syncs = []
+        while (msg := spy.recv(timeout=0.0)) is not None:
+            if msg.arbitration_id == 0x080:
+                syncs.append(msg.timestamp)
+    finally:
+        runner.stop()
+        master.close()
+        spy.shutdown()
+        master_bus.shutdown()
+    gaps = np.diff(syncs)
+    assert len(syncs) > 100 and gaps.max() > 4 * period  # the stalls happened
+    assert gaps.min() >= (1.0 - LATE_FRACTION) * period * 0.9, sorted(gaps)[:5]
+    assert runner.late_cycles >= 2

@@ -37,7 +37,8 @@ class Harness:
         self.sim_bus = can.Bus(interface='virtual', channel=channel)
         self.spy = can.Bus(interface='virtual', channel=channel)
         self.drives = SimulatedDrives.from_parameters(self.sim_bus, params)
-        self.drives.start()
+        # Real-time like the driver's own threads (rt.priority), as in the sim_drive node.
+        self.drives.start(priority=int(params['rt.priority']))
         use_bcm = overrides.get('driver.use_bcm_sync', False)
         self.node_bus = can.Bus(interface='virtual', channel=channel,
                                 receive_own_messages=use_bcm)
