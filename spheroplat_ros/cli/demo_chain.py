@@ -21,6 +21,7 @@ from typing import Any
 
 from spheroplat_ros.chain import CHAIN, ChainProcesses, bus_parameters, node_command
 from spheroplat_ros.chain import node as chain_node
+from spheroplat_ros.nodes.cueing_node import SETPOINT_READERS
 from spheroplat_ros.nodes.state_node import JOINT_STATE_READERS
 
 #: Keys of the driver's 'driver: bus' diagnostic status the operator reads.
@@ -30,7 +31,7 @@ _STOP_TIMEOUT_S = 20.0
 #: s: the state node's counts must have settled by then (it reports every second).
 _SETTLE_S = 10.0
 #: s: the recorder's subscriptions must be in the graph by then.
-_RECORDER_START_S = 30.0
+_RECORDER_START_S = 60.0
 
 
 class ProcessDemoRun:
@@ -71,6 +72,7 @@ class ProcessDemoRun:
         self._recovery: Any = None
         self._driver: dict[str, str] = {}  # the driver's latest 'driver: bus' values
         self._state: dict[str, str] = {}  # the state node's latest 'drives' values
+        self._cueing: dict[str, str] = {}  # the cueing's latest 'setpoints' values
         self._joints: dict[str, float] = {}
         self.joint_messages = 0
         self.operator.create_subscription(DiagnosticArray, '/diagnostics',
@@ -124,6 +126,8 @@ class ProcessDemoRun:
                 self._driver = values
             elif status.name == 'spheroplat state: drives':
                 self._state = values
+            elif status.name == 'cueing: setpoints':
+                self._cueing = values
 
     def _on_joints(self, message: Any) -> None:
         self._joints = dict(zip(message.name, message.position, strict=False))
@@ -135,11 +139,16 @@ class ProcessDemoRun:
         return [] if text in ('-', '') else text.split('; ')
 
     def platform_ready(self) -> bool:
-        """Both drives enabled, joint states flowing, the recorder and the cueing listening."""
+        """Both drives enabled, joint states flowing, every reader of the drive matched.
+
+        Matched as the publishers see it (not only in the graph): the vehicle input by
+        the cueing and the recorder, the setpoints by the driver and the recorder, so
+        that the recorder holds the drive from its first sample.
+        """
         self._check_processes()
         return (self._driver.get(_PHASE) == 'enabled' and self.joint_messages > 0
-                and self.operator.count_subscribers('vehicle/imu') >= 2  # cueing, recorder
-                and self.operator.count_subscribers('platform/setpoint') >= 2)  # + driver
+                and self.drive.readers >= 2
+                and int(self._cueing.get(SETPOINT_READERS, '0')) >= 2)
 
     def _check_processes(self) -> None:
         exited = self.processes.exited()

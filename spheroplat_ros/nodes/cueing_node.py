@@ -15,6 +15,8 @@ Output: ``platform/setpoint`` (sensor_msgs/JointState), names ``["yaw", "crank"]
 position (rad) and velocity (rad/s), at ``cueing.output_rate`` (default 250 Hz; 1 kHz
 works) whatever the input rate: one message per period, stamped with its period's time
 on the node's clock (a late timer callback publishes the periods it missed).
+``/diagnostics`` (every second): setpoints published, of them published late, the
+readers platform/setpoint has matched, and the input in use.
 
 The algorithm is :class:`spheroplat_ros.core.cueing.ClassicalWashout`; this node only
 turns messages into samples and setpoints into messages. Refused samples (NaN, inf,
@@ -31,6 +33,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import AccelStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import (
@@ -63,6 +66,8 @@ from spheroplat_ros.core.input_conventions import (
 )
 from spheroplat_ros.core.kinematics import GEOMETRY_PARAMETERS
 from spheroplat_ros.core.limits import LIMIT_PARAMETERS
+from spheroplat_ros.core.realtime import RT_PRIORITY_DESCRIPTION
+from spheroplat_ros.nodes.realtime_log import claim_process_priority
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
 
 #: Input topics in priority order.
@@ -76,7 +81,12 @@ _PLATFORM_PARAMETERS = {
     'geometry.assembly': "'above' or 'below': coupler above / hanging below A-D",
     'geometry.rod_centre_height': 'm, neutral rod centre above base_link',
     **{name: text for name, text in LIMIT_PARAMETERS.items() if name != 'limits.head_radius'},
+    'rt.priority': RT_PRIORITY_DESCRIPTION + ' (here: the executor thread, at SCHED_FIFO 1)',
 }
+#: s between this node's /diagnostics messages.
+DIAGNOSTICS_PERIOD = 1.0
+#: The /diagnostics key of how many readers platform/setpoint has matched.
+SETPOINT_READERS = 'platform/setpoint readers'
 
 
 def _descriptor(spec: ParameterSpec) -> ParameterDescriptor:
@@ -133,6 +143,8 @@ class CueingNode(Node):
         self._timer = self.create_timer(config.dt, self._on_timer)
         self.published = 0  #: setpoints published
         self.caught_up = 0  #: of them, published late by a callback that caught up
+        self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
         self.get_logger().info(
             f'cueing in {config.mode} mode, {config.input_convention} input, setpoints at '
             f'{config.output_rate:g} Hz')
@@ -256,6 +268,25 @@ class CueingNode(Node):
             steps += 1
         self.caught_up += max(steps - 1, 0)
 
+    @quiet_at_shutdown
+    def _publish_diagnostics(self) -> None:
+        """Report the setpoint stream: published, caught up, matched readers, the input."""
+        now = self._now()
+        timeout = self._washout.config.stale_timeout
+        fresh = [s for s in SOURCES if now - self._last_seen.get(s, -math.inf) <= timeout]
+        status = DiagnosticStatus(name='cueing: setpoints', hardware_id='cueing',
+                                  level=DiagnosticStatus.OK)
+        status.message = (f'following vehicle/{fresh[0]}' if fresh
+                          else 'no fresh input: returning to neutral')
+        status.values = [
+            KeyValue(key='setpoints published', value=str(self.published)),
+            KeyValue(key='published late (caught up)', value=str(self.caught_up)),
+            KeyValue(key=SETPOINT_READERS, value=str(self._publisher.get_subscription_count())),
+        ]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics.publish(array)
+
     @property
     def washout(self) -> ClassicalWashout:
         """The cueing core (tests read its state)."""
@@ -271,6 +302,7 @@ def main(args: list[str] | None = None) -> None:
     """
     rclpy.init(args=args)
     node = CueingNode()
+    claim_process_priority(node)
     executor = EventsExecutor()
     executor.add_node(node)
     try:

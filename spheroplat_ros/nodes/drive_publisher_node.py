@@ -63,6 +63,11 @@ class DrivePublisherNode(Node):
         return float(self.time_s[-1])
 
     @property
+    def readers(self) -> int:
+        """Subscriptions of ``vehicle/imu`` this publisher has matched."""
+        return int(self._publisher.get_subscription_count())
+
+    @property
     def finished(self) -> bool:
         """Whether every sample has been published."""
         return self.published >= self.time_s.size
