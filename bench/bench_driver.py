@@ -5,7 +5,7 @@ On the host (python-can's virtual bus, the simulated drives in-process), at 250 
 
 * ``driver node (MT, Python SYNC)``: the shipped DriverNode on its multi-threaded
   executor (``QueueOnceMultiThreadedExecutor``, see bench_executor.py), SYNC sent by its
-  control timer;
+  cycle thread (CycleRunner);
 * ``driver node (MT, periodic SYNC)``: the same with ``driver.use_bcm_sync``: SYNC from a
   periodic task (python-can's thread on the virtual bus; the kernel's BCM on socketcan),
   the cycle run on each SYNC seen by the receive thread;

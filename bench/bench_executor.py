@@ -2,7 +2,8 @@
 
 Each row runs the shipped DriverNode on a 4-thread executor with a monitor node beside it
 (a diagnostics subscription, as the in-process tests and the one-process demo have), the
-simulated drives on python-can's virtual bus, SYNC from the node's control timer, and
+simulated drives on python-can's virtual bus, SYNC from the node's cycle thread (before
+the cycle left the executor: from its control timer, as in docs/driver.md's table), and
 ``platform/setpoint`` streamed every ``--setpoint-period`` s from the main thread. Per row:
 
 * setpoints sent (the main thread's own pace: it starves when the spin thread holds the

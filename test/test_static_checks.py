@@ -21,8 +21,8 @@ def test_ruff_lint():
     assert result.returncode == 0, result.stdout + result.stderr
 
 
-def test_mypy_on_the_core():
-    result = _run(str(BIN / 'mypy'), '--no-incremental', 'spheroplat_ros/core')
+def test_mypy_on_the_package():
+    result = _run(str(BIN / 'mypy'), '--no-incremental', 'spheroplat_ros')
     assert result.returncode == 0, result.stdout + result.stderr
 
 

@@ -343,8 +343,8 @@ class DemoRun:
         for node in (self.driver, self.sim):
             self.executor.remove_node(node)
             node.destroy_node()
-        for node in (self.cueing, self.drive):
-            self.executor.remove_node(node)
+        for publisher in (self.cueing, self.drive):
+            self.executor.remove_node(publisher)
         self._drain_recorder()
         report = self.state.tracker_report()
         self.state_counts = {key: int(report[key]) for key in STATE_COUNTS}
@@ -446,6 +446,7 @@ def run(args: argparse.Namespace) -> int:
                **({} if bus.one_process else {
                    'processes': {'returncodes': demo.returncodes, 'cpu_s': demo.cpu_s}})},
     )
+    manifest.extra['setpoints'] = setpoint_rate(folder)
     folder.write_manifest(manifest)
     scores = finish(folder, manifest, args)
     manifest.durations_s['wall'] = time.monotonic() - wall_started
@@ -454,6 +455,14 @@ def run(args: argparse.Namespace) -> int:
         print(line)
     print(f'run folder: {folder.path}')
     return 0
+
+
+def setpoint_rate(folder: Any) -> dict[str, float]:
+    """Return the recorded setpoints, the time they span (s) and their rate (Hz)."""
+    times = folder.read_table('setpoint')['time_s']
+    span = float(times[-1] - times[0]) if len(times) > 1 else 0.0
+    return {'recorded': len(times), 'span_s': span,
+            'rate_hz': (len(times) - 1) / span if span > 0.0 else 0.0}
 
 
 def score_lines(scores: dict[str, Any]) -> list[str]:

@@ -260,8 +260,8 @@ def plot(result: SynthesisResult, path: Path) -> None:
     ax_link.plot(pose.head[:, 0], pose.head[:, 1], color='#9467bd', lw=2.5,
                  label='head centre H trajectory (zoom: middle)')
     ax_link.add_patch(plt.Circle((0.0, h), r, fill=False, color='#ff7f0e', lw=1.5))
-    crank = kin.crank_from_tilt(tilt)
-    swept = kin.forward(crank)
+    cranks = kin.crank_from_tilt(tilt)
+    swept = kin.forward(cranks)
     corners = np.concatenate([swept.joint_b, swept.joint_c, kin.pivot_a[None],
                               kin.pivot_d[None]])
     low, high = corners.min(axis=0), corners.max(axis=0)

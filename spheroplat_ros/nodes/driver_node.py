@@ -207,6 +207,10 @@ class DriverNode(LifecycleNode):
         if self._param('driver.autostart'):
             self._autostart = self.create_timer(0.0, self._run_autostart,
                                                 callback_group=self._service_group)
+            self.get_logger().info('unconfigured; driver.autostart: configuring and activating')
+        else:
+            self.get_logger().info('unconfigured; `ros2 lifecycle set /driver configure`, then '
+                                   '`activate` enables the drives')
 
     # ------------------------------------------------------------------ parameters
     def _param(self, name: str) -> Any:
@@ -241,7 +245,7 @@ class DriverNode(LifecycleNode):
 
     # ------------------------------------------------------------------ lifecycle
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """Open the bus, start the receive thread and the control timer, start the drives up."""
+        """Open the bus, start the receive and cycle threads, start the drives up."""
         params = self._parameter_values()
         try:
             config = MasterConfig.from_parameters(params)
@@ -272,7 +276,7 @@ class DriverNode(LifecycleNode):
         self.get_logger().info(
             f"configured {', '.join(f'{d.name} (node {d.node_id})' for d in config.drives)} on "
             f"{interface}:{params['can.channel']}, cycle {config.cycle_period * 1e3:g} ms, "
-            f"SYNC from {'the kernel (BCM)' if config.use_bcm_sync else 'the control timer'}")
+            f"SYNC from {'the kernel (BCM)' if config.use_bcm_sync else 'the cycle thread'}")
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:

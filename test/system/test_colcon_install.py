@@ -11,6 +11,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -28,6 +29,9 @@ NODE_EXECUTABLES = {
 }
 # The CAN nodes use python-can's in-process bus here: this kernel has no SocketCAN.
 HOST_OVERRIDES = ['-p', 'can.interface:=virtual']
+#: What each node logs once it is constructed and about to spin.
+READY_LINES = {'cueing': 'cueing in ', 'driver': 'unconfigured', 'state': 'listening on',
+               'sim_drive': 'simulating'}
 _SKIP_DIRS = {'.venv', 'build', 'install', 'log', 'runs', '.git', '__pycache__',
               '.hypothesis', '.mypy_cache', '.ruff_cache', '.pytest_cache'}
 
@@ -101,11 +105,21 @@ def test_node_starts_from_the_install_and_stops_cleanly(colcon_install, executab
     cmd = [str(exe), '--ros-args', '--params-file', str(params), *HOST_OVERRIDES]
     proc = subprocess.Popen(cmd, env=_installed_env(colcon_install), cwd='/',
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
+    reader.start()
     try:
-        time.sleep(4.0)
-        assert proc.poll() is None, f'{executable} exited early:\n{proc.stdout.read()}'
+        # Up when it logged its ready line (not after a fixed time: a loaded host imports
+        # scipy slowly); a guard against a hang, not a timing.
+        deadline = time.monotonic() + 120.0
+        while not any(READY_LINES[executable] in line for line in lines):
+            assert proc.poll() is None, f'{executable} exited early:\n{"".join(lines)}'
+            assert time.monotonic() < deadline, f'{executable} never ready:\n{"".join(lines)}'
+            time.sleep(0.1)
         proc.send_signal(signal.SIGINT)
-        output, _ = proc.communicate(timeout=20)
+        proc.wait(timeout=20)
+        reader.join(5.0)
+        output = ''.join(lines)
     finally:
         if proc.poll() is None:
             proc.kill()

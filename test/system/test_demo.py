@@ -184,6 +184,7 @@ def test_the_recorder_holds_every_message_published_on_its_topics(demo_run):
     assert published['setpoint'] > 250 * DRIVE_S  # the cueing's 250 Hz, start-up included
     stamps = demo_run[0].read_table('setpoint')['time_s']
     assert np.allclose(np.diff(stamps), 0.004, atol=1e-6)
+    assert manifest.extra['setpoints']['rate_hz'] == pytest.approx(250.0, rel=1e-4)
 
 
 def test_the_recorded_joint_states_hold_every_published_cycle_of_the_log(demo_run):
