@@ -86,6 +86,13 @@ class ProcessDemoRun:
         self.executor = SingleThreadedExecutor(context=self.context)
         for node in (self.drive, self.operator):
             self.executor.add_node(node)
+        try:
+            self._start_chain(folder, params_file, overrides)
+        except BaseException:
+            self._abandon()
+            raise
+
+    def _start_chain(self, folder: Any, params_file: str, overrides: dict[str, Any]) -> None:
         # The recorder first, and the chain once its subscriptions are in the graph: a
         # publisher created after them matches them while the drives boot, so the
         # recorder hears the platform from its first cycle (DDS discovery between
@@ -103,14 +110,25 @@ class ProcessDemoRun:
                 self.processes.start(entry.name, node_command(entry, params_file, overrides))
         if not self.spin_for(_RECORDER_START_S, self._state_heard):
             self._check_processes()
-            raise RuntimeError('the state node did not match the recorder within '
-                               f'{_RECORDER_START_S} s')
+            raise RuntimeError(
+                f'the state node did not match the recorder within {_RECORDER_START_S} s '
+                f'(its last report: {self._state or "none"})')
         self.processes.start('driver', node_command(chain_node('driver'), params_file,
                                                     overrides))
 
     def _state_heard(self) -> bool:
         self._check_processes()
         return int(self._state.get(JOINT_STATE_READERS, '0')) >= 2
+
+    def _abandon(self) -> None:
+        """Stop what a failed start started: nothing is left running."""
+        import rclpy
+
+        self.processes.stop_all(_STOP_TIMEOUT_S)
+        self.executor.shutdown()
+        for node in (self.drive, self.operator):
+            node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
 
     def _recorder_listening(self) -> bool:
         self._check_processes()

@@ -302,10 +302,11 @@ def main(args: list[str] | None = None) -> None:
     """
     rclpy.init(args=args)
     node = CueingNode()
-    claim_process_priority(node)
-    executor = EventsExecutor()
-    executor.add_node(node)
+    executor: Any = None  # rclpy.experimental.EventsExecutor (a factory function)
     try:
+        claim_process_priority(node)  # before the executor starts its threads
+        executor = EventsExecutor()
+        executor.add_node(node)
         # Not executor.spin(): in rclpy 7.1 the EventsExecutor's spin() does not return
         # after SIGINT/SIGTERM (it keeps a core busy); spin_once() raises as it should.
         while rclpy.ok():
@@ -313,7 +314,8 @@ def main(args: list[str] | None = None) -> None:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        executor.shutdown()
+        if executor is not None:
+            executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
 

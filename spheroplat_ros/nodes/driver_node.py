@@ -505,10 +505,10 @@ def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run spheroplat_ros driver``."""
     rclpy.init(args=args)
     node = DriverNode()
-    claim_process_priority(node)
     executor = QueueOnceMultiThreadedExecutor(num_threads=4)
     executor.add_node(node)
     try:
+        claim_process_priority(node)  # before the executor starts its threads
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

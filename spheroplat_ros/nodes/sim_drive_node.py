@@ -225,8 +225,8 @@ def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run spheroplat_ros sim_drive``."""
     rclpy.init(args=args)
     node = SimDriveNode()
-    claim_process_priority(node)
     try:
+        claim_process_priority(node)  # before the executor starts its threads
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -458,8 +458,8 @@ def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run spheroplat_ros state``."""
     rclpy.init(args=args)
     node = StateNode()
-    claim_process_priority(node)
     try:
+        claim_process_priority(node)  # before the executor starts its threads
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -535,9 +535,9 @@ def test_counts_range_follows_direction():
 
 def test_a_late_cycle_is_followed_a_full_period_later_never_by_a_burst():
     # A cycle thread held up (here: the master's lock held for half a period to five
-    # periods, as a starved thread would be) sends its SYNC late; the next SYNC comes a full period after it,
-    # not at once to catch up: the drives never get two targets a fraction of a period
-    # apart. The spacing is measured on the bus's own timestamps.
+    # periods, as a starved thread would be) sends its SYNC late; the next SYNC comes a
+    # full period after it, not at once to catch up: the drives never get two targets a
+    # fraction of a period apart. The spacing is measured on the bus's own timestamps.
     params = relaxed_params()
     channel = f'late-{time.monotonic_ns()}'
     master_bus = can.Bus(interface='virtual', channel=channel)

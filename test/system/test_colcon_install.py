@@ -29,9 +29,8 @@ NODE_EXECUTABLES = {
 }
 # The CAN nodes use python-can's in-process bus here: this kernel has no SocketCAN.
 HOST_OVERRIDES = ['-p', 'can.interface:=virtual']
-#: What each node logs once it is constructed and about to spin.
-READY_LINES = {'cueing': 'cueing in ', 'driver': 'unconfigured', 'state': 'listening on',
-               'sim_drive': 'simulating'}
+#: What each node logs last before it spins: what scheduling its main thread got.
+READY_LINE = 'MainThread: '
 _SKIP_DIRS = {'.venv', 'build', 'install', 'log', 'runs', '.git', '__pycache__',
               '.hypothesis', '.mypy_cache', '.ruff_cache', '.pytest_cache'}
 
@@ -112,7 +111,7 @@ def test_node_starts_from_the_install_and_stops_cleanly(colcon_install, executab
         # Up when it logged its ready line (not after a fixed time: a loaded host imports
         # scipy slowly); a guard against a hang, not a timing.
         deadline = time.monotonic() + 120.0
-        while not any(READY_LINES[executable] in line for line in lines):
+        while not any(READY_LINE in line for line in lines):
             assert proc.poll() is None, f'{executable} exited early:\n{"".join(lines)}'
             assert time.monotonic() < deadline, f'{executable} never ready:\n{"".join(lines)}'
             time.sleep(0.1)
