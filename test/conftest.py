@@ -27,6 +27,16 @@ def next_domain() -> int:
     return (_BASE_DOMAIN + next(_domains)) % 230
 
 
+#: For the vcan0 tests that run several node processes in the emulated VM (its CPU
+#: ~10x slower than the host's): there the nodes need most of the CPU, and SCHED_FIFO
+#: threads that need most of a CPU starve every ordinary thread, the nodes' own DDS
+#: threads and the test's process among them (the chain test timed out after 120 s with
+#: rt.priority 50 and passed in 47 s with it off). Behaviour is asserted in the VM;
+#: real-time scheduling is exercised on the host (test_demo.py) and measured by
+#: bench/bench_chain.py.
+VM_NORMAL_SCHEDULING = ['-p', 'rt.priority:=0']
+
+
 def fresh_domain_env() -> dict[str, str]:
     """Return an environment for a new process group, with a ROS domain of its own."""
     env = dict(os.environ)

@@ -35,6 +35,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from spheroplat_ros.cli.demo_operator import DemoOperator
+
 #: ``--bus virtual`` only: every node in one interpreter shares one lock, and a busy
 #: 2-core host stalls that process for tens of ms now and then; with the platform's own
 #: supervision (3-cycle TPDO timeout, 0.1 s heartbeats) a 60 s one-process demo faulted
@@ -182,7 +184,7 @@ def effective_parameters(args: argparse.Namespace, bus: DemoBus) -> dict[str, An
 
 
 # ---------------------------------------------------------------------- the run
-class DemoRun:
+class DemoRun(DemoOperator):
     """The nodes of one demo on one executor, their buses, and the spin loop."""
 
     def __init__(self, folder: Any, params: dict[str, Any], demo_bus: DemoBus,
@@ -199,6 +201,7 @@ class DemoRun:
         from spheroplat_ros.nodes.sim_drive_node import SimDriveNode
         from spheroplat_ros.nodes.state_node import StateNode
 
+        super().__init__()
         self.folder = folder
         self.motion = motion
         self.kinematics = PlatformKinematics(LinkageGeometry.from_parameters(params))
@@ -236,8 +239,6 @@ class DemoRun:
         self.operator = rclpy.create_node('demo_operator', **ctx)
         self.recover_client = self.operator.create_client(Trigger, 'driver/recover')
         self.max_recoveries = int(params['demo.max_recoveries'])
-        self.recoveries: list[str] = []
-        self._recovery: Any = None
         self.state_counts: dict[str, int] = {}  # the state node's, at close (STATE_COUNTS)
         self.published_counts: dict[str, int] = {}  # per recorded topic, at close
         self.nodes = [self.recorder, self.sim, self.state, self.driver, self.cueing,
@@ -255,33 +256,6 @@ class DemoRun:
         master = self.driver.master
         return (master is not None and master.phase is MasterPhase.ENABLED
                 and self.recorder.rows['joint_states'] > 0)
-
-    def spin_for(self, seconds: float, until: Any = None) -> bool:
-        """Spin until ``seconds`` pass or ``until()`` is true; returns whether it was."""
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            if until is not None and until():
-                return True
-            self.executor.spin_once(timeout_sec=0.02)
-        return bool(until is not None and until())
-
-    def handle_faults(self) -> str | None:
-        """Call driver/recover once per fault (at most max_recoveries); return news."""
-        from std_srvs.srv import Trigger
-
-        if self._recovery is not None:
-            if not self._recovery.done():
-                return None
-            response, self._recovery = self._recovery.result(), None
-            return f'driver/recover: {response.message}'
-        master = self.driver.master
-        faults = [str(f) for f in master.faults] if master is not None else []
-        if not faults or len(self.recoveries) >= self.max_recoveries:
-            return None
-        self.recoveries.append('; '.join(faults))
-        self._recovery = self.recover_client.call_async(Trigger.Request())
-        return (f'driver fault: {self.recoveries[-1]}; calling driver/recover '
-                f'({len(self.recoveries)} of at most {self.max_recoveries})')
 
     def faults(self) -> list[str]:
         """Return the driver's latched faults."""

@@ -21,6 +21,7 @@ from typing import Any
 
 from spheroplat_ros.chain import CHAIN, ChainProcesses, bus_parameters, node_command
 from spheroplat_ros.chain import node as chain_node
+from spheroplat_ros.cli.demo_operator import DemoOperator
 from spheroplat_ros.nodes.cueing_node import SETPOINT_READERS
 from spheroplat_ros.nodes.state_node import JOINT_STATE_READERS
 
@@ -34,7 +35,7 @@ _SETTLE_S = 10.0
 _RECORDER_START_S = 60.0
 
 
-class ProcessDemoRun:
+class ProcessDemoRun(DemoOperator):
     """The chain as processes, the drive and the operator in this one."""
 
     def __init__(self, folder: Any, params: dict[str, Any], demo_bus: Any, motion: Any) -> None:
@@ -49,6 +50,7 @@ class ProcessDemoRun:
         from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
         from spheroplat_ros.nodes.drive_publisher_node import DrivePublisherNode
 
+        super().__init__()
         self.folder = folder
         self.motion = motion
         self._params = params
@@ -68,8 +70,6 @@ class ProcessDemoRun:
         self.operator = rclpy.create_node('demo_operator', context=self.context)
         self.recover_client = self.operator.create_client(Trigger, 'driver/recover')
         self.max_recoveries = int(params['demo.max_recoveries'])
-        self.recoveries: list[str] = []
-        self._recovery: Any = None
         self._driver: dict[str, str] = {}  # the driver's latest 'driver: bus' values
         self._state: dict[str, str] = {}  # the state node's latest 'drives' values
         self._cueing: dict[str, str] = {}  # the cueing's latest 'setpoints' values
@@ -175,33 +175,13 @@ class ProcessDemoRun:
             raise RuntimeError(f'{name} exited with {code} (see {self.processes.log_dir}/'
                                f'{name}.log):\n' + self.processes.log(name)[-2000:])
 
-    def spin_for(self, seconds: float, until: Any = None) -> bool:
-        """Spin until ``seconds`` pass or ``until()`` is true; returns whether it was."""
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            if until is not None and until():
-                return True
-            self.executor.spin_once(timeout_sec=0.02)
-        return bool(until is not None and until())
+    def _recovered(self) -> None:
+        self._driver = {}  # its faults as reported after the recovery, not before
 
     def handle_faults(self) -> str | None:
-        """Call driver/recover once per fault (at most max_recoveries); return news."""
-        from std_srvs.srv import Trigger
-
+        """Stop on a chain process that died; else recover from faults (DemoOperator)."""
         self._check_processes()
-        if self._recovery is not None:
-            if not self._recovery.done():
-                return None
-            response, self._recovery = self._recovery.result(), None
-            self._driver = {}  # wait for a report after the recovery
-            return f'driver/recover: {response.message}'
-        faults = self.faults()
-        if not faults or len(self.recoveries) >= self.max_recoveries:
-            return None
-        self.recoveries.append('; '.join(faults))
-        self._recovery = self.recover_client.call_async(Trigger.Request())
-        return (f'driver fault: {self.recoveries[-1]}; calling driver/recover '
-                f'({len(self.recoveries)} of at most {self.max_recoveries})')
+        return super().handle_faults()
 
     def latest_joints(self) -> tuple[float, float]:
         """Last measured (yaw, tilt) in rad."""

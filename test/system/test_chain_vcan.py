@@ -37,7 +37,13 @@ from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.input_conventions import STANDARD_GRAVITY
 from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
 
-from conftest import PLATFORM_YAML, REPO_ROOT, fresh_domain_env, stop_process
+from conftest import (
+    PLATFORM_YAML,
+    REPO_ROOT,
+    VM_NORMAL_SCHEDULING,
+    fresh_domain_env,
+    stop_process,
+)
 
 pytestmark = pytest.mark.vcan
 PARAMS = load_parameters(PLATFORM_YAML)
@@ -61,7 +67,8 @@ VM_OVERRIDES = {
 }
 #: Node name -> command line, in the chain's start order.
 NODES = {entry.name: node_command(entry, str(PLATFORM_YAML), BUS,
-                                  extra_ros_args=VM_OVERRIDES.get(entry.name, []))
+                                  extra_ros_args=[*VM_NORMAL_SCHEDULING,
+                                                  *VM_OVERRIDES.get(entry.name, [])])
          for entry in CHAIN}
 REPORT = REPO_ROOT / 'build' / 'vcan' / 'chain_tilt.json'
 

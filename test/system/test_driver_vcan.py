@@ -45,7 +45,7 @@ from spheroplat_ros.core.cia402 import Cia402State, decode_state
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.joint_scaling import JointScaling
 
-from conftest import PLATFORM_YAML, REPO_ROOT, fresh_domain_env
+from conftest import PLATFORM_YAML, REPO_ROOT, VM_NORMAL_SCHEDULING, fresh_domain_env
 
 pytestmark = pytest.mark.vcan
 PARAMS = load_parameters(PLATFORM_YAML)
@@ -66,6 +66,7 @@ VM_TIMING = [
     '-p', 'drives.yaw.following_error_window:=200000',
     '-p', 'drives.crank.following_error_window:=400000',
     '-p', 'driver.sdo_timeout:=3.0', '-p', 'driver.startup_timeout:=60.0',
+    *VM_NORMAL_SCHEDULING,
 ]
 REPORT = REPO_ROOT / 'build' / 'vcan' / 'driver_sync_jitter.json'
 
