@@ -135,7 +135,8 @@ class System:
         self.recorder = Recorder()  # before the processes: see the boot-ups
         # A coarser motor model step: the same dynamics for a 50 ms cycle, less CPU.
         self.sim = self._start('spheroplat_ros.nodes.sim_drive_node',
-                               [*BUS, '-p', 'sim.integration_step:=0.002'])
+                               [*BUS, *VM_NORMAL_SCHEDULING,
+                                '-p', 'sim.integration_step:=0.002'])
         self.driver = self._start('spheroplat_ros.nodes.driver_node',
                                   [*BUS, *VM_TIMING, '-p', 'driver.autostart:=true',
                                    '-p', 'driver.use_bcm_sync:=true'])
