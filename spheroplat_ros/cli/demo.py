@@ -174,11 +174,10 @@ def effective_parameters(args: argparse.Namespace, bus: DemoBus) -> dict[str, An
     from spheroplat_ros.core.config import load_parameters
 
     params = load_parameters(args.params)
+    params.update(bus_parameters(bus.interface, bus.channel))
     if bus.one_process:
         params.update(ONE_PROCESS_OVERRIDES)
         params['driver.use_bcm_sync'] = True  # python-can's SYNC thread, heard as our own
-    params.update({k: v for k, v in bus_parameters(bus.interface, bus.channel).items()
-                   if k.startswith('can.') or not bus.one_process})
     params['driver.autostart'] = True
     return params
 

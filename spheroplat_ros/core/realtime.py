@@ -123,11 +123,12 @@ def _lock_memory() -> tuple[bool, str]:
         return False, f'mlockall: {exc}'
 
 
-def make_current_thread_realtime(priority: int, lock_memory: bool = True) -> RealtimeGrant:
+def make_current_thread_realtime(priority: int) -> RealtimeGrant:
     """Ask for SCHED_FIFO ``priority`` for the calling thread (0: do not ask).
 
     Never raises for a refusal: the grant says what the thread has. When granted, the
-    process's switch interval drops to :data:`REALTIME_SWITCH_INTERVAL_S` (if longer).
+    process's memory is locked (once) and its switch interval drops to
+    :data:`REALTIME_SWITCH_INTERVAL_S` (if longer).
     """
     name = threading.current_thread().name
     priority = check_priority(priority)
@@ -144,7 +145,7 @@ def make_current_thread_realtime(priority: int, lock_memory: bool = True) -> Rea
                              'docs/realtime.md (rtprio in limits.conf)')
     if sys.getswitchinterval() > REALTIME_SWITCH_INTERVAL_S:
         sys.setswitchinterval(REALTIME_SWITCH_INTERVAL_S)
-    locked, reason = _lock_memory() if lock_memory else (False, 'rt.lock_memory is false')
+    locked, reason = _lock_memory()
     return RealtimeGrant(name, priority, 'SCHED_FIFO', priority, locked, reason)
 
 
@@ -155,8 +156,7 @@ def make_process_realtime(cycle_priority: int) -> RealtimeGrant:
     default, PTHREAD_INHERIT_SCHED). ``cycle_priority`` 0 (``rt.priority`` off) asks for
     nothing. Only for a process of its own: a test's process keeps normal scheduling.
     """
-    grant = make_current_thread_realtime(BACKGROUND_PRIORITY if cycle_priority else 0)
-    return grant
+    return make_current_thread_realtime(BACKGROUND_PRIORITY if cycle_priority else 0)
 
 
 def current_policy() -> tuple[str, int]:
@@ -172,19 +172,17 @@ class RealtimeThread(threading.Thread):
     ``grant`` holds what it got once :meth:`wait_granted` returns; the owner logs it.
     """
 
-    def __init__(self, target: Callable[[], None], name: str, priority: int,
-                 lock_memory: bool = True) -> None:
+    def __init__(self, target: Callable[[], None], name: str, priority: int) -> None:
         super().__init__(name=name, daemon=True)
         self._body = target
         self.priority = check_priority(priority)
-        self.lock_memory = lock_memory
         self.grant: RealtimeGrant | None = None
         self._granted = threading.Event()
 
     def run(self) -> None:
         """Ask for the scheduling, then run the body."""
         try:
-            self.grant = make_current_thread_realtime(self.priority, self.lock_memory)
+            self.grant = make_current_thread_realtime(self.priority)
         finally:
             self._granted.set()
         if self.grant.refused:
@@ -207,15 +205,14 @@ class ReceiveThread:
 
     def __init__(self, bus: can.BusABC, on_frame: Callable[[can.Message], None],
                  on_error: Callable[[Exception], None], name: str, priority: int,
-                 lock_memory: bool = True, poll_s: float = 0.05,
-                 error_backoff_s: float = 0.01) -> None:
+                 poll_s: float = 0.05, error_backoff_s: float = 0.01) -> None:
         self.bus = bus
         self._on_frame = on_frame
         self._on_error = on_error
         self._poll_s = poll_s
         self._backoff_s = error_backoff_s
         self._stop = threading.Event()
-        self.thread = RealtimeThread(self._run, name, priority, lock_memory)
+        self.thread = RealtimeThread(self._run, name, priority)
 
     def start(self) -> ReceiveThread:
         """Start reading; return self."""
