@@ -90,7 +90,6 @@ def run(args: argparse.Namespace) -> int:
 
     from spheroplat_ros.core.can_bus import open_bus
     from spheroplat_ros.core.config import load_parameters, use_loopback_dds
-    from spheroplat_ros.core.realtime import make_process_realtime
     from spheroplat_ros.core.run_folder import BusInfo, RunFolder
 
     use_loopback_dds()
@@ -99,11 +98,6 @@ def run(args: argparse.Namespace) -> int:
     folder.write_parameters(params)
     interface = args.interface or str(params.get('can.interface', 'socketcan'))
     channel = args.channel or str(params.get('can.channel', 'vcan0'))
-    # The recorder's threads (the CAN log's receive thread among them) at SCHED_FIFO 1
-    # when the platform's cycle threads are real-time: a logger kept off the CPU beside
-    # real-time senders loses frames once its socket's buffer is full (seen on
-    # udp_multicast: 0.1 to 2 s gaps in can.log beside a busy loop).
-    print(f'scheduling: {make_process_realtime(int(params.get("rt.priority", 0))).describe()}')
     bus = None
     if not args.no_can:
         try:

@@ -66,8 +66,6 @@ from spheroplat_ros.core.input_conventions import (
 )
 from spheroplat_ros.core.kinematics import GEOMETRY_PARAMETERS
 from spheroplat_ros.core.limits import LIMIT_PARAMETERS
-from spheroplat_ros.core.realtime import RT_PRIORITY_DESCRIPTION
-from spheroplat_ros.nodes.realtime_log import claim_process_priority
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
 
 #: Input topics in priority order.
@@ -81,7 +79,6 @@ _PLATFORM_PARAMETERS = {
     'geometry.assembly': "'above' or 'below': coupler above / hanging below A-D",
     'geometry.rod_centre_height': 'm, neutral rod centre above base_link',
     **{name: text for name, text in LIMIT_PARAMETERS.items() if name != 'limits.head_radius'},
-    'rt.priority': RT_PRIORITY_DESCRIPTION + ' (here: the executor thread, at SCHED_FIFO 1)',
 }
 #: s between this node's /diagnostics messages.
 DIAGNOSTICS_PERIOD = 1.0
@@ -302,11 +299,9 @@ def main(args: list[str] | None = None) -> None:
     """
     rclpy.init(args=args)
     node = CueingNode()
-    executor: Any = None  # rclpy.experimental.EventsExecutor (a factory function)
+    executor = EventsExecutor()
+    executor.add_node(node)
     try:
-        claim_process_priority(node)  # before the executor starts its threads
-        executor = EventsExecutor()
-        executor.add_node(node)
         # Not executor.spin(): in rclpy 7.1 the EventsExecutor's spin() does not return
         # after SIGINT/SIGTERM (it keeps a core busy); spin_once() raises as it should.
         while rclpy.ok():
@@ -314,8 +309,7 @@ def main(args: list[str] | None = None) -> None:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if executor is not None:
-            executor.shutdown()
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
 
