@@ -6,6 +6,7 @@ import time
 import numpy as np
 import pytest
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import AccelStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.srv import SetParameters
@@ -14,7 +15,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu, JointState
 
 from spheroplat_ros.core.input_conventions import STANDARD_GRAVITY
-from spheroplat_ros.nodes.cueing_node import CueingNode
+from spheroplat_ros.nodes.cueing_node import SETPOINT_READERS, CueingNode
 
 from conftest import private_context
 
@@ -162,3 +163,20 @@ def test_parameters_are_validated_on_set_with_a_reason(rig):
     assert good.successful
     assert node.washout.config.tilt.gain == pytest.approx(0.3)
     assert node.get_parameter('cueing.tilt.gain').value == pytest.approx(0.3)
+
+
+def test_diagnostics_count_the_setpoints_and_the_readers_matched(rig):
+    # What the demo waits on before it plays a drive: every reader of the setpoints
+    # matched, as the publisher sees it. Here one reader, the peer.
+    node, peer, executor, got = rig
+    reports = []
+    peer.create_subscription(DiagnosticArray, '/diagnostics', reports.append, 10)
+    pub = peer.create_publisher(Imu, 'vehicle/imu', 10)
+    _spin(executor, 2.5, tick=lambda: pub.publish(_imu(fx=1.0)))
+    statuses = [s for r in reports for s in r.status if s.name == 'cueing: setpoints']
+    assert len(statuses) >= 2, reports
+    values = {kv.key: kv.value for kv in statuses[-1].values}
+    assert values[SETPOINT_READERS] == '1'
+    assert 0 < int(values['setpoints published']) <= node.published
+    assert statuses[-1].message == 'following vehicle/imu'
+    assert len(got) >= int(values['setpoints published']) - 20  # the peer heard them
