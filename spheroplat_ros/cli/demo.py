@@ -401,6 +401,14 @@ def run(args: argparse.Namespace) -> int:
     finally:
         demo.close()
         sys.setswitchinterval(switch_interval)
+    failed = {name: code for name, code in getattr(demo, 'returncodes', {}).items() if code}
+    if failed:
+        for name, code in failed.items():
+            print(f'spheroplat demo: {name} ended with exit code {code} (its log: '
+                  f'{folder.path}/logs/{name}.log)')
+        if 'recorder' in failed:
+            print('spheroplat demo: the recording may be incomplete; no scores written')
+            return 1
     if recoveries:
         print(f'spheroplat demo: the driver recovered from {len(recoveries)} fault(s): '
               + ' | '.join(recoveries))

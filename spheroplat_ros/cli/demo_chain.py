@@ -29,6 +29,8 @@ from spheroplat_ros.nodes.state_node import JOINT_STATE_READERS
 _PHASE, _FAULTS = 'phase', 'faults'
 #: s: a node process stopped with SIGINT is killed past this.
 _STOP_TIMEOUT_S = 20.0
+#: s: the recorder closes every table and can.log when stopped; killed past this.
+_RECORDER_STOP_TIMEOUT_S = 60.0
 #: s: the state node's counts must have settled by then (it reports every second).
 _SETTLE_S = 10.0
 #: s: the recorder's subscriptions must be in the graph by then.
@@ -99,7 +101,8 @@ class ProcessDemoRun(DemoOperator):
         # processes takes a second or two here).
         self.processes.start('recorder', [sys.executable, '-m', 'spheroplat_ros.cli.main',
                                           'record', '--out', str(folder.path),
-                                          '--params', params_file])
+                                          '--params', params_file,
+                                          '--start-time', repr(self.start_time_unix_s)])
         if not self.spin_for(_RECORDER_START_S, self._recorder_listening):
             self._check_processes()
             raise RuntimeError(f'the recorder did not subscribe within {_RECORDER_START_S} s')
@@ -227,9 +230,7 @@ class ProcessDemoRun(DemoOperator):
         cycles = self.state_counts.get('cycles published', -1)
         self.published_counts = {'vehicle': self.drive.published, 'joint_states': cycles,
                                  'head_pose': cycles}
-        stop('recorder', _STOP_TIMEOUT_S)
-        # The CSVs' times count from the recorder's start (its run.json), not from ours.
-        self.start_time_unix_s = self.folder.read_manifest().start_time_unix_s
+        stop('recorder', _RECORDER_STOP_TIMEOUT_S)
         self.published_counts['setpoint'] = setpoint_grid_span(
             self.folder, 1.0 / float(self._params['cueing.output_rate']))
         self.returncodes = self.processes.stop_all()

@@ -30,6 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--no-can', action='store_true', help='record the ROS side only')
     parser.add_argument('--duration', type=float, default=None, metavar='S',
                         help='stop after S seconds (default: at Ctrl-C)')
+    parser.add_argument('--start-time', type=float, default=None, metavar='UNIX_S',
+                        help="the run's start (Unix time, s) the CSVs' times count from "
+                             '(default: now; spheroplat demo passes its own)')
 
 
 def bus_kind(interface: str, channel: str) -> str:
@@ -38,8 +41,11 @@ def bus_kind(interface: str, channel: str) -> str:
 
 
 def spin_recorder(params: dict[str, Any], folder: Any, bus: Any, bus_info: Any,
-                  duration_s: float | None, command: str) -> dict[str, int]:
+                  duration_s: float | None, command: str,
+                  start_time_unix_s: float | None = None) -> dict[str, int]:
     """Spin a recorder node until ``duration_s`` (s) or Ctrl-C; write the manifest."""
+    import sys
+
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
@@ -49,7 +55,7 @@ def spin_recorder(params: dict[str, Any], folder: Any, bus: Any, bus_info: Any,
     from spheroplat_ros.nodes.recorder_node import RecorderNode
 
     kinematics = PlatformKinematics(LinkageGeometry.from_parameters(params))
-    start = time.time()
+    start = time.time() if start_time_unix_s is None else start_time_unix_s
     context = rclpy.Context()
     rclpy.init(context=context)
     node = RecorderNode(folder, start, kinematics.neutral_head_position().tolist(), bus,
@@ -67,11 +73,15 @@ def spin_recorder(params: dict[str, Any], folder: Any, bus: Any, bus_info: Any,
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        # Each step said, so that a log shows where a stop got stuck (a run folder
+        # without run.json means the recorder was killed before the end).
+        print('record: stopping, closing the tables and can.log', file=sys.stderr, flush=True)
         node.close()
         counts = node.rows
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+        print('record: tables closed', file=sys.stderr, flush=True)
     bar.close(f'{time.time() - start:.1f} s recorded')
     folder.write_manifest(RunManifest(
         name=folder.name, command=command, start_time_unix_s=start, bus=bus_info,
@@ -109,7 +119,8 @@ def run(args: argparse.Namespace) -> int:
         print(f'recording CAN bus {interface} {channel} to {folder.can_log}')
     info = BusInfo(bus_kind(interface, channel), interface, channel) if bus else None
     try:
-        counts = spin_recorder(params, folder, bus, info, args.duration, ' '.join(sys.argv))
+        counts = spin_recorder(params, folder, bus, info, args.duration, ' '.join(sys.argv),
+                               args.start_time)
     finally:
         if bus is not None:
             bus.shutdown()
