@@ -13,6 +13,7 @@ Example::
 from __future__ import annotations
 
 import argparse
+import signal
 import time
 from pathlib import Path
 from typing import Any
@@ -40,6 +41,14 @@ def bus_kind(interface: str, channel: str) -> str:
     return channel if interface == 'socketcan' else interface
 
 
+#: The signals that stop a recording cleanly (Ctrl-C; a launcher's or the demo's stop).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def _interrupt(signum: int, _frame: Any) -> None:
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
 def spin_recorder(params: dict[str, Any], folder: Any, bus: Any, bus_info: Any,
                   duration_s: float | None, command: str,
                   start_time_unix_s: float | None = None) -> dict[str, int]:
@@ -63,6 +72,10 @@ def spin_recorder(params: dict[str, Any], folder: Any, bus: Any, bus_info: Any,
     executor = rclpy.executors.SingleThreadedExecutor(context=context)
     executor.add_node(node)
     bar = ProgressLine('record', duration_s or 1.0)
+    # rclpy installs no signal handler for a context of our own, and a process started
+    # in the background of a script inherits SIGINT ignored: without these, the demo's
+    # SIGINT went unheard, the recorder was killed and its tables never closed.
+    previous = {signum: signal.signal(signum, _interrupt) for signum in STOP_SIGNALS}
     try:
         while context.ok() and (duration_s is None or time.time() - start < duration_s):
             executor.spin_once(timeout_sec=0.1)
@@ -82,6 +95,8 @@ def spin_recorder(params: dict[str, Any], folder: Any, bus: Any, bus_info: Any,
         node.destroy_node()
         rclpy.try_shutdown(context=context)
         print('record: tables closed', file=sys.stderr, flush=True)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
     bar.close(f'{time.time() - start:.1f} s recorded')
     folder.write_manifest(RunManifest(
         name=folder.name, command=command, start_time_unix_s=start, bus=bus_info,
