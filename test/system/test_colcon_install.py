@@ -29,8 +29,10 @@ NODE_EXECUTABLES = {
 }
 # The CAN nodes use python-can's in-process bus here: this kernel has no SocketCAN.
 HOST_OVERRIDES = ['-p', 'can.interface:=virtual']
-#: What each node logs last before it spins: what scheduling its main thread got.
-READY_LINE = 'MainThread: '
+#: What each node logs last before it spins: the cueing its configuration, the nodes with
+#: cycle threads what scheduling their main thread got.
+READY_LINES = {'cueing': 'cueing in ', 'driver': 'MainThread: ', 'state': 'MainThread: ',
+               'sim_drive': 'MainThread: '}
 _SKIP_DIRS = {'.venv', 'build', 'install', 'log', 'runs', '.git', '__pycache__',
               '.hypothesis', '.mypy_cache', '.ruff_cache', '.pytest_cache'}
 
@@ -111,7 +113,7 @@ def test_node_starts_from_the_install_and_stops_cleanly(colcon_install, executab
         # Up when it logged its ready line (not after a fixed time: a loaded host imports
         # scipy slowly); a guard against a hang, not a timing.
         deadline = time.monotonic() + 120.0
-        while not any(READY_LINE in line for line in lines):
+        while not any(READY_LINES[executable] in line for line in lines):
             assert proc.poll() is None, f'{executable} exited early:\n{"".join(lines)}'
             assert time.monotonic() < deadline, f'{executable} never ready:\n{"".join(lines)}'
             time.sleep(0.1)
