@@ -48,7 +48,12 @@ from conftest import (
 pytestmark = pytest.mark.vcan
 PARAMS = load_parameters(PLATFORM_YAML)
 KINEMATICS = PlatformKinematics(LinkageGeometry.from_parameters(PARAMS))
-DEADLINE = 120.0  # s: a guard against a hang (the VM emulates the CPU), not a timing
+#: s without progress (a new joint state from the state node, the condition's measure
+#: moving) before a wait fails: the emulated VM runs this chain 10-20x slower than the
+#: host, and slower still beside a loaded host, so the bound is on progress, not on the
+#: total time. HANG_S guards against a chain that creeps forever.
+STALL_S = 60.0
+HANG_S = 900.0
 FORCE = 2.0  # m/s², forward specific force of the simulated vehicle
 BUS = bus_parameters('socketcan', 'vcan0')  # driver.use_bcm_sync true: the kernel's SYNC
 VM_TIMING = [
@@ -63,7 +68,10 @@ VM_OVERRIDES = {
     'sim_drive': [*VM_TIMING, '-p', 'sim.integration_step:=0.002'],
     'driver': [*VM_TIMING, '-p', 'driver.autostart:=true', '-p', 'driver.setpoint_timeout:=1.0'],
     'state': VM_TIMING,
-    'cueing': ['-p', 'cueing.output_rate:=50.0'],
+    # The test's own 50 Hz IMU stream is late by more than the shipped 0.2 s now and then
+    # in the VM (its process shares two emulated cores with four nodes): a stale input
+    # would fade the cue towards neutral mid-test.
+    'cueing': ['-p', 'cueing.output_rate:=50.0', '-p', 'cueing.stale_timeout:=2.0'],
 }
 #: Node name -> command line, in the chain's start order.
 NODES = {entry.name: node_command(entry, str(PLATFORM_YAML), BUS,
@@ -111,15 +119,28 @@ class Chain:
     def tilt(self) -> float:
         return tilt_of(self.joints[-1][1]) if self.joints else math.nan
 
-    def wait(self, condition, what: str, force: float | None = None) -> None:
-        """Spin (publishing the IMU at 50 Hz if ``force`` is given) until ``condition()``."""
-        end = time.monotonic() + DEADLINE
-        next_publish = time.monotonic()
+    def wait(self, condition, what: str, force: float | None = None, distance=None) -> None:
+        """Spin (publishing the IMU at 50 Hz if ``force`` is given) until ``condition()``.
+
+        Fails after STALL_S s without progress: ``distance()`` (how far from done; default:
+        joint states not yet received) reaching a new low. HANG_S bounds the whole wait.
+        """
+        def default_distance() -> float:
+            return -float(len(self.joints))
+
+        distance = distance or default_distance
+        started = last_progress = next_publish = time.monotonic()
+        best = math.inf
         while not condition():
             for name, proc in self.procs.items():
                 if proc.poll() is not None:
                     pytest.fail(f'{name} exited with {proc.returncode}:\n{proc.stdout.read()}')
-            assert time.monotonic() < end, f'timed out waiting for {what}'
+            now = time.monotonic()
+            if (current := distance()) < best - 1e-6:
+                best, last_progress = current, now
+            assert now - last_progress < STALL_S, \
+                f'no progress towards {what} for {STALL_S} s (at {best})'
+            assert now - started < HANG_S, f'timed out waiting for {what}'
             if force is not None and time.monotonic() >= next_publish:
                 message = Imu()
                 message.header.stamp = self.node.get_clock().now().to_msg()
@@ -159,7 +180,7 @@ def test_a_sustained_forward_force_tilts_the_platform_back_and_it_returns(chain)
     target = -math.asin(float(PARAMS['cueing.tilt.gain']) * FORCE / STANDARD_GRAVITY)
     start, started = len(chain.joints), time.monotonic()
     chain.wait(lambda: chain.tilt() < 0.98 * target, 'the measured tilt toward asin(gain·2/g)',
-               force=FORCE)
+               force=FORCE, distance=lambda: chain.tilt() - target)
     tilt_s = time.monotonic() - started
     tilts = np.array([tilt_of(c) for _, c in chain.joints[start:]])
     assert np.all(tilts <= 1e-3), tilts.max()  # backwards only: the sign is right
@@ -167,7 +188,8 @@ def test_a_sustained_forward_force_tilts_the_platform_back_and_it_returns(chain)
     yaw = np.array([y for y, _ in chain.joints])
     assert np.max(np.abs(yaw)) < 1e-3  # no rotation in the input, none of the turntable
     back = len(chain.joints)
-    chain.wait(lambda: abs(chain.tilt()) < math.radians(0.05), 'the return to neutral')
+    chain.wait(lambda: abs(chain.tilt()) < math.radians(0.05), 'the return to neutral',
+               distance=lambda: abs(chain.tilt()))
     assert max(tilt_of(c) for _, c in chain.joints[back:]) < math.radians(0.5)
     radius = float(PARAMS['limits.head_radius'])
     assert chain.deviations and max(chain.deviations) <= radius
