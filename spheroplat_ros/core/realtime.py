@@ -52,12 +52,19 @@ RT_PRIORITY_DESCRIPTION = ('SCHED_FIFO priority of the cycle threads (1..99; 0: 
 PRIORITY_RANGE = (1, 99)
 #: What ``rt.priority`` may be set to: 0 (off) or a SCHED_FIFO priority.
 PRIORITY_RANGE_OR_OFF = (0, PRIORITY_RANGE[1])
-#: SCHED_FIFO priority of a node process's other threads (its executor's): the lowest,
-#: below every cycle thread, above every ordinary process. In CPython a real-time
-#: thread is only as prompt as the thread holding the interpreter lock; were that an
-#: ordinary thread, any busy process could preempt it mid-callback and hold the cycle
-#: thread up behind the lock (seen: TPDO1 missing twice in 60 s beside one busy loop).
-BACKGROUND_PRIORITY = 1
+#: SCHED_FIFO priorities of a node process's other threads (its executor's), below every
+#: cycle thread and above every ordinary process. In CPython a real-time thread is only
+#: as prompt as the thread holding the interpreter lock; were that an ordinary thread,
+#: any busy process could preempt it mid-callback and hold the cycle thread up behind
+#: the lock (seen: TPDO1 missing twice in 60 s beside one busy loop). Two levels, as FIFO
+#: threads of one priority never share a CPU: the processes that keep the bus's cycle
+#: and heartbeats (the driver, the drives) above the one that only watches it (the
+#: state node, 0.4 CPU-seconds a second of publishing), so that a busy watcher never
+#: keeps the driver's lock holder off the CPU (seen with both at 1: the driver's cycle
+#: silent for 0.3 s, 2.4 s after activation, beside a busy loop).
+CONTROL_EXECUTOR_PRIORITY = 2
+MONITOR_EXECUTOR_PRIORITY = 1
+BACKGROUND_PRIORITY = MONITOR_EXECUTOR_PRIORITY  #: the lowest of them
 #: mlockall(2) flags, <sys/mman.h>: lock what is mapped now and what is mapped later.
 MCL_CURRENT, MCL_FUTURE = 1, 2
 #: s, ``sys.setswitchinterval`` in a process with a real-time thread. Every Python
@@ -149,14 +156,18 @@ def make_current_thread_realtime(priority: int) -> RealtimeGrant:
     return RealtimeGrant(name, priority, 'SCHED_FIFO', priority, locked, reason)
 
 
-def make_process_realtime(cycle_priority: int) -> RealtimeGrant:
-    """In a node's ``main()``: the calling thread at SCHED_FIFO :data:`BACKGROUND_PRIORITY`.
+def make_process_realtime(cycle_priority: int,
+                          executor_priority: int = BACKGROUND_PRIORITY) -> RealtimeGrant:
+    """In a node's ``main()``: the calling thread at SCHED_FIFO ``executor_priority``.
 
     Threads it starts afterwards (the executor's) inherit the policy (POSIX threads'
     default, PTHREAD_INHERIT_SCHED). ``cycle_priority`` 0 (``rt.priority`` off) asks for
-    nothing. Only for a process of its own: a test's process keeps normal scheduling.
+    nothing; the executor stays below the cycle threads. Only for a process of its own:
+    a test's process keeps normal scheduling.
     """
-    return make_current_thread_realtime(BACKGROUND_PRIORITY if cycle_priority else 0)
+    if cycle_priority and executor_priority >= cycle_priority:
+        executor_priority = max(cycle_priority - 1, 0)
+    return make_current_thread_realtime(executor_priority if cycle_priority else 0)
 
 
 def current_policy() -> tuple[str, int]:

@@ -75,6 +75,7 @@ from spheroplat_ros.core.drive_master import (
     parse_setpoint,
 )
 from spheroplat_ros.core.realtime import (
+    CONTROL_EXECUTOR_PRIORITY,
     PRIORITY_RANGE_OR_OFF,
     RT_PRIORITY_DESCRIPTION,
 )
@@ -508,7 +509,7 @@ def main(args: list[str] | None = None) -> None:
     executor = QueueOnceMultiThreadedExecutor(num_threads=4)
     executor.add_node(node)
     try:
-        claim_process_priority(node)  # before the executor starts its threads
+        claim_process_priority(node, CONTROL_EXECUTOR_PRIORITY)  # before the executor's threads
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -17,11 +17,13 @@ def log_grant(logger: Any, grant: RealtimeGrant | None, thread: str = 'a cycle t
         logger.info(grant.describe())
 
 
-def claim_process_priority(node: Any) -> None:
-    """In ``main()``: the executor's thread at SCHED_FIFO 1 when ``rt.priority`` is on.
+def claim_process_priority(node: Any, executor_priority: int) -> None:
+    """In ``main()``: the executor's thread at SCHED_FIFO ``executor_priority``.
 
-    See :data:`spheroplat_ros.core.realtime.BACKGROUND_PRIORITY` for why the rest of
-    the process follows the cycle threads into real-time scheduling.
+    Only when ``rt.priority`` is on. See
+    :data:`spheroplat_ros.core.realtime.CONTROL_EXECUTOR_PRIORITY` for why the rest of
+    the process follows the cycle threads into real-time scheduling, and at which level.
     """
     priority = int(node.get_parameter('rt.priority').value)
-    log_grant(node.get_logger(), make_process_realtime(priority), 'the executor thread')
+    log_grant(node.get_logger(), make_process_realtime(priority, executor_priority),
+              'the executor thread')

@@ -45,7 +45,11 @@ from std_srvs.srv import Trigger
 from spheroplat_ros.core.can_bus import open_bus
 from spheroplat_ros.core.cia402 import Cia402State
 from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.realtime import PRIORITY_RANGE_OR_OFF, RT_PRIORITY_DESCRIPTION
+from spheroplat_ros.core.realtime import (
+    CONTROL_EXECUTOR_PRIORITY,
+    PRIORITY_RANGE_OR_OFF,
+    RT_PRIORITY_DESCRIPTION,
+)
 from spheroplat_ros.core.sim_drive import FaultKind, SimulatedDrives
 from spheroplat_ros.nodes.realtime_log import claim_process_priority, log_grant
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
@@ -226,7 +230,7 @@ def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args)
     node = SimDriveNode()
     try:
-        claim_process_priority(node)  # before the executor starts its threads
+        claim_process_priority(node, CONTROL_EXECUTOR_PRIORITY)  # before the executor's threads
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

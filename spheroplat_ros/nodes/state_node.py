@@ -89,6 +89,7 @@ from spheroplat_ros.core.platform_state import (
     PlatformStateTracker,
 )
 from spheroplat_ros.core.realtime import (
+    MONITOR_EXECUTOR_PRIORITY,
     PRIORITY_RANGE_OR_OFF,
     RT_PRIORITY_DESCRIPTION,
     ReceiveThread,
@@ -459,7 +460,7 @@ def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args)
     node = StateNode()
     try:
-        claim_process_priority(node)  # before the executor starts its threads
+        claim_process_priority(node, MONITOR_EXECUTOR_PRIORITY)  # before the executor's threads
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
