@@ -117,7 +117,7 @@ from spheroplat_ros.core.pdo import (
 )
 from spheroplat_ros.core.realtime import (
     RealtimeGrant,
-    RealtimeThread,
+    RealtimeLoop,
     ReceiveThread,
     check_priority,
 )
@@ -1173,7 +1173,7 @@ def interpolation_period(period: float) -> tuple[int, int]:
 LATE_FRACTION = 0.25
 
 
-class CycleRunner:
+class CycleRunner(RealtimeLoop):
     """The cycle's own thread: calls :meth:`DriveMaster.cycle` and :meth:`~DriveMaster.tick`.
 
     The driver node runs its cycle here, not on an executor timer: nothing on the cycle
@@ -1188,23 +1188,11 @@ class CycleRunner:
 
     def __init__(self, master: DriveMaster, period: float | None = None,
                  priority: int | None = None) -> None:
+        super().__init__('drive-cycle',
+                         master.config.realtime_priority if priority is None else priority)
         self.master = master
         self.period = master.config.tick_period if period is None else period
-        self._stop = threading.Event()
-        self._thread = RealtimeThread(
-            self._run, 'drive-cycle',
-            master.config.realtime_priority if priority is None else priority)
         self.late_cycles = 0  #: cycles that started a period or more late
-
-    def start(self) -> CycleRunner:
-        """Start the thread; return self."""
-        self._thread.start()
-        return self
-
-    @property
-    def grant(self) -> RealtimeGrant | None:
-        """What scheduling the cycle thread got (after :meth:`start`)."""
-        return self._thread.wait_granted()
 
     def _run(self) -> None:
         deadline = time.monotonic()
@@ -1224,9 +1212,3 @@ class CycleRunner:
             delay = deadline - time.monotonic()
             if delay > 0.0:
                 self._stop.wait(delay)
-
-    def stop(self) -> None:
-        """Stop the thread and wait for it."""
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=2.0)

@@ -38,6 +38,7 @@ import sys
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Self
 
 import can
 
@@ -206,7 +207,34 @@ class RealtimeThread(threading.Thread):
         return self.grant
 
 
-class ReceiveThread:
+class RealtimeLoop:
+    """A loop (:meth:`_run`, until ``_stop`` is set) on a :class:`RealtimeThread` of its own."""
+
+    def __init__(self, name: str, priority: int) -> None:
+        self._stop = threading.Event()
+        self.thread = RealtimeThread(self._run, name, priority)
+
+    def _run(self) -> None:
+        raise NotImplementedError
+
+    def start(self) -> Self:
+        """Start the loop; return self."""
+        self.thread.start()
+        return self
+
+    @property
+    def grant(self) -> RealtimeGrant | None:
+        """What scheduling the loop's thread got (after :meth:`start`)."""
+        return self.thread.wait_granted()
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """Stop the loop and wait for its thread (at most ``timeout`` s)."""
+        self._stop.set()
+        if self.thread.is_alive() and self.thread is not threading.current_thread():
+            self.thread.join(timeout)
+
+
+class ReceiveThread(RealtimeLoop):
     """Read ``bus`` on a (real-time) thread and call ``on_frame(msg)`` for every frame.
 
     ``on_error(exc)`` gets a receive error (the bus down, a socket error); the thread
@@ -217,23 +245,12 @@ class ReceiveThread:
     def __init__(self, bus: can.BusABC, on_frame: Callable[[can.Message], None],
                  on_error: Callable[[Exception], None], name: str, priority: int,
                  poll_s: float = 0.05, error_backoff_s: float = 0.01) -> None:
+        super().__init__(name, priority)
         self.bus = bus
         self._on_frame = on_frame
         self._on_error = on_error
         self._poll_s = poll_s
         self._backoff_s = error_backoff_s
-        self._stop = threading.Event()
-        self.thread = RealtimeThread(self._run, name, priority)
-
-    def start(self) -> ReceiveThread:
-        """Start reading; return self."""
-        self.thread.start()
-        return self
-
-    @property
-    def grant(self) -> RealtimeGrant | None:
-        """What scheduling the thread got (after it started)."""
-        return self.thread.wait_granted()
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -247,9 +264,3 @@ class ReceiveThread:
                 continue
             if msg is not None:
                 self._on_frame(msg)
-
-    def stop(self, timeout: float = 1.0) -> None:
-        """Stop reading and wait for the thread (at most ``timeout`` s)."""
-        self._stop.set()
-        if self.thread.is_alive() and self.thread is not threading.current_thread():
-            self.thread.join(timeout)
