@@ -82,7 +82,7 @@ from spheroplat_ros.core.realtime import (
 from spheroplat_ros.core.supervision import Fault
 from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor
 from spheroplat_ros.nodes.realtime_log import claim_process_priority, log_grant
-from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
+from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
 
 _I32 = (-(2**31), 2**31 - 1)
 #: Warnings about refused setpoints at most this often (s).
@@ -510,9 +510,9 @@ def main(args: list[str] | None = None) -> None:
     executor.add_node(node)
     try:
         claim_process_priority(node, CONTROL_EXECUTOR_PRIORITY)  # before the executor's threads
-        executor.spin()
+        spin_until_shutdown(node, executor.spin)
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        pass  # before the spin: during the scheduling claim
     finally:
         executor.shutdown()
         node.destroy_node()

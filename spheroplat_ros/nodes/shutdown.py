@@ -41,3 +41,27 @@ def quiet_at_shutdown(callback: Callable[..., Any]) -> Callable[..., Any]:
             return None  # SIGINT/SIGTERM shut the context down under this callback
 
     return wrapper
+
+
+def spin_until_shutdown(node: Node, spin: Callable[[], Any] | None = None) -> None:
+    """Spin ``node`` (``rclpy.spin``, or ``spin()``) until Ctrl-C or SIGTERM ends it.
+
+    The same window as :func:`quiet_at_shutdown`, in the executor itself: when the
+    signal shuts the context down between two turns of rclpy 7.1's wait loop, the next
+    turn raises ``RCLError`` ("failed to initialize wait set: the given context is not
+    valid") instead of ``ExternalShutdownException`` (seen: sim_drive exit 1 at the end of
+    a demo). That error ends the spin quietly only when the context is down.
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    try:
+        if spin is None:
+            rclpy.spin(node)
+        else:
+            spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except _rclpy.RCLError:
+        if node.context.ok():
+            raise

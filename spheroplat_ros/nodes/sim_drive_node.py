@@ -52,7 +52,7 @@ from spheroplat_ros.core.realtime import (
 )
 from spheroplat_ros.core.sim_drive import FaultKind, SimulatedDrives
 from spheroplat_ros.nodes.realtime_log import claim_process_priority, log_grant
-from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
+from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
 
 #: The value of ``sim.<joint>.inject_fault`` that ends the lasting injected faults.
 CLEAR = 'clear'
@@ -231,9 +231,9 @@ def main(args: list[str] | None = None) -> None:
     node = SimDriveNode()
     try:
         claim_process_priority(node, CONTROL_EXECUTOR_PRIORITY)  # before the executor's threads
-        rclpy.spin(node)
+        spin_until_shutdown(node)
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        pass  # before the spin: during the scheduling claim
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

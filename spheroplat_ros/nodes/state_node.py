@@ -95,7 +95,7 @@ from spheroplat_ros.core.realtime import (
     ReceiveThread,
 )
 from spheroplat_ros.nodes.realtime_log import claim_process_priority, log_grant
-from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
+from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
 
 _I32 = (-(2**31), 2**31 - 1)
 #: History depth of the per-cycle topics (0.4 s of cycles at 4 ms).
@@ -461,9 +461,9 @@ def main(args: list[str] | None = None) -> None:
     node = StateNode()
     try:
         claim_process_priority(node, MONITOR_EXECUTOR_PRIORITY)  # before the executor's threads
-        rclpy.spin(node)
+        spin_until_shutdown(node)
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        pass  # before the spin: during the scheduling claim
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

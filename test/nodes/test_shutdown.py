@@ -20,7 +20,7 @@ from spheroplat_ros.core.pdo import encode_tpdo1
 from spheroplat_ros.nodes.cueing_node import CueingNode
 from spheroplat_ros.nodes.drive_publisher_node import DrivePublisherNode
 from spheroplat_ros.nodes.driver_node import DriverNode
-from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
+from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
 from spheroplat_ros.nodes.sim_drive_node import SimDriveNode
 from spheroplat_ros.nodes.state_node import StateNode
 
@@ -55,6 +55,25 @@ def test_the_decorator_swallows_the_error_only_after_shutdown(context):
         talker.publisher.publish(Int32())  # what the callbacks meet
     assert talker.talk() is None and talker.sent == 1
     assert talker.fail() is None
+    talker.destroy_node()
+
+
+def test_a_spin_ended_by_shutdown_ends_quietly_and_a_real_failure_is_raised(context):
+    talker = Talker(context)
+
+    def middleware_fails():
+        raise _rclpy.RCLError('an error of the middleware')
+
+    with pytest.raises(_rclpy.RCLError, match='middleware'):
+        spin_until_shutdown(talker, middleware_fails)  # the context is up: raised
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(talker)
+    rclpy.shutdown(context=context)
+    # What rclpy 7.1's spin meets when a signal shut the context down between two turns:
+    with pytest.raises(_rclpy.RCLError, match='context is not valid'):
+        executor.spin_once(timeout_sec=0.01)
+    spin_until_shutdown(talker, lambda: executor.spin_once(timeout_sec=0.01))  # quiet
+    executor.shutdown()
     talker.destroy_node()
 
 
