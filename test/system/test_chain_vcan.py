@@ -122,13 +122,10 @@ class Chain:
     def wait(self, condition, what: str, force: float | None = None, distance=None) -> None:
         """Spin (publishing the IMU at 50 Hz if ``force`` is given) until ``condition()``.
 
-        Fails after STALL_S s without progress: ``distance()`` (how far from done; default:
-        joint states not yet received) reaching a new low. HANG_S bounds the whole wait.
+        With ``distance()`` (how far from done), fails after STALL_S s in which it reached
+        no new low; without (the start-up: processes importing, the drives booting,
+        nothing to measure, over a minute beside a loaded host), only HANG_S bounds it.
         """
-        def default_distance() -> float:
-            return -float(len(self.joints))
-
-        distance = distance or default_distance
         started = last_progress = next_publish = time.monotonic()
         best = math.inf
         while not condition():
@@ -136,7 +133,9 @@ class Chain:
                 if proc.poll() is not None:
                     pytest.fail(f'{name} exited with {proc.returncode}:\n{proc.stdout.read()}')
             now = time.monotonic()
-            if (current := distance()) < best - 1e-6:
+            if distance is None:
+                last_progress = now
+            elif (current := distance()) < best - 1e-6:
                 best, last_progress = current, now
             assert now - last_progress < STALL_S, \
                 f'no progress towards {what} for {STALL_S} s (at {best})'
