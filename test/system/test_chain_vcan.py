@@ -173,8 +173,11 @@ def chain():
 
 
 def test_a_sustained_forward_force_tilts_the_platform_back_and_it_returns(chain):
-    chain.wait(lambda: chain.driver_bus.startswith('active') and len(chain.joints) > 5,
-               'the driver active and joint states from the state node')
+    # ... and the cueing matched to this test's IMU publisher: beside a loaded host, DDS
+    # discovery in the VM took longer than a minute, and an IMU nobody hears tilts nothing.
+    chain.wait(lambda: chain.driver_bus.startswith('active') and len(chain.joints) > 5
+               and chain.imu.get_subscription_count() >= 1,
+               'the driver active, joint states from the state node, the cueing listening')
     assert abs(chain.tilt()) < 1e-3  # at neutral before any input
     target = -math.asin(float(PARAMS['cueing.tilt.gain']) * FORCE / STANDARD_GRAVITY)
     start, started = len(chain.joints), time.monotonic()
