@@ -213,8 +213,9 @@ class ProcessDemoRun(DemoOperator):
         # The state node's counts once final: two reports in a row (every
         # state.diagnostic_period) the same, after the bus went quiet. It may still be
         # publishing the cycles it queued when the drives stopped.
-        keys = ('frames', 'cycles', 'incomplete cycles', 'cycles published',
-                'cycles dropped (backlog full)')
+        from spheroplat_ros.cli.demo import STATE_COUNTS
+
+        keys = STATE_COUNTS
         reports: list[dict[str, str]] = []
 
         def settled() -> bool:
