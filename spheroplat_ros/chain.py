@@ -37,19 +37,28 @@ class ChainNode:
     executable: str  #: console script: ``ros2 run spheroplat_ros <executable>``
     module: str  #: the same entry point as ``python -m <module>``
     takes_bus: bool  #: whether it opens the CAN bus (``can.interface`` / ``can.channel``)
+    #: what its log says once it is up and about to spin (after its imports, the slow part
+    #: of a start on a small machine)
+    ready_line: str
     lifecycle: bool = False  #: a lifecycle node (the launch files configure/activate it)
     simulated: bool = False  #: stands in for hardware (sim.launch.py only, never on a robot)
 
+
+#: The line a node logs when it has claimed (or been refused) the scheduling of its main
+#: thread, just before it spins (:func:`spheroplat_ros.nodes.realtime_log.log_grant`).
+MAIN_THREAD_LINE = 'MainThread: '
 
 #: Start order: the drives first (they must be on the bus to boot when the driver resets
 #: them), the state node (it records from the first TPDO1), the driver, the cueing.
 CHAIN: tuple[ChainNode, ...] = (
     ChainNode('sim_drive', 'sim_drive', f'{PACKAGE}.nodes.sim_drive_node', takes_bus=True,
-              simulated=True),
-    ChainNode('state', 'state', f'{PACKAGE}.nodes.state_node', takes_bus=True),
+              ready_line=MAIN_THREAD_LINE, simulated=True),
+    ChainNode('state', 'state', f'{PACKAGE}.nodes.state_node', takes_bus=True,
+              ready_line=MAIN_THREAD_LINE),
     ChainNode('driver', 'driver', f'{PACKAGE}.nodes.driver_node', takes_bus=True,
-              lifecycle=True),
-    ChainNode('cueing', 'cueing', f'{PACKAGE}.nodes.cueing_node', takes_bus=False),
+              ready_line=MAIN_THREAD_LINE, lifecycle=True),
+    ChainNode('cueing', 'cueing', f'{PACKAGE}.nodes.cueing_node', takes_bus=False,
+              ready_line='cueing in '),
 )
 
 
@@ -167,6 +176,10 @@ class ChainProcesses:
     def log(self, name: str) -> str:
         """Return what process ``name`` has logged so far."""
         return (self.log_dir / f'{name}.log').read_text(errors='replace')
+
+    def ready(self, entry: ChainNode) -> bool:
+        """Whether the chain node ``entry``, started under its name, has logged its ready line."""
+        return entry.ready_line in self.log(entry.name)
 
 
 def process_cpu_seconds(pid: int) -> float:

@@ -18,6 +18,8 @@ from pathlib import Path
 
 import pytest
 
+from spheroplat_ros.chain import CHAIN
+
 from conftest import REPO_ROOT, fresh_domain_env
 
 PACKAGE = 'spheroplat_ros'
@@ -29,10 +31,8 @@ NODE_EXECUTABLES = {
 }
 # The CAN nodes use python-can's in-process bus here: this kernel has no SocketCAN.
 HOST_OVERRIDES = ['-p', 'can.interface:=virtual']
-#: What each node logs last before it spins: the cueing its configuration, the nodes with
-#: cycle threads what scheduling their main thread got.
-READY_LINES = {'cueing': 'cueing in ', 'driver': 'MainThread: ', 'state': 'MainThread: ',
-               'sim_drive': 'MainThread: '}
+#: What each node logs last before it spins (the chain's own description of its nodes).
+READY_LINES = {entry.executable: entry.ready_line for entry in CHAIN}
 _SKIP_DIRS = {'.venv', 'build', 'install', 'log', 'runs', '.git', '__pycache__',
               '.hypothesis', '.mypy_cache', '.ruff_cache', '.pytest_cache'}
 
