@@ -36,6 +36,30 @@ def next_domain() -> int:
 #: bench/bench_chain.py.
 VM_NORMAL_SCHEDULING = ['-p', 'rt.priority:=0']
 
+#: s, the CAN cycle of the vcan0 tests that run the driver in the emulated VM.
+VM_CYCLE = 0.05
+
+
+def vm_can_timing(cycle_s: float = VM_CYCLE) -> list[str]:
+    """The VM's CAN timing, for the driver, the simulated drives and the state node.
+
+    A ``cycle_s`` cycle, 30 cycles without TPDO1, 3 s heartbeats (lost after 9 s), 10x
+    the shipped following-error windows, patient SDO. Measured in the VM at a 50 ms
+    cycle, the driver alone takes about half a virtual core and the simulated drives a
+    fifth (Python there is ~15x slower), on a host whose other work the VM's virtual
+    cores share. Beside a busy loop on the host, frames (even the BCM's) came late by a
+    second, and with the whole chain running the driver heard a third of the drives'
+    TPDO1s and lost their heartbeats: the CPU the chain needs at 50 ms is more than a
+    loaded host leaves the VM, so the chain test runs at 100 ms.
+    """
+    return [
+        '-p', f'can.cycle_period:={cycle_s}', '-p', 'can.tpdo_missing_cycles:=30',
+        '-p', 'can.master_heartbeat_period:=3.0', '-p', 'can.drive_heartbeat_period:=3.0',
+        '-p', 'drives.yaw.following_error_window:=200000',
+        '-p', 'drives.crank.following_error_window:=400000',
+        '-p', 'driver.sdo_timeout:=3.0', '-p', 'driver.startup_timeout:=60.0',
+    ]
+
 
 def fresh_domain_env() -> dict[str, str]:
     """Return an environment for a new process group, with a ROS domain of its own."""
@@ -84,6 +108,23 @@ def context():
     private = private_context()
     yield private
     rclpy.try_shutdown(context=private)
+
+
+#: Where the node processes of the system tests write what they print, one folder per
+#: test and one file per process (kept after the run, for a post-mortem). A file, never
+#: an unread pipe: a pipe fills at 64 KiB and then blocks the process's next write, so a
+#: node that logs a warning a second over a minutes-long test in the VM would stop dead.
+TEST_LOGS = REPO_ROOT / 'build' / 'test-logs'
+
+
+def process_log_dir(name: str) -> Path:
+    """An empty folder under :data:`TEST_LOGS` for one test's process logs."""
+    import shutil
+
+    folder = TEST_LOGS / name
+    shutil.rmtree(folder, ignore_errors=True)
+    folder.mkdir(parents=True)
+    return folder
 
 
 def stop_process(proc, timeout_s: float = 30.0) -> str:

@@ -34,41 +34,48 @@ from pathlib import Path
 import can
 import pytest
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from spheroplat_ros.chain import ChainProcesses, node
 from spheroplat_ros.core import pdo
 from spheroplat_ros.core.canopen_ids import CobFunction, split_cob_id
 from spheroplat_ros.core.cia402 import Cia402State, decode_state
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.joint_scaling import JointScaling
 
-from conftest import PLATFORM_YAML, REPO_ROOT, VM_NORMAL_SCHEDULING, fresh_domain_env
+from conftest import (
+    PLATFORM_YAML,
+    REPO_ROOT,
+    VM_CYCLE,
+    VM_NORMAL_SCHEDULING,
+    fresh_domain_env,
+    process_log_dir,
+    vm_can_timing,
+)
 
 pytestmark = pytest.mark.vcan
 PARAMS = load_parameters(PLATFORM_YAML)
 NODES = {j: int(PARAMS[f'drives.{j}.node_id']) for j in ('yaw', 'crank')}
 SCALING = {j: JointScaling.from_parameters(PARAMS, j) for j in NODES}
 DEADLINE = 120.0  # s: a guard against a hang (the VM emulates the CPU), not a timing
-CYCLE = 0.05  # s, can.cycle_period in the VM
+CYCLE = VM_CYCLE  # s
 QUICK_STOP, ENABLE_OPERATION = 0x02, 0x0F
 BUS = ['-p', 'can.interface:=socketcan', '-p', 'can.channel:=vcan0']
-#: The VM's timing: a 50 ms cycle, 1 s heartbeats (lost after 3 s), 30 cycles without
-#: TPDO1, 10x the shipped following-error windows, patient SDO. Measured in the VM at
-#: this cycle, the driver alone takes about half a virtual core and the simulated drives
-#: a fifth (Python there is ~15x slower), on a host whose other work the VM's virtual
-#: cores share: with the host loaded, frames (even the BCM's) come late by a second.
-VM_TIMING = [
-    '-p', f'can.cycle_period:={CYCLE}', '-p', 'can.tpdo_missing_cycles:=30',
-    '-p', 'can.master_heartbeat_period:=1.0', '-p', 'can.drive_heartbeat_period:=1.0',
-    '-p', 'drives.yaw.following_error_window:=200000',
-    '-p', 'drives.crank.following_error_window:=400000',
-    '-p', 'driver.sdo_timeout:=3.0', '-p', 'driver.startup_timeout:=60.0',
-    *VM_NORMAL_SCHEDULING,
-]
+VM_TIMING = [*vm_can_timing(CYCLE), *VM_NORMAL_SCHEDULING]  # conftest.vm_can_timing: why
 REPORT = REPO_ROOT / 'build' / 'vcan' / 'driver_sync_jitter.json'
+
+
+@dataclass(frozen=True)
+class CycleCount:
+    """The driver's own count of its cycles and of the SYNCs it saw, from /diagnostics."""
+
+    stamp: float  #: s, system clock (the clock of the kernel's frame timestamps too)
+    cycles: int
+    syncs: int
 
 
 @dataclass(frozen=True)
@@ -132,35 +139,52 @@ class System:
 
     def __init__(self) -> None:
         self.env = fresh_domain_env()
+        self.procs = ChainProcesses(process_log_dir('driver_vcan'), self.env)
         self.recorder = Recorder()  # before the processes: see the boot-ups
-        # A coarser motor model step: the same dynamics for a 50 ms cycle, less CPU.
-        self.sim = self._start('spheroplat_ros.nodes.sim_drive_node',
-                               [*BUS, *VM_NORMAL_SCHEDULING,
-                                '-p', 'sim.integration_step:=0.002'])
-        self.driver = self._start('spheroplat_ros.nodes.driver_node',
-                                  [*BUS, *VM_TIMING, '-p', 'driver.autostart:=true',
-                                   '-p', 'driver.use_bcm_sync:=true'])
+        self.driver_expected = True  #: False once the test kills it
+        # A coarser motor model step: the same dynamics for a 50 ms cycle, less CPU. The
+        # driver only once the drives' process is up: see test_chain_vcan's Chain.start.
+        self._start('sim_drive', [*BUS, *VM_NORMAL_SCHEDULING,
+                                  '-p', 'sim.integration_step:=0.002'])
+        self._start('driver', [*BUS, *VM_TIMING, '-p', 'driver.autostart:=true',
+                               '-p', 'driver.use_bcm_sync:=true'])
         self.context = Context()
         rclpy.init(context=self.context, domain_id=int(self.env['ROS_DOMAIN_ID']))
         self.node = rclpy.create_node('driver_vcan_test', context=self.context)
         self.setpoints = self.node.create_publisher(JointState, 'platform/setpoint', 10)
+        self.counts: list[CycleCount] = []
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._clients: dict[str, object] = {}
-        self.driver_expected = True  #: False once the test kills it
 
-    def _start(self, module: str, extra: list[str]) -> subprocess.Popen:
-        command = [sys.executable, '-m', module, '--ros-args', '--params-file',
-                   str(PLATFORM_YAML), *extra]
-        return subprocess.Popen(command, env=self.env, cwd=REPO_ROOT, stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT, text=True)
+    def _start(self, name: str, extra: list[str]) -> None:
+        """Start the chain node ``name`` and wait until it is up."""
+        entry = node(name)
+        self.procs.start(name, [sys.executable, '-m', entry.module, '--ros-args',
+                                '--params-file', str(PLATFORM_YAML), *extra])
+        end = time.monotonic() + DEADLINE
+        while not self.procs.ready(entry):
+            self.alive()
+            assert time.monotonic() < end, f'{name} not up after {DEADLINE} s'
+            time.sleep(0.1)
+
+    @property
+    def driver(self) -> subprocess.Popen:
+        return self.procs.procs['driver']
+
+    def _on_diagnostics(self, message: DiagnosticArray) -> None:
+        for status in message.status:
+            values = {v.key: v.value for v in status.values}
+            if status.name == 'driver: bus' and 'cycles' in values:
+                stamp = message.header.stamp.sec + 1e-9 * message.header.stamp.nanosec
+                self.counts.append(CycleCount(stamp, int(values['cycles']),
+                                              int(values['SYNCs'])))
 
     def alive(self) -> None:
-        procs = [('sim_drive', self.sim)] + [('driver', self.driver)] * self.driver_expected
-        for name, proc in procs:
-            if proc.poll() is not None:
-                output = proc.stdout.read() if proc.stdout else ''
-                pytest.fail(f'{name} exited with {proc.returncode}:\n{output}')
+        for name, code in self.procs.exited().items():
+            if name != 'driver' or self.driver_expected:
+                pytest.fail(f'{name} exited with {code}:\n{self.procs.log(name)}')
 
     def wait(self, condition: Callable[[], bool], what: str,
              publish: tuple[float, float] | None = None) -> None:
@@ -218,15 +242,8 @@ class System:
     def close(self) -> str:
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
-        output = ''
-        for proc in (self.driver, self.sim):
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-            try:
-                output += proc.communicate(timeout=60)[0] or ''
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                output += proc.communicate()[0] or ''
+        self.procs.stop_all(60.0)
+        output = ''.join(self.procs.log(name) for name in self.procs.procs)
         self.recorder.close()
         return output
 
@@ -281,6 +298,7 @@ def test_boot_up_to_operation_enabled(system):
 
 def test_follows_a_setpoint_stream_with_the_kernels_sync(system, record_property):
     mark = system.recorder.mark()
+    counts_before = len(system.counts)
     start = time.monotonic()
     while time.monotonic() - start < 6.0:  # a 0.25 Hz sine, published every cycle
         t = time.monotonic() - start
@@ -301,17 +319,34 @@ def test_follows_a_setpoint_stream_with_the_kernels_sync(system, record_property
     }
     rpdos = {j: system.recorder.since(mark, CobFunction.RPDO1, n) for j, n in NODES.items()}
     report['rpdo_per_sync'] = {j: len(f) / len(syncs) for j, f in rpdos.items()}
+    # The driver's own counts over the same stretch of the bus: between two of its
+    # /diagnostics reports, by the kernel's receive timestamps.
+    window = system.counts[counts_before:]
+    assert len(window) >= 2, f'{len(window)} driver diagnostics in 6 s'
+    first, last = window[0], window[-1]
+    ran, saw = last.cycles - first.cycles, last.syncs - first.syncs
+    on_bus = {j: sum(first.stamp < f.timestamp <= last.stamp for f in frames)
+              for j, frames in rpdos.items()}
+    bus_syncs = sum(first.stamp < t <= last.stamp for t in syncs)
+    report.update(driver_cycles=ran, driver_syncs_seen=saw, bus_syncs_in_window=bus_syncs,
+                  rpdos_in_window=on_bus)
     REPORT.parent.mkdir(parents=True, exist_ok=True)
     REPORT.write_text(json.dumps(report, indent=2))
     for key, value in report.items():
         if isinstance(value, float):
             record_property(f'driver_sync_{key}', round(value, 4))
     print('driver SYNC over vcan0:', json.dumps(report))
-    # Behaviour: the kernel's SYNC at about the cycle, one RPDO1 per drive per SYNC (the
-    # cycle runs on each SYNC seen), targets that moved with the sine, no quick stop.
+    # Behaviour: the kernel's SYNC at about the cycle; the driver runs one cycle on each
+    # SYNC it sees and sends one RPDO1 per drive per cycle (never a burst). How many of
+    # the SYNCs a loaded VM lets the driver see in time is the machine's, so that share is
+    # reported, not bounded: the bound is the driver's own count (a report's counters and
+    # its stamp are a cycle or two apart, hence the slack).
     assert abs(report['mean_period_ms'] - 1e3 * CYCLE) < 0.5 * 1e3 * CYCLE
+    assert ran > 0 and abs(ran - saw) <= 2, (ran, saw)
+    assert saw <= bus_syncs + 2, (saw, bus_syncs)
     for joint, ratio in report['rpdo_per_sync'].items():
-        assert 0.8 < ratio <= 1.05, (joint, ratio)
+        assert ratio <= 1.05, (joint, ratio)
+        assert abs(on_bus[joint] - ran) <= 2, (joint, on_bus[joint], ran)
     targets = {j: [SCALING[j].to_rad(pdo.decode_rpdo1(f.data).target_counts) for f in frames]
                for j, frames in rpdos.items()}
     assert max(targets['yaw']) > 0.08 and min(targets['yaw']) < -0.08
@@ -381,6 +416,7 @@ def test_a_killed_driver_leaves_the_drives_to_stop_by_themselves(system):
     time.sleep(1.0)
     late = [f for f in system.recorder.since(mark, CobFunction.SYNC) if f.seen > killed + 0.5]
     assert late == [], f'{len(late)} SYNCs after the driver was killed'
-    for joint, node_id in NODES.items():
-        beats = system.recorder.since(mark, CobFunction.HEARTBEAT, node_id)
-        assert beats and beats[-1].data == b'\x7f', (joint, beats[-1:])  # pre-operational
+    # Each drive then says pre-operational in its heartbeats (one a heartbeat period on).
+    system.wait(lambda: all(
+        (beats := system.recorder.since(mark, CobFunction.HEARTBEAT, n)) and
+        beats[-1].data == b'\x7f' for n in NODES.values()), 'both drives pre-operational')
