@@ -10,19 +10,20 @@ when the input stops. Runs where vcan0 exists:
 
     tools/vcan_vm.sh .venv/bin/python -m pytest -m vcan test/system/test_chain_vcan.py
 
-The VM emulates its CPU and runs four node processes on two virtual cores: a 50 ms CAN
-cycle with wider supervision times (as test_driver_vcan.py), setpoints at 50 Hz and a
-1 s setpoint timeout. What is asserted is behaviour, not timing.
+The VM emulates its CPU and runs four node processes on two virtual cores: a 100 ms CAN
+cycle with wider supervision times (conftest.vm_can_timing, as test_driver_vcan.py),
+setpoints at 20 Hz and a 3 s setpoint timeout. What is asserted is behaviour, not timing.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import subprocess
 import time
+from itertools import pairwise
 from pathlib import Path
 
+import can
 import numpy as np
 import pytest
 import rclpy
@@ -32,7 +33,8 @@ from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64
 
-from spheroplat_ros.chain import CHAIN, bus_parameters, node_command
+from spheroplat_ros.chain import CHAIN, ChainProcesses, bus_parameters, node_command
+from spheroplat_ros.core.canopen_ids import CobFunction, cob_id
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.input_conventions import STANDARD_GRAVITY
 from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
@@ -42,7 +44,8 @@ from conftest import (
     REPO_ROOT,
     VM_NORMAL_SCHEDULING,
     fresh_domain_env,
-    stop_process,
+    process_log_dir,
+    vm_can_timing,
 )
 
 pytestmark = pytest.mark.vcan
@@ -56,22 +59,21 @@ STALL_S = 60.0
 HANG_S = 900.0
 FORCE = 2.0  # m/s², forward specific force of the simulated vehicle
 BUS = bus_parameters('socketcan', 'vcan0')  # driver.use_bcm_sync true: the kernel's SYNC
-VM_TIMING = [
-    '-p', 'can.cycle_period:=0.05', '-p', 'can.tpdo_missing_cycles:=30',
-    '-p', 'can.master_heartbeat_period:=1.0', '-p', 'can.drive_heartbeat_period:=1.0',
-    '-p', 'drives.yaw.following_error_window:=200000',
-    '-p', 'drives.crank.following_error_window:=400000',
-    '-p', 'driver.sdo_timeout:=3.0', '-p', 'driver.startup_timeout:=60.0',
-]
+#: s: the whole chain at the driver test's 50 ms needs more CPU than a loaded host leaves
+#: the VM (conftest.vm_can_timing says what was seen).
+CYCLE = 0.1
+VM_CAN_TIMING = vm_can_timing(CYCLE)
 #: Over the parameters file and the bus, per node of the chain.
 VM_OVERRIDES = {
-    'sim_drive': [*VM_TIMING, '-p', 'sim.integration_step:=0.002'],
-    'driver': [*VM_TIMING, '-p', 'driver.autostart:=true', '-p', 'driver.setpoint_timeout:=1.0'],
-    'state': VM_TIMING,
-    # The test's own 50 Hz IMU stream is late by more than the shipped 0.2 s now and then
-    # in the VM (its process shares two emulated cores with four nodes): a stale input
+    'sim_drive': [*VM_CAN_TIMING, '-p', 'sim.integration_step:=0.002'],
+    'driver': [*VM_CAN_TIMING, '-p', 'driver.autostart:=true',
+               '-p', 'driver.setpoint_timeout:=3.0'],
+    'state': VM_CAN_TIMING,
+    # The test's own 20 Hz IMU stream is late by more than the shipped 0.2 s now and then
+    # in the VM (its process shares two emulated cores with four nodes), and beside a
+    # loaded host the cueing itself fell 1.0-1.6 s behind the clock: a stale input
     # would fade the cue towards neutral mid-test.
-    'cueing': ['-p', 'cueing.output_rate:=50.0', '-p', 'cueing.stale_timeout:=2.0'],
+    'cueing': ['-p', 'cueing.output_rate:=20.0', '-p', 'cueing.stale_timeout:=5.0'],
 }
 #: Node name -> command line, in the chain's start order.
 NODES = {entry.name: node_command(entry, str(PLATFORM_YAML), BUS,
@@ -85,20 +87,59 @@ def tilt_of(crank_rad: float) -> float:
     return float(KINEMATICS.tilt(crank_rad))
 
 
+class BusWatch(can.Listener):
+    """The drives' heartbeats and TPDO1s on vcan0, by the kernel's timestamps.
+
+    For the post-mortem of a fault: whether a drive really went silent on the bus or
+    only the driver failed to hear it.
+    """
+
+    def __init__(self, node_ids: dict[str, int]) -> None:
+        self.names = {cob_id(CobFunction.HEARTBEAT, n): j for j, n in node_ids.items()}
+        self.tpdo_names = {cob_id(CobFunction.TPDO1, n): j for j, n in node_ids.items()}
+        self.heartbeats: dict[str, list[float]] = {j: [] for j in node_ids}
+        self.tpdos = dict.fromkeys(node_ids, 0)
+        self.bus = can.Bus(interface='socketcan', channel='vcan0')
+        self._notifier = can.Notifier(self.bus, [self], timeout=0.1)
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if (joint := self.names.get(msg.arbitration_id)) is not None:
+            self.heartbeats[joint].append(msg.timestamp)
+        elif (joint := self.tpdo_names.get(msg.arbitration_id)) is not None:
+            self.tpdos[joint] += 1
+
+    def summary(self, since: float = -math.inf) -> dict[str, dict[str, float]]:
+        """Per drive: heartbeats, the longest gap between them (s, from ``since``, Unix
+        time: the driver's configuration of the heartbeats), TPDO1s seen."""
+        out = {}
+        for joint, stamps in self.heartbeats.items():
+            times = [since, *(t for t in stamps if t >= since)] if since > -math.inf else stamps
+            out[joint] = {'heartbeats': len(stamps), 'tpdo1s': self.tpdos[joint],
+                          'max_heartbeat_gap_s': max((b - a for a, b in pairwise(times)),
+                                                     default=math.nan)}
+        return out
+
+    def close(self) -> None:
+        self._notifier.stop()
+        self.bus.shutdown()
+
+
 class Chain:
     """The four processes and the test's node: a simulator's IMU out, the platform in."""
 
     def __init__(self) -> None:
+        self.bus = BusWatch({j: int(PARAMS[f'drives.{j}.node_id']) for j in ('yaw', 'crank')})
         self.env = fresh_domain_env()
-        self.procs = {name: subprocess.Popen(
-            command, env=self.env, cwd=REPO_ROOT, stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT, text=True) for name, command in NODES.items()}
+        self.procs = ChainProcesses(process_log_dir('chain_vcan'), self.env)
         self.context = Context()
         rclpy.init(context=self.context, domain_id=int(self.env['ROS_DOMAIN_ID']))
         self.node = rclpy.create_node('chain_vcan_test', context=self.context)
         self.joints: list[tuple[float, float]] = []  # (yaw, crank) rad, measured
         self.deviations: list[float] = []  # m, head from its neutral point
         self.driver_bus = ''
+        self.active_since = -math.inf  # Unix time (s) the test first saw the driver active
+        self.driver_faults = '-'
+        self.driver_heard: dict[str, str] = {}  # joint -> the driver's TPDO1 count
         self.node.create_subscription(JointState, 'joint_states', self._on_joints, 1000)
         self.node.create_subscription(Float64, 'platform/head_deviation',
                                       lambda m: self.deviations.append(m.data), 1000)
@@ -106,6 +147,19 @@ class Chain:
         self.imu = self.node.create_publisher(Imu, 'vehicle/imu', 10)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
+
+    def start(self) -> None:
+        """Start the nodes one at a time, each once the one before is up; the driver last.
+
+        As ``spheroplat demo`` does: a node's start (its imports) is the heaviest thing
+        it does, and beside a loaded host several starting at once held the simulated
+        drives' heartbeats back by 10 s in the VM, which the driver, once supervising,
+        rightly takes for lost drives. The driver's supervision begins with its own
+        start, when the others are up.
+        """
+        for entry in sorted(CHAIN, key=lambda e: e.name == 'driver'):
+            self.procs.start(entry.name, NODES[entry.name])
+            self.wait(lambda entry=entry: self.procs.ready(entry), f'{entry.name} up')
 
     def _on_joints(self, message: JointState) -> None:
         position = dict(zip(message.name, message.position, strict=True))
@@ -115,12 +169,20 @@ class Chain:
         for status in message.status:
             if status.name == 'driver: bus':
                 self.driver_bus = status.message
+                if status.message.startswith('active') and self.active_since == -math.inf:
+                    self.active_since = time.time()
+                values = {v.key: v.value for v in status.values}
+                self.driver_faults = values.get('faults', '-')
+            elif status.name.startswith('driver: '):
+                values = {v.key: v.value for v in status.values}
+                joint = status.name.removeprefix('driver: ')
+                self.driver_heard[joint] = values.get('TPDO1 received', '?')
 
     def tilt(self) -> float:
         return tilt_of(self.joints[-1][1]) if self.joints else math.nan
 
     def wait(self, condition, what: str, force: float | None = None, distance=None) -> None:
-        """Spin (publishing the IMU at 50 Hz if ``force`` is given) until ``condition()``.
+        """Spin (publishing the IMU at 20 Hz if ``force`` is given) until ``condition()``.
 
         With ``distance()`` (how far from done), fails after STALL_S s in which it reached
         no new low; without (the start-up: processes importing, the drives booting,
@@ -129,9 +191,12 @@ class Chain:
         started = last_progress = next_publish = time.monotonic()
         best = math.inf
         while not condition():
-            for name, proc in self.procs.items():
-                if proc.poll() is not None:
-                    pytest.fail(f'{name} exited with {proc.returncode}:\n{proc.stdout.read()}')
+            for name, code in self.procs.exited().items():
+                pytest.fail(f'{name} exited with {code}:\n{self.procs.log(name)}')
+            if self.driver_faults != '-':  # nothing more to wait for: say what the bus saw
+                pytest.fail(f'driver fault while waiting for {what}: {self.driver_faults}; '
+                            f'on the bus: {self.bus.summary(self.active_since)}; '
+                            f'TPDO1s the driver heard: {self.driver_heard}')
             now = time.monotonic()
             if distance is None:
                 last_progress = now
@@ -146,19 +211,17 @@ class Chain:
                 message.linear_acceleration.x = force
                 message.linear_acceleration.z = STANDARD_GRAVITY
                 self.imu.publish(message)
-                next_publish += 0.02
+                next_publish += 0.05
             self.executor.spin_once(timeout_sec=0.01)
 
     def close(self) -> dict[str, tuple[int, str]]:
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
-        # The reverse start order: the cueing first (setpoints stop), the driver (brakes,
-        # disables), then the state node and the drives.
-        outputs = {}
-        for name in reversed(NODES):
-            output = stop_process(self.procs[name], 60.0)
-            outputs[name] = (self.procs[name].returncode, output)
-        return outputs
+        # The reverse start order: the driver first (it brakes and disables the drives),
+        # then the cueing, the state node and the drives.
+        codes = self.procs.stop_all(60.0)
+        self.bus.close()
+        return {name: (code, self.procs.log(name)) for name, code in codes.items()}
 
 
 @pytest.fixture(scope='module')
@@ -166,6 +229,11 @@ def chain():
     if not Path('/sys/class/net/vcan0').exists():
         pytest.fail('no vcan0 here: run inside tools/vcan_vm.sh')
     chain = Chain()
+    try:
+        chain.start()
+    except BaseException:
+        chain.close()
+        raise
     yield chain
     for name, (code, output) in chain.close().items():
         assert code == 0, f'{name} exited with {code}:\n{output[-4000:]}'
@@ -200,4 +268,5 @@ def test_a_sustained_forward_force_tilts_the_platform_back_and_it_returns(chain)
     REPORT.write_text(json.dumps({
         'target_tilt_deg': math.degrees(target), 'min_tilt_deg': math.degrees(tilts.min()),
         'seconds_to_98_percent': tilt_s, 'joint_states': len(chain.joints),
+        'bus since the driver was active': chain.bus.summary(chain.active_since),
         'max_head_deviation_mm': 1e3 * max(chain.deviations)}, indent=2))
