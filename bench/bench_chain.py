@@ -78,9 +78,9 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from spheroplat_ros.core.can_log import read_can_log  # noqa: E402
+from spheroplat_ros.core.can.can_log import read_can_log  # noqa: E402
 from spheroplat_ros.core.config import use_loopback_dds  # noqa: E402
-from spheroplat_ros.core.run_folder import RunFolder  # noqa: E402
+from spheroplat_ros.core.runs.run_folder import RunFolder  # noqa: E402
 
 SYNC_ID = 0x080
 JOINTS = ('yaw', 'crank')

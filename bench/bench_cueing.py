@@ -30,8 +30,8 @@ import numpy as np
 from scipy import signal
 
 from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.cueing import ClassicalWashout, CueingConfig, VehicleSample
-from spheroplat_ros.core.manoeuvres import demo_drive
+from spheroplat_ros.core.cueing.washout import ClassicalWashout, CueingConfig, VehicleSample
+from spheroplat_ros.core.runs.manoeuvres import demo_drive
 
 OUTPUT_RATE = 1000.0
 START = 2.0  # s into the demo drive: the pull-away, so the compared setpoints move

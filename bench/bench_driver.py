@@ -58,15 +58,15 @@ from sensor_msgs.msg import JointState
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from spheroplat_ros.core.can.pdo import decode_rpdo1  # noqa: E402
 from spheroplat_ros.core.config import load_parameters, use_loopback_dds  # noqa: E402
-from spheroplat_ros.core.drive_master import (  # noqa: E402
+from spheroplat_ros.core.driver.drive_master import (  # noqa: E402
     CycleRunner,
     DriveMaster,
     MasterConfig,
     parse_setpoint,
 )
-from spheroplat_ros.core.pdo import decode_rpdo1  # noqa: E402
-from spheroplat_ros.core.sim_drive import (  # noqa: E402
+from spheroplat_ros.core.sim.sim_drive import (  # noqa: E402
     SimDriveConfig,
     SimulatedDrives,
     drive_object_dictionary,

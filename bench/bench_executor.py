@@ -98,7 +98,7 @@ def row(context: Context, name: str, cycle_s: float, seconds: float,
         'drives.yaw.following_error_window', 'drives.crank.following_error_window')}
     overrides['driver.use_bcm_sync'] = False
     trips = _WatchdogTrips()
-    logging.getLogger('spheroplat_ros.core.drive_master').addHandler(trips)
+    logging.getLogger('spheroplat_ros.core.driver.drive_master').addHandler(trips)
     with drives_on(channel, params):
         bus = can.Bus(interface='virtual', channel=channel)
         node = DriverNode(bus=bus, context=context, parameter_overrides=[
@@ -144,7 +144,7 @@ def row(context: Context, name: str, cycle_s: float, seconds: float,
             node.trigger_deactivate()
             node.trigger_cleanup()
         finally:
-            logging.getLogger('spheroplat_ros.core.drive_master').removeHandler(trips)
+            logging.getLogger('spheroplat_ros.core.driver.drive_master').removeHandler(trips)
             executor.shutdown()
             spinner.join(timeout=5)
             node.destroy_node()

@@ -26,7 +26,7 @@ import numpy as np
 from scipy import optimize
 
 from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
+from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
 
 
 def shipped_kinematics() -> PlatformKinematics:

@@ -18,10 +18,10 @@ import time
 
 import can
 
-from spheroplat_ros.core import pdo
-from spheroplat_ros.core.canopen_ids import NmtCommand
+from spheroplat_ros.core.can import pdo
+from spheroplat_ros.core.can.canopen_ids import NmtCommand
 from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.sim_drive import SimulatedDrives
+from spheroplat_ros.core.sim.sim_drive import SimulatedDrives
 
 
 def main() -> None:

@@ -32,9 +32,9 @@ from pathlib import Path
 
 import can
 
+from spheroplat_ros.core.can.pdo import encode_tpdo1
 from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.pdo import encode_tpdo1
-from spheroplat_ros.core.platform_state import PlatformStateTracker
+from spheroplat_ros.core.state.platform_state import PlatformStateTracker
 
 PARAMS = load_parameters()
 NODE_IDS = [int(PARAMS[f'drives.{j}.node_id']) for j in ('yaw', 'crank')]

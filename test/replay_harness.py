@@ -18,18 +18,18 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
+from spheroplat_ros.core.can.pdo import encode_tpdo1
 from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.joint_scaling import JointScaling
-from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
-from spheroplat_ros.core.pdo import encode_tpdo1
-from spheroplat_ros.core.platform_state import PlatformStateTracker
-from spheroplat_ros.core.replay_check import (
+from spheroplat_ros.core.motion.joint_scaling import JointScaling
+from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
+from spheroplat_ros.core.runs.replay_check import (
     encoder_tolerances,
     joint_state_agreement,
     log_positions,
     positions_from_log,
 )
-from spheroplat_ros.core.run_folder import RunFolder
+from spheroplat_ros.core.runs.run_folder import RunFolder
+from spheroplat_ros.core.state.platform_state import PlatformStateTracker
 from spheroplat_ros.nodes.recorder_node import RecorderNode
 from spheroplat_ros.nodes.state_node import StateNode
 from spheroplat_ros.nodes.state_replay import drain_into_recorder

@@ -11,8 +11,8 @@ import time
 import numpy as np
 
 from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
-from spheroplat_ros.core.run_folder import BusInfo, RunFolder, RunManifest
+from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
+from spheroplat_ros.core.runs.run_folder import BusInfo, RunFolder, RunManifest
 
 GRAVITY_MPS2 = 9.80665
 

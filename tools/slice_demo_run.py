@@ -21,10 +21,10 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from spheroplat_ros.core.can_log import on_channel, read_can_log, write_can_log  # noqa: E402
-from spheroplat_ros.core.joint_scaling import JointScaling  # noqa: E402
-from spheroplat_ros.core.platform_state import PlatformStateTracker  # noqa: E402
-from spheroplat_ros.core.run_folder import RunFolder  # noqa: E402
+from spheroplat_ros.core.can.can_log import on_channel, read_can_log, write_can_log  # noqa: E402
+from spheroplat_ros.core.motion.joint_scaling import JointScaling  # noqa: E402
+from spheroplat_ros.core.runs.run_folder import RunFolder  # noqa: E402
+from spheroplat_ros.core.state.platform_state import PlatformStateTracker  # noqa: E402
 
 SYNC_ID = 0x080
 CHANNEL = 'can0'

@@ -42,7 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def render(folder_path: Path, args: argparse.Namespace, title: str = '') -> AnimationResult:
     """Render a run folder as ``args`` say, with a progress line; returns the result."""
     from spheroplat_ros.cli.progress import ProgressLine
-    from spheroplat_ros.core.run_folder import (
+    from spheroplat_ros.core.runs.run_folder import (
         ANIMATION_GIF_FILE,
         ANIMATION_MP4_FILE,
         RunFolder,
@@ -73,7 +73,7 @@ def render(folder_path: Path, args: argparse.Namespace, title: str = '') -> Anim
 
 def run(args: argparse.Namespace) -> int:
     """Render the run; print where the files are."""
-    from spheroplat_ros.core.run_folder import RunFolderError
+    from spheroplat_ros.core.runs.run_folder import RunFolderError
 
     try:
         result = render(args.run, args)

@@ -1,6 +1,6 @@
 """``spheroplat demo``: the whole chain on a drive, into a run folder you can look at.
 
-A built-in vehicle (:func:`spheroplat_ros.core.manoeuvres.demo_drive`: pull away, lane
+A built-in vehicle (:func:`spheroplat_ros.core.runs.manoeuvres.demo_drive`: pull away, lane
 change, slalom, braking stop; or a recorded drive with ``--input FILE.csv``) is published
 as sensor_msgs/Imu on ``vehicle/imu`` the way a simulator bridge would (REP 145, FLU,
 gravity included) -> ``cueing`` -> ``driver`` -> two simulated CiA 402 drives on a CAN
@@ -96,7 +96,7 @@ class DemoBus:
 
     def open(self, receive_own_messages: bool = False) -> Any:
         """Open a new bus instance on the demo's channel."""
-        from spheroplat_ros.core.can_bus import open_bus
+        from spheroplat_ros.core.can.can_bus import open_bus
 
         return open_bus(self.interface, self.channel,
                         receive_own_messages=receive_own_messages)
@@ -154,7 +154,7 @@ def choose_bus(wanted: str = 'auto') -> DemoBus:
 # ---------------------------------------------------------------------- the drive
 def load_motion(args: argparse.Namespace) -> Any:
     """Return the drive to play: built-in demo_drive() or --input, cut to --duration."""
-    from spheroplat_ros.core import manoeuvres
+    from spheroplat_ros.core.runs import manoeuvres
 
     motion = (manoeuvres.load_drive(args.input, args.convention) if args.input
               else manoeuvres.demo_drive())
@@ -191,7 +191,7 @@ class DemoRun(DemoOperator):
         import numpy as np
         import rclpy
 
-        from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
+        from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
         from spheroplat_ros.nodes.cueing_node import CueingNode
         from spheroplat_ros.nodes.drive_publisher_node import DrivePublisherNode
         from spheroplat_ros.nodes.driver_node import DriverNode
@@ -250,7 +250,7 @@ class DemoRun(DemoOperator):
 
     def platform_ready(self) -> bool:
         """Whether the driver has both drives enabled and joint states flow."""
-        from spheroplat_ros.core.drive_master import MasterPhase
+        from spheroplat_ros.core.driver.drive_master import MasterPhase
 
         master = self.driver.master
         return (master is not None and master.phase is MasterPhase.ENABLED
@@ -364,7 +364,7 @@ def play(run: Any, motion: Any, startup_limit_s: float, tail_s: float) -> dict[s
 def run(args: argparse.Namespace) -> int:
     """Run the chain, then write the scores, the plot and the animation."""
     from spheroplat_ros.core.config import load_parameters, use_loopback_dds
-    from spheroplat_ros.core.run_folder import BusInfo, RunFolder, RunManifest
+    from spheroplat_ros.core.runs.run_folder import BusInfo, RunFolder, RunManifest
 
     use_loopback_dds()
     wall_started = time.monotonic()
@@ -376,7 +376,7 @@ def run(args: argparse.Namespace) -> int:
     folder.write_parameters(params)
     shipped = load_parameters(args.params)
     overrides = {k: v for k, v in params.items() if shipped.get(k) != v}
-    source = str(args.input) if args.input else 'spheroplat_ros.core.manoeuvres.demo_drive()'
+    source = str(args.input) if args.input else 'spheroplat_ros.core.runs.manoeuvres.demo_drive()'
     print(f'drive: {motion.description} ({float(motion.time[-1]):.1f} s, {source})', flush=True)
 
     switch_interval = sys.getswitchinterval()
@@ -483,8 +483,8 @@ def score_lines(scores: dict[str, Any]) -> list[str]:
 
 def finish(folder: Any, manifest: Any, args: argparse.Namespace) -> dict[str, Any]:
     """Write the evaluation, the plot and the animation; return the scores."""
-    from spheroplat_ros.core.run_evaluation import evaluate_run
-    from spheroplat_ros.core.run_folder import PLOT_FILE
+    from spheroplat_ros.core.runs.run_evaluation import evaluate_run
+    from spheroplat_ros.core.runs.run_folder import PLOT_FILE
     from spheroplat_ros.viz.run_plot import RunSeries, plot_run, summary
 
     scores = evaluate_run(folder)

@@ -49,7 +49,7 @@ class ProcessDemoRun(DemoOperator):
         from sensor_msgs.msg import JointState
         from std_srvs.srv import Trigger
 
-        from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
+        from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
         from spheroplat_ros.nodes.drive_publisher_node import DrivePublisherNode
 
         super().__init__()

@@ -2,7 +2,7 @@ r"""``spheroplat evaluate``: score the motion cueing with a vestibular perceptio
 
 Runs the cueing of the parameters file over built-in manoeuvres and/or recorded drives
 and reports, per motion, how the perceived platform motion compares with the perceived
-vehicle motion (``spheroplat_ros.core.evaluation``). Exit status 1 if any run left the
+vehicle motion (``spheroplat_ros.core.runs.evaluation``). Exit status 1 if any run left the
 workspace, 2 if an input could not be read.
 
 Examples (from the repository root)::
@@ -81,10 +81,15 @@ def run(args: argparse.Namespace) -> int:
     import dataclasses
 
     from spheroplat_ros.core.config import ConfigError, load_parameters
-    from spheroplat_ros.core.cueing import CueingConfig, CueingError
-    from spheroplat_ros.core.evaluation import evaluate, plot
-    from spheroplat_ros.core.input_conventions import ConventionError
-    from spheroplat_ros.core.manoeuvres import MANOEUVRES, DriveFormatError, load_drive, manoeuvre
+    from spheroplat_ros.core.cueing.input_conventions import ConventionError
+    from spheroplat_ros.core.cueing.washout import CueingConfig, CueingError
+    from spheroplat_ros.core.runs.evaluation import evaluate, plot
+    from spheroplat_ros.core.runs.manoeuvres import (
+        MANOEUVRES,
+        DriveFormatError,
+        load_drive,
+        manoeuvre,
+    )
 
     try:
         params = load_parameters(args.params)

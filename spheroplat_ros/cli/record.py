@@ -59,8 +59,8 @@ def spin_recorder(params: dict[str, Any], folder: Any, bus: Any, bus_info: Any,
     from rclpy.executors import ExternalShutdownException
 
     from spheroplat_ros.cli.progress import ProgressLine
-    from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
-    from spheroplat_ros.core.run_folder import RunManifest
+    from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
+    from spheroplat_ros.core.runs.run_folder import RunManifest
     from spheroplat_ros.nodes.recorder_node import RecorderNode
 
     kinematics = PlatformKinematics(LinkageGeometry.from_parameters(params))
@@ -113,9 +113,9 @@ def run(args: argparse.Namespace) -> int:
 
     import can
 
-    from spheroplat_ros.core.can_bus import open_bus
+    from spheroplat_ros.core.can.can_bus import open_bus
     from spheroplat_ros.core.config import load_parameters, use_loopback_dds
-    from spheroplat_ros.core.run_folder import BusInfo, RunFolder
+    from spheroplat_ros.core.runs.run_folder import BusInfo, RunFolder
 
     use_loopback_dds()
     params = load_parameters(args.params)

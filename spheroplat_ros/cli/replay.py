@@ -9,7 +9,7 @@ time span, to check that a listener ignores what it does not know.
 
 ``--check`` runs a state node in this process on the bus, plays the log to it and
 compares the joint states it publishes with the run's ``joint_states.csv``, to the
-encoders' resolution (:mod:`spheroplat_ros.core.replay_check`); what it published goes
+encoders' resolution (:mod:`spheroplat_ros.core.runs.replay_check`); what it published goes
 to ``RUN/replay_check/``. The node publishes every drive cycle it receives, so the log
 plays at its recorded pace unless ``--speed`` says otherwise. ``--start``/``--duration``
 replay a window of the run (s since its start).
@@ -61,14 +61,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def log_path(target: Path) -> Path:
     """Return the candump log of a run folder, or ``target`` itself when it is a file."""
-    from spheroplat_ros.core.run_folder import CAN_LOG_FILE
+    from spheroplat_ros.core.runs.run_folder import CAN_LOG_FILE
 
     return target / CAN_LOG_FILE if target.is_dir() else target
 
 
 def run_start_s(target: Path, messages: list[can.Message]) -> float:
     """Return the run's start (Unix time, s): run.json's, else the log's first frame."""
-    from spheroplat_ros.core.run_folder import RunFolder, RunFolderError
+    from spheroplat_ros.core.runs.run_folder import RunFolder, RunFolderError
 
     if target.is_dir():
         try:
@@ -82,7 +82,7 @@ def prepare_messages(target: Path, mix: list[Path], start_s: float | None = None
                      duration_s: float | None = None,
                      mix_speedup: float = 1.0) -> list[can.Message]:
     """Return the frames to play: the run's log (a window of it), ``mix`` logs laid over."""
-    from spheroplat_ros.core.can_log import frames_between, mix_foreign_traffic, read_can_log
+    from spheroplat_ros.core.can.can_log import frames_between, mix_foreign_traffic, read_can_log
 
     messages = read_can_log(log_path(target))
     if messages and (start_s is not None or duration_s is not None):
@@ -97,20 +97,20 @@ def prepare_messages(target: Path, mix: list[Path], start_s: float | None = None
 def check(target: Path, messages: list[can.Message], args: argparse.Namespace) -> int:
     """Replay to a state node in this process; compare with the run's joint states."""
     from spheroplat_ros.cli.progress import ProgressLine
-    from spheroplat_ros.core.replay_check import (
+    from spheroplat_ros.core.runs.replay_check import (
         encoder_tolerances,
         joint_state_agreement,
         log_positions,
         positions_from_log,
     )
-    from spheroplat_ros.core.run_folder import PARAMS_FILE, RunFolder
+    from spheroplat_ros.core.runs.run_folder import PARAMS_FILE, RunFolder
     from spheroplat_ros.nodes.state_replay import replay_into_state_node
 
     if not target.is_dir():
         print('spheroplat replay: --check needs a run folder (with joint_states.csv)')
         return 1
 
-    from spheroplat_ros.core.can_bus import open_bus
+    from spheroplat_ros.core.can.can_bus import open_bus
 
     folder = RunFolder(target, create=False)
     params = folder.read_parameters()
@@ -155,7 +155,7 @@ def _positive_speed(text: str) -> float:
 
 def play_with_canplayer(messages: list[can.Message], channel: str, speed: float = 1.0) -> int:
     """Write ``messages`` (gaps / ``speed``) to a temporary log; canplayer plays it."""
-    from spheroplat_ros.core.can_log import (
+    from spheroplat_ros.core.can.can_log import (
         canplayer_command,
         log_channels,
         time_scaled,
@@ -178,9 +178,9 @@ def run(args: argparse.Namespace) -> int:
     import can
 
     from spheroplat_ros.cli.progress import ProgressLine
-    from spheroplat_ros.core.can_bus import open_bus
-    from spheroplat_ros.core.can_log import replay
-    from spheroplat_ros.core.run_folder import RunFolderError
+    from spheroplat_ros.core.can.can_bus import open_bus
+    from spheroplat_ros.core.can.can_log import replay
+    from spheroplat_ros.core.runs.run_folder import RunFolderError
 
     try:
         messages = prepare_messages(args.run, args.mix, args.start, args.duration,

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from spheroplat_ros.core.synthesis import Design, Requirements, SynthesisResult
+    from spheroplat_ros.core.motion.synthesis import Design, Requirements, SynthesisResult
 
 ASSEMBLY_TEXT = {
     'above': 'coupler above the ground pivots',
@@ -72,7 +72,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def requirements_from(args: argparse.Namespace) -> tuple[Requirements, float]:
     """Return the requirements (options over the parameters file) and rod_centre_height (m)."""
     from spheroplat_ros.core.config import load_parameters
-    from spheroplat_ros.core.synthesis import Requirements
+    from spheroplat_ros.core.motion.synthesis import Requirements
 
     params = load_parameters(args.params)
     tilt = (math.radians(args.tilt_deg) if args.tilt_deg is not None
@@ -104,8 +104,8 @@ def _envelope_dict(design: Design) -> dict[str, float]:
 
 def to_json(result: SynthesisResult, rows: int) -> dict[str, Any]:
     """Return the JSON object of ``spheroplat synth --json`` (SI units, angles in rad)."""
-    from spheroplat_ros.core.kinematics import PlatformKinematics
-    from spheroplat_ros.core.synthesis import design_table
+    from spheroplat_ros.core.motion.kinematics import PlatformKinematics
+    from spheroplat_ros.core.motion.synthesis import design_table
 
     design, req = result.design, result.requirements
     kin = PlatformKinematics(design.geometry)
@@ -232,7 +232,7 @@ def plot(result: SynthesisResult, path: Path) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from spheroplat_ros.core.kinematics import PlatformKinematics
+    from spheroplat_ros.core.motion.kinematics import PlatformKinematics
 
     design, req = result.design, result.requirements
     kin = PlatformKinematics(design.geometry)
@@ -329,8 +329,8 @@ def plot(result: SynthesisResult, path: Path) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the synthesis and print, plot and write what the options ask for."""
-    from spheroplat_ros.core.kinematics import LinkageError
-    from spheroplat_ros.core.synthesis import ASSEMBLIES, synthesise
+    from spheroplat_ros.core.motion.kinematics import LinkageError
+    from spheroplat_ros.core.motion.synthesis import ASSEMBLIES, synthesise
 
     req, rod_centre_height = requirements_from(args)
     assemblies = ASSEMBLIES if args.assembly == 'both' else (args.assembly,)

@@ -18,7 +18,7 @@ on the node's clock (a late timer callback publishes the periods it missed).
 ``/diagnostics`` (every second): setpoints published, of them published late, the
 readers platform/setpoint has matched, and the input in use.
 
-The algorithm is :class:`spheroplat_ros.core.cueing.ClassicalWashout`; this node only
+The algorithm is :class:`spheroplat_ros.core.cueing.washout.ClassicalWashout`; this node only
 turns messages into samples and setpoints into messages. Refused samples (NaN, inf,
 absurd) are logged at most once a second with the reason. Parameters are declared with
 descriptors from :data:`CUEING_PARAMETERS` (the values come from
@@ -51,7 +51,12 @@ from rclpy.time import Time
 from sensor_msgs.msg import Imu, JointState
 
 from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.cueing import (
+from spheroplat_ros.core.cueing.input_conventions import (
+    InputConvention,
+    OdometryToSpecificForce,
+    convention,
+)
+from spheroplat_ros.core.cueing.washout import (
     CUEING_PARAMETERS,
     ClassicalWashout,
     CueingConfig,
@@ -59,13 +64,8 @@ from spheroplat_ros.core.cueing import (
     ParameterSpec,
     VehicleSample,
 )
-from spheroplat_ros.core.input_conventions import (
-    InputConvention,
-    OdometryToSpecificForce,
-    convention,
-)
-from spheroplat_ros.core.kinematics import GEOMETRY_PARAMETERS
-from spheroplat_ros.core.limits import LIMIT_PARAMETERS
+from spheroplat_ros.core.motion.kinematics import GEOMETRY_PARAMETERS
+from spheroplat_ros.core.motion.limits import LIMIT_PARAMETERS
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
 
 #: Input topics in priority order.

@@ -3,7 +3,8 @@
     ros2 run spheroplat_ros driver --ros-args --params-file config/platform.yaml
     ros2 lifecycle set /driver configure && ros2 lifecycle set /driver activate
 
-A lifecycle node (rclpy.lifecycle) around :class:`~spheroplat_ros.core.drive_master.DriveMaster`:
+A lifecycle node (rclpy.lifecycle) around
+:class:`~spheroplat_ros.core.driver.drive_master.DriveMaster`:
 
 * **configure** opens the bus (``can.interface`` / ``can.channel``, vcan0 by default) and
   runs the start-up: NMT reset communication, boot-up, SDO configuration, NMT start;
@@ -58,11 +59,11 @@ from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from spheroplat_ros.core.can_bus import open_bus
-from spheroplat_ros.core.canopen_ids import NmtState
-from spheroplat_ros.core.cia402 import Cia402State
+from spheroplat_ros.core.can.can_bus import open_bus
+from spheroplat_ros.core.can.canopen_ids import NmtState
+from spheroplat_ros.core.can.cia402 import Cia402State
 from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.drive_master import (
+from spheroplat_ros.core.driver.drive_master import (
     DRIVEN_JOINTS,
     DRIVER_PARAMETERS,
     CycleRunner,
@@ -74,12 +75,12 @@ from spheroplat_ros.core.drive_master import (
     SetpointError,
     parse_setpoint,
 )
+from spheroplat_ros.core.driver.supervision import Fault
 from spheroplat_ros.core.realtime import (
     CONTROL_EXECUTOR_PRIORITY,
     PRIORITY_RANGE_OR_OFF,
     RT_PRIORITY_DESCRIPTION,
 )
-from spheroplat_ros.core.supervision import Fault
 from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor
 from spheroplat_ros.nodes.realtime_log import claim_process_priority, log_grant
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown

@@ -9,7 +9,7 @@ Subscribes
   distance from its neutral point (m) computed from the pose;
 
 and, given a bus of its own on the platform's CAN channel, writes every frame to
-``can.log`` (:class:`spheroplat_ros.core.can_log.CanLogRecorder`). Times in the CSVs are
+``can.log`` (:class:`spheroplat_ros.core.can.can_log.CanLogRecorder`). Times in the CSVs are
 the messages' header stamps (the receive time where a stamp is zero) minus the run's
 start, ``start_time_unix_s`` (s). Used in-process by ``spheroplat demo`` and standalone
 by ``spheroplat record``; the callbacks only turn a message into a row.
@@ -27,8 +27,8 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import Imu, JointState
 
-from spheroplat_ros.core.can_log import CanLogRecorder
-from spheroplat_ros.core.run_folder import (
+from spheroplat_ros.core.can.can_log import CanLogRecorder
+from spheroplat_ros.core.runs.run_folder import (
     MEASURED_JOINTS,
     SETPOINT_JOINTS,
     RunFolder,

@@ -6,7 +6,7 @@ scaling (``drives.*``) and publishes:
 
 * ``joint_states`` (sensor_msgs/JointState): ``yaw``, ``crank``, ``coupler``,
   ``output_crank``; positions (rad) and velocities (rad/s), for robot_state_publisher
-  and the URDF of :mod:`spheroplat_ros.core.urdf_model`;
+  and the URDF of :mod:`spheroplat_ros.core.motion.urdf_model`;
 * ``platform/head_pose`` (geometry_msgs/PoseStamped, frame ``state.frame_id``, default
   base_link): the operator's head centre (m) and the chair's orientation;
 * ``platform/head_deviation`` (std_msgs/Float64): distance (m) of the head centre from
@@ -20,7 +20,7 @@ scaling (``drives.*``) and publishes:
   identifier that were refused (wrong length), which are counted, never trusted.
 
 It needs no driver on the bus (a replayed log works), and ignores traffic it does not
-know (:mod:`spheroplat_ros.core.platform_state`).
+know (:mod:`spheroplat_ros.core.state.platform_state`).
 
 Joint states, head pose and head deviation are published once per drive cycle, for
 every cycle the bus carried and in its order (or every ``state.cycles_per_publish``-th,
@@ -70,29 +70,29 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Float64
 from visualization_msgs.msg import Marker, MarkerArray
 
-from spheroplat_ros.core.can_bus import open_bus
+from spheroplat_ros.core.can.can_bus import open_bus
+from spheroplat_ros.core.can.frame_time import arrival_time
 from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.frame_time import arrival_time
-from spheroplat_ros.core.joint_scaling import SCALING_PARAMETERS
-from spheroplat_ros.core.kinematics import GEOMETRY_PARAMETERS, LinkageError
-from spheroplat_ros.core.platform_markers import (
+from spheroplat_ros.core.motion.joint_scaling import SCALING_PARAMETERS
+from spheroplat_ros.core.motion.kinematics import GEOMETRY_PARAMETERS, LinkageError
+from spheroplat_ros.core.motion.platform_markers import (
     BodyDimensions,
     HeadTrail,
     MarkerSpec,
     Shape,
     platform_markers,
 )
-from spheroplat_ros.core.platform_state import (
-    ACTIVE_JOINTS,
-    CycleSample,
-    PlatformState,
-    PlatformStateTracker,
-)
 from spheroplat_ros.core.realtime import (
     MONITOR_EXECUTOR_PRIORITY,
     PRIORITY_RANGE_OR_OFF,
     RT_PRIORITY_DESCRIPTION,
     ReceiveThread,
+)
+from spheroplat_ros.core.state.platform_state import (
+    ACTIVE_JOINTS,
+    CycleSample,
+    PlatformState,
+    PlatformStateTracker,
 )
 from spheroplat_ros.nodes.realtime_log import claim_process_priority, log_grant
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
@@ -288,7 +288,7 @@ class StateNode(Node):
         The bus's timestamp (Unix time) when the node's clock is the system's, so that a
         receive thread held up by the executor or the GIL does not shift the measurement;
         the node's time now under simulated time, or for a timestamp of another time base
-        (:func:`~spheroplat_ros.core.frame_time.arrival_time`).
+        (:func:`~spheroplat_ros.core.can.frame_time.arrival_time`).
         """
         clock = self.get_clock()
         if clock.clock_type == ClockType.STEADY_TIME or getattr(clock, 'ros_time_is_active',

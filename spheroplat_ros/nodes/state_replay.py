@@ -2,7 +2,7 @@
 
 ``spheroplat replay RUN --check`` and the replay tests use it to show that the state
 node, fed a run's own ``can.log``, publishes the joint states that were recorded
-(:mod:`spheroplat_ros.core.replay_check` compares them). The state node and a recorder
+(:mod:`spheroplat_ros.core.runs.replay_check` compares them). The state node and a recorder
 (no CAN log) run on one executor in a private context; the log is played on a bus
 socket of its own from a thread, at ``speed`` times its pace. The state node publishes
 every drive cycle of the log, whatever the executor's timing.
@@ -22,9 +22,9 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
-from spheroplat_ros.core.can_log import ReplayStats, replay
-from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
-from spheroplat_ros.core.run_folder import RunFolder
+from spheroplat_ros.core.can.can_log import ReplayStats, replay
+from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
+from spheroplat_ros.core.runs.run_folder import RunFolder
 from spheroplat_ros.nodes.recorder_node import RecorderNode
 from spheroplat_ros.nodes.state_node import StateNode
 

@@ -11,7 +11,7 @@ in ``joint_states.csv``:
   with a moving time cursor, and a close-up of the head centre in the linkage plane
   (mm) inside its sphere of radius r, which at full scale is a dot.
 
-The bodies come from :func:`spheroplat_ros.core.platform_markers.platform_markers`, the
+The bodies come from :func:`spheroplat_ros.core.motion.platform_markers.platform_markers`, the
 same specs the state node publishes to RViz, so the video and RViz cannot disagree.
 
 Frames are taken every 1/fps s of the run (the joints interpolated linearly), written to
@@ -43,8 +43,8 @@ from mpl_toolkits.mplot3d.art3d import Line3D, Line3DCollection, Poly3DCollectio
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from spheroplat_ros.core.kinematics import PlatformKinematics
-from spheroplat_ros.core.platform_markers import (
+from spheroplat_ros.core.motion.kinematics import PlatformKinematics
+from spheroplat_ros.core.motion.platform_markers import (
     BodyDimensions,
     MarkerSpec,
     Shape,

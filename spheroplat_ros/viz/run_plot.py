@@ -12,7 +12,7 @@ The same panel functions draw the animation's side panels, so the plot and the v
 always show the same curves.
 
 >>> import tempfile, pathlib
->>> from spheroplat_ros.core.run_folder import RunFolder
+>>> from spheroplat_ros.core.runs.run_folder import RunFolder
 >>> # plot_run(RunFolder('runs/demo'), pathlib.Path('runs/demo/plot.png'))
 """
 
@@ -31,12 +31,12 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
-from spheroplat_ros.core.kinematics import (
+from spheroplat_ros.core.motion.kinematics import (
     LinkageGeometry,
     PlatformKinematics,
     UnreachableError,
 )
-from spheroplat_ros.core.run_folder import RunFolder, Table
+from spheroplat_ros.core.runs.run_folder import RunFolder, Table
 
 logger = logging.getLogger(__name__)
 

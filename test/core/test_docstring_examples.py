@@ -7,11 +7,14 @@ from pathlib import Path
 import pytest
 
 CORE = Path(__file__).resolve().parents[2] / 'spheroplat_ros' / 'core'
-MODULES = sorted(p.stem for p in CORE.glob('*.py') if '>>>' in p.read_text())
+#: Every core module with an example, as its dotted name below the core (``motion.limits``).
+MODULES = sorted('.'.join(p.relative_to(CORE).with_suffix('').parts) for p in CORE.rglob('*.py')
+                 if '>>>' in p.read_text())
 
 
 def test_the_core_has_examples():
-    assert {'cueing', 'filters', 'kinematics', 'limits', 'config'} <= set(MODULES)
+    assert {'cueing.washout', 'cueing.filters', 'motion.kinematics', 'motion.limits',
+            'config'} <= set(MODULES)
 
 
 @pytest.mark.parametrize('name', MODULES)

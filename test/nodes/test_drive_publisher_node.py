@@ -8,7 +8,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import Imu
 
-from spheroplat_ros.core.manoeuvres import braking_stop
+from spheroplat_ros.core.runs.manoeuvres import braking_stop
 from spheroplat_ros.nodes.drive_publisher_node import DrivePublisherNode
 
 DEADLINE = 20.0  # s: a safety net against a hang, not a timing check

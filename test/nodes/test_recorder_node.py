@@ -12,8 +12,8 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import Imu, JointState
 
-from spheroplat_ros.core.can_log import read_can_log
-from spheroplat_ros.core.run_folder import RunFolder
+from spheroplat_ros.core.can.can_log import read_can_log
+from spheroplat_ros.core.runs.run_folder import RunFolder
 from spheroplat_ros.nodes.recorder_node import RecorderNode
 
 _channels = itertools.count()

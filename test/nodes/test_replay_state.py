@@ -14,8 +14,8 @@ from replay_harness import (
     record_state_run,
 )
 
-from spheroplat_ros.core.can_log import mix_foreign_traffic, read_can_log
-from spheroplat_ros.core.run_folder import RunFolder
+from spheroplat_ros.core.can.can_log import mix_foreign_traffic, read_can_log
+from spheroplat_ros.core.runs.run_folder import RunFolder
 from spheroplat_ros.nodes.state_replay import replay_into_state_node
 
 from conftest import REPO_ROOT, next_domain

@@ -15,8 +15,8 @@ import rclpy
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from std_msgs.msg import Int32
 
+from spheroplat_ros.core.can.pdo import encode_tpdo1
 from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.pdo import encode_tpdo1
 from spheroplat_ros.nodes.cueing_node import CueingNode
 from spheroplat_ros.nodes.drive_publisher_node import DrivePublisherNode
 from spheroplat_ros.nodes.driver_node import DriverNode

@@ -13,9 +13,9 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
-from spheroplat_ros.core import pdo
-from spheroplat_ros.core.canopen_ids import CobFunction, split_cob_id
-from spheroplat_ros.core.sim_drive import FaultKind
+from spheroplat_ros.core.can import pdo
+from spheroplat_ros.core.can.canopen_ids import CobFunction, split_cob_id
+from spheroplat_ros.core.sim.sim_drive import FaultKind
 from spheroplat_ros.nodes.sim_drive_node import SimDriveNode
 
 _channels = itertools.count()

@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 
 from spheroplat_ros.chain import CHAIN
-from spheroplat_ros.core.can_log import read_can_log
+from spheroplat_ros.core.can.can_log import read_can_log
 from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.joint_scaling import JointScaling
-from spheroplat_ros.core.platform_state import PlatformStateTracker
-from spheroplat_ros.core.run_folder import RunFolder
+from spheroplat_ros.core.motion.joint_scaling import JointScaling
+from spheroplat_ros.core.runs.run_folder import RunFolder
+from spheroplat_ros.core.state.platform_state import PlatformStateTracker
 
 from conftest import PLATFORM_YAML, REPO_ROOT, fresh_domain_env
 

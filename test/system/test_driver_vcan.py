@@ -41,11 +41,11 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from spheroplat_ros.chain import ChainProcesses, node
-from spheroplat_ros.core import pdo
-from spheroplat_ros.core.canopen_ids import CobFunction, split_cob_id
-from spheroplat_ros.core.cia402 import Cia402State, decode_state
+from spheroplat_ros.core.can import pdo
+from spheroplat_ros.core.can.canopen_ids import CobFunction, split_cob_id
+from spheroplat_ros.core.can.cia402 import Cia402State, decode_state
 from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.joint_scaling import JointScaling
+from spheroplat_ros.core.motion.joint_scaling import JointScaling
 
 from conftest import (
     PLATFORM_YAML,

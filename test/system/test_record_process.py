@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from spheroplat_ros.core.run_folder import RunFolder
+from spheroplat_ros.core.runs.run_folder import RunFolder
 
 from conftest import REPO_ROOT
 

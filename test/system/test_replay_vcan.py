@@ -30,7 +30,7 @@ from replay_harness import (
     record_state_run,
 )
 
-from spheroplat_ros.core.can_log import (
+from spheroplat_ros.core.can.can_log import (
     canplayer_command,
     log_channels,
     mix_foreign_traffic,
@@ -38,7 +38,7 @@ from spheroplat_ros.core.can_log import (
     time_scaled,
     write_can_log,
 )
-from spheroplat_ros.core.run_folder import RunFolder
+from spheroplat_ros.core.runs.run_folder import RunFolder
 from spheroplat_ros.nodes.recorder_node import RecorderNode
 
 from conftest import REPO_ROOT, fresh_domain_env

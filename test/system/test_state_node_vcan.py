@@ -18,10 +18,10 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 
+from spheroplat_ros.core.can.pdo import encode_tpdo1
 from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.joint_scaling import JointScaling
-from spheroplat_ros.core.kinematics import LinkageGeometry, PlatformKinematics
-from spheroplat_ros.core.pdo import encode_tpdo1
+from spheroplat_ros.core.motion.joint_scaling import JointScaling
+from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
 
 from conftest import PLATFORM_YAML, REPO_ROOT, stop_process
 

@@ -6,7 +6,7 @@ import pytest
 from synthetic_run import write_synthetic_run
 
 from spheroplat_ros.cli.main import main
-from spheroplat_ros.core.run_folder import RunFolder
+from spheroplat_ros.core.runs.run_folder import RunFolder
 from spheroplat_ros.viz.animation import (
     FRAME_SIZE_PX,
     AnimationOptions,

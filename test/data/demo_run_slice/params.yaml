@@ -1,4 +1,4 @@
-# The parameters this run used (written by spheroplat_ros.core.run_folder).
+# The parameters this run used (written by spheroplat_ros.core.runs.run_folder).
 /**:
   ros__parameters:
     geometry:

@@ -1,0 +1,10 @@
+"""The CAN side, below any node: the bus and the CANopen protocol.
+
+* :mod:`.can_bus`: opening a python-can bus (SocketCAN, udp_multicast, virtual)
+* :mod:`.can_log`: can.log files (candump format) through python-can
+* :mod:`.canopen_ids`: COB-IDs: function codes and node ids
+* :mod:`.cia402`: the CiA 402 power state machine, as tables with transition numbers
+* :mod:`.pdo`: PDO, NMT, heartbeat and EMCY frames: encode and decode
+* :mod:`.sdo_server`: an object dictionary served over SDO (the simulated drives)
+* :mod:`.frame_time`: when a frame arrived, from the timestamp the bus gave it
+"""

@@ -1,0 +1,1038 @@
+"""Simulated CiA 402 servo drives on a CAN bus, real enough to test the driver against.
+
+Each :class:`SimulatedDrive` is a CANopen slave in cyclic synchronous position mode:
+
+* **NMT** (CiA 301 §7.2.8): boot-up message ``sim.boot_delay`` s after power-on and after
+  NMT reset node / reset communication, pre-operational, operational, stopped; PDOs only
+  when operational, SDO in pre-operational and operational, nothing but NMT and the
+  heartbeat when stopped.
+* **SDO server** for the objects of :func:`drive_object_table` (expedited and segmented,
+  :mod:`spheroplat_ros.core.can.sdo_server`); ``canopen`` clients use it through
+  :func:`drive_object_dictionary`.
+* **Power state machine** from :mod:`spheroplat_ros.core.can.cia402` (the same table the master
+  uses); fault reset on the rising edge of controlword bit 7.
+* **CSP** (0x6060 = 8): RPDO1 (controlword, target) is latched on SYNC (synchronous RPDO);
+  the target is interpolated linearly over 0x60C2 and followed by a position loop with
+  velocity feed-forward, a first-order velocity loop, a velocity limit and a torque
+  (acceleration) limit: so there is a real, finite following error, and a step the
+  motor cannot follow trips the following-error monitor (0x6065 window, 0x6066 time).
+  Targets are clamped to the software position limits 0x607D (statusword bit 11).
+* **TPDO1** (statusword, position actual) is sampled and sent on every SYNC.
+* **Heartbeat** produced every 0x1017 ms; the master's consumed per 0x1016 (armed by its
+  first heartbeat): on a timeout the drive sends EMCY 0x8130, reacts per 0x6007 abort
+  connection option code (default 1: fault, the fault reaction ramps the motor down on
+  the quick stop deceleration) and per 0x1029:1 (default 0: pre-operational). So it
+  stops by itself when the master dies.
+* **Quick stop** (controlword 0x02) ramps down per 0x605A and holds or disables.
+* **Faults** go through fault reaction active (13, ramp down per 0x605E) to fault (14) with
+  an EMCY; fault reset (15) sends the EMCY "error reset".
+* **Fault injection**: :meth:`SimulatedDrive.inject_fault` with a :class:`FaultKind`.
+
+What a master must know, as with a real drive:
+
+* Power-on defaults are a factory drive's: 0x6060 = 0 (no mode: CSP targets are ignored
+  until 0x6060 = 8), 0x1017 = 0 (no heartbeat), 0x1016 off, 0x6065 = 0xFFFFFFFF (no
+  following-error monitoring), 0x60C2 = 1 ms: the master configures them by SDO.
+* PDOs are synchronous (transmission type 1): an RPDO1 received between two SYNCs acts
+  at the next SYNC, *after* that SYNC's TPDO1 was sampled, so a controlword shows in the
+  statusword of the TPDO1 two SYNCs after it was sent.
+* 0x6007 (default 1, fault) applies while the motor is powered (operation enabled, quick
+  stop) to: master heartbeat lost, NMT stop, NMT reset node / communication. 0x1029:1
+  (default 0) then sends an operational drive to pre-operational: its TPDO1s stop, its
+  heartbeat says 0x7F; a restart needs fault reset and NMT start again.
+
+Time comes from an injectable clock: host tests step it by hand and call
+:meth:`SimulatedDrives.step`; :meth:`SimulatedDrives.start` runs a thread for real use.
+Positions are motor counts (i32 of 0x6064), velocities counts/s, accelerations counts/s².
+
+>>> import can
+>>> bus = can.Bus(interface='virtual', channel='doc', receive_own_messages=False)
+>>> master = can.Bus(interface='virtual', channel='doc', receive_own_messages=False)
+>>> clock = ManualClock()
+>>> drives = SimulatedDrives(bus, [SimDriveConfig('yaw', 1, MotorModel(1e6, 4e6))], clock)
+>>> drives.power_on(); _ = clock.advance(0.1); drives.step()
+0
+>>> msg = master.recv(1.0); hex(msg.arbitration_id), msg.data.hex()  # boot-up
+('0x701', '00')
+>>> drives.close(); master.shutdown(); bus.shutdown()
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from enum import StrEnum
+from typing import Any
+
+import can
+import canopen.objectdictionary as cod
+
+from spheroplat_ros.core.can import pdo
+from spheroplat_ros.core.can.canopen_ids import (
+    CobFunction,
+    NmtCommand,
+    NmtState,
+    check_node_id,
+    cob_id,
+    split_cob_id,
+)
+from spheroplat_ros.core.can.cia402 import (
+    FOLLOWING_ERROR_WINDOW_OFF,
+    Cia402Command,
+    Cia402Event,
+    Cia402State,
+    ObjectIndex,
+    OperationMode,
+    QuickStopOption,
+    Statusword,
+    apply_controlword,
+    next_state,
+)
+from spheroplat_ros.core.can.frame_time import arrival_time
+from spheroplat_ros.core.can.pdo import ErrorRegister
+from spheroplat_ros.core.can.sdo_server import (
+    Access,
+    DataType,
+    ObjectEntry,
+    ObjectKey,
+    SdoAbort,
+    SdoAbortCode,
+    SdoServer,
+    Value,
+    to_canopen_od,
+)
+from spheroplat_ros.core.motion.joint_scaling import JointScaling
+from spheroplat_ros.core.realtime import RealtimeGrant, RealtimeThread
+
+logger = logging.getLogger(__name__)
+
+I32_MIN = -(2**31)
+I32_MAX = 2**31 - 1
+#: Device type 0x1000 of a CiA 402 servo drive: profile 402 (0x192), type servo (0x0002).
+DEVICE_TYPE_CIA402_SERVO = 0x00020192
+#: 0x6502 supported drive modes: bit 7 = cyclic synchronous position (CiA 402-2 §7.4.6).
+SUPPORTED_MODES_CSP = 0x00000080
+#: 0x6007 abort connection option codes (CiA 402-2 §8.4.1).
+ABORT_NO_ACTION, ABORT_FAULT, ABORT_DISABLE_VOLTAGE, ABORT_QUICK_STOP = 0, 1, 2, 3
+#: 0x1029:1 communication error behaviour (CiA 301 §7.5.2.42).
+ON_ERROR_PRE_OPERATIONAL, ON_ERROR_NO_CHANGE, ON_ERROR_STOPPED = 0, 1, 2
+#: 0x605E fault reaction option codes (CiA 402-2 §7.4.2).
+FAULT_REACTION_DISABLE, FAULT_REACTION_SLOW_DOWN, FAULT_REACTION_QUICK_STOP = 0, 1, 2
+#: Below these the motor counts as standing still (counts/s) and on target (counts).
+_REST_VELOCITY = 1e-3
+_REST_POSITION = 1e-3
+
+
+class ManualClock:
+    """A clock for tests: ``clock()`` returns the time (s) set with :meth:`advance`."""
+
+    def __init__(self, start: float = 0.0) -> None:
+        self.now = start
+
+    def __call__(self) -> float:
+        """Return the time (s)."""
+        return self.now
+
+    def advance(self, seconds: float) -> float:
+        """Move time on by ``seconds`` (s); return the new time."""
+        self.now += seconds
+        return self.now
+
+
+class FaultKind(StrEnum):
+    """Faults :meth:`SimulatedDrive.inject_fault` can inject."""
+
+    EMCY = 'emcy'  #: a drive fault (continuous over current, 0x2310): fault reaction, EMCY
+    FOLLOWING_ERROR = 'following_error'  #: following error detected (0x8611) at once
+    JAM = 'jam'  #: the load blocks: the motor stops moving, the following error grows
+    HEARTBEAT_SILENCE = 'heartbeat_silence'  #: stop producing heartbeats
+    TPDO_SILENCE = 'tpdo_silence'  #: stop answering SYNC with TPDO1
+
+
+#: The injected faults that are conditions (they last until cleared), not events.
+LASTING_FAULTS = frozenset({FaultKind.JAM, FaultKind.HEARTBEAT_SILENCE, FaultKind.TPDO_SILENCE})
+
+#: Error code (CiA 301/402) and error register bits of each fault the drive detects.
+FAULT_CODES: dict[str, tuple[int, int]] = {
+    'over_current': (0x2310, ErrorRegister.GENERIC | ErrorRegister.CURRENT),
+    'following_error': (0x8611, ErrorRegister.GENERIC | ErrorRegister.DEVICE_PROFILE),
+    'heartbeat': (0x8130, ErrorRegister.GENERIC | ErrorRegister.COMMUNICATION),
+    'error_reset': (0x0000, 0),
+}
+
+
+@dataclass(frozen=True)
+class MotorModel:
+    """Motor, load and position loop of a simulated drive, in motor counts.
+
+    ``max_velocity`` (counts/s) and ``max_acceleration`` (counts/s², the torque limit)
+    bound the motor; the loop is ``v_cmd = feedforward·v_demand + position_gain·e``, the
+    velocity follows ``v_cmd`` with ``velocity_time_constant`` (s). At a constant demand
+    velocity v the steady following error is ``(1 - feedforward)·v / position_gain``.
+    """
+
+    max_velocity: float
+    max_acceleration: float
+    position_gain: float = 100.0  #: 1/s
+    velocity_time_constant: float = 0.005  #: s
+    velocity_feedforward: float = 0.9  #: 0..1
+    integration_step: float = 0.0005  #: s
+
+    def __post_init__(self) -> None:
+        positive = ('max_velocity', 'max_acceleration', 'position_gain',
+                    'velocity_time_constant', 'integration_step')
+        for name in positive:
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f'MotorModel.{name} must be positive, got {value!r}')
+        if not 0.0 <= self.velocity_feedforward <= 1.0:
+            raise ValueError('MotorModel.velocity_feedforward must be in [0, 1]')
+        if self.integration_step > self.velocity_time_constant:
+            raise ValueError('MotorModel.integration_step must not exceed the time constant')
+
+
+@dataclass(frozen=True)
+class SimDriveConfig:
+    """One simulated drive: name (the joint), node id, motor, start-up values."""
+
+    name: str
+    node_id: int
+    motor: MotorModel
+    boot_delay: float = 0.05  #: s from power-on / NMT reset to the boot-up message
+    initial_position_counts: int = 0  #: the (absolute) encoder's count at power-on
+    serial_number: int = 0  #: 0x1018:4
+
+    def __post_init__(self) -> None:
+        check_node_id(self.node_id)
+        if not (math.isfinite(self.boot_delay) and self.boot_delay >= 0.0):
+            raise ValueError(f'boot_delay must be >= 0 s, got {self.boot_delay!r}')
+
+    @classmethod
+    def from_parameters(cls, params: Mapping[str, Any], joint: str) -> SimDriveConfig:
+        """Build from flat parameters (platform.yaml): ``drives.<joint>.*`` and ``sim.*``.
+
+        Motor limits are ``drives.<joint>.max_velocity`` / ``max_acceleration`` (rad/s,
+        rad/s² at the joint) scaled to counts; ``sim.<joint>.initial_position`` (rad).
+        """
+        scaling = JointScaling.from_parameters(params, joint)
+        prefix = f'drives.{joint}.'
+        motor = MotorModel(
+            max_velocity=scaling.counts_per_rad * float(params[prefix + 'max_velocity']),
+            max_acceleration=scaling.counts_per_rad * float(params[prefix + 'max_acceleration']),
+            position_gain=float(params.get('sim.position_gain', 100.0)),
+            velocity_time_constant=float(params.get('sim.velocity_time_constant', 0.005)),
+            velocity_feedforward=float(params.get('sim.velocity_feedforward', 0.9)),
+            integration_step=float(params.get('sim.integration_step', 0.0005)),
+        )
+        initial = float(params.get(f'sim.{joint}.initial_position', 0.0))
+        return cls(
+            name=joint,
+            node_id=int(params[prefix + 'node_id']),
+            motor=motor,
+            boot_delay=float(params.get('sim.boot_delay', 0.05)),
+            initial_position_counts=scaling.to_counts(initial),
+            serial_number=int(params[prefix + 'node_id']),
+        )
+
+
+# --------------------------------------------------------------------------- objects
+def drive_object_table(config: SimDriveConfig) -> dict[ObjectKey, ObjectEntry]:
+    """Return the drive's object dictionary: (index, sub) -> entry, with power-on defaults.
+
+    Names follow the CiA 301/402 object names, so a canopen node built from
+    :func:`drive_object_dictionary` can write ``node.sdo['Modes of operation'].raw = 8``.
+    The PDO mapping (RPDO1 0x6040 + 0x607A, TPDO1 0x6041 + 0x6064, synchronous) is fixed.
+    """
+    nid = config.node_id
+    motor = config.motor
+    u8, u16, u32 = DataType.UNSIGNED8, DataType.UNSIGNED16, DataType.UNSIGNED32
+    i8, i16, i32 = DataType.INTEGER8, DataType.INTEGER16, DataType.INTEGER32
+    ro, rw, const = Access.RO, Access.RW, Access.CONST
+    o = ObjectIndex
+
+    def record(index: int, name: str,
+               members: Sequence[ObjectEntry]) -> dict[ObjectKey, ObjectEntry]:
+        entries = {(index, 0): ObjectEntry('Highest sub-index supported', u8, const,
+                                           len(members), record=name)}
+        for sub, member in enumerate(members, start=1):
+            entries[index, sub] = replace(member, record=name)
+        return entries
+
+    decel = min(int(motor.max_acceleration), I32_MAX)
+    return {
+        (o.DEVICE_TYPE, 0): ObjectEntry('Device type', u32, const, DEVICE_TYPE_CIA402_SERVO),
+        (o.ERROR_REGISTER, 0): ObjectEntry('Error register', u8, ro, 0),
+        (o.MANUFACTURER_DEVICE_NAME, 0): ObjectEntry(
+            'Manufacturer device name', DataType.VISIBLE_STRING, const,
+            f'spheroplat simulated CiA 402 drive ({config.name})'),
+        (o.MANUFACTURER_SOFTWARE_VERSION, 0): ObjectEntry(
+            'Manufacturer software version', DataType.VISIBLE_STRING, const,
+            'spheroplat_ros sim_drive 0.1.0'),
+        **record(o.CONSUMER_HEARTBEAT_TIME, 'Consumer heartbeat time', [
+            ObjectEntry('Consumer heartbeat time 1', u32, rw, 0, 0, 0x00FFFFFF)]),
+        (o.PRODUCER_HEARTBEAT_TIME, 0): ObjectEntry('Producer heartbeat time', u16, rw, 0),
+        **record(o.IDENTITY, 'Identity object', [
+            ObjectEntry('Vendor-ID', u32, const, 0),
+            ObjectEntry('Product code', u32, const, 0x5350_4431),  # 'SPD1'
+            ObjectEntry('Revision number', u32, const, 0x0001_0000),
+            ObjectEntry('Serial number', u32, const, config.serial_number)]),
+        **record(o.ERROR_BEHAVIOUR, 'Error behavior object', [
+            ObjectEntry('Communication error', u8, rw, ON_ERROR_PRE_OPERATIONAL, 0, 2)]),
+        **record(o.RPDO1_COMMUNICATION, 'RPDO1 communication parameter', [
+            ObjectEntry('COB-ID used by RPDO', u32, ro, cob_id(CobFunction.RPDO1, nid)),
+            ObjectEntry('Transmission type', u8, ro, 1)]),
+        **record(o.RPDO1_MAPPING, 'RPDO1 mapping parameter', [
+            ObjectEntry('Application object 1', u32, ro, 0x60400010),
+            ObjectEntry('Application object 2', u32, ro, 0x607A0020)]),
+        **record(o.TPDO1_COMMUNICATION, 'TPDO1 communication parameter', [
+            ObjectEntry('COB-ID used by TPDO', u32, ro, cob_id(CobFunction.TPDO1, nid)),
+            ObjectEntry('Transmission type', u8, ro, 1)]),
+        **record(o.TPDO1_MAPPING, 'TPDO1 mapping parameter', [
+            ObjectEntry('Application object 1', u32, ro, 0x60410010),
+            ObjectEntry('Application object 2', u32, ro, 0x60640020)]),
+        (o.ABORT_CONNECTION_OPTION_CODE, 0): ObjectEntry(
+            'Abort connection option code', i16, rw, ABORT_FAULT, 0, 3),
+        (o.ERROR_CODE, 0): ObjectEntry('Error code', u16, ro, 0),
+        (o.CONTROLWORD, 0): ObjectEntry('Controlword', u16, rw, 0),
+        (o.STATUSWORD, 0): ObjectEntry('Statusword', u16, ro, 0),
+        (o.QUICK_STOP_OPTION_CODE, 0): ObjectEntry(
+            'Quick stop option code', i16, rw, QuickStopOption.QUICK_STOP_RAMP, 0, 8),
+        (o.FAULT_REACTION_OPTION_CODE, 0): ObjectEntry(
+            'Fault reaction option code', i16, rw, FAULT_REACTION_QUICK_STOP, 0, 2),
+        (o.MODES_OF_OPERATION, 0): ObjectEntry('Modes of operation', i8, rw, 0),
+        (o.MODES_OF_OPERATION_DISPLAY, 0): ObjectEntry('Modes of operation display', i8, ro, 0),
+        (o.POSITION_DEMAND_VALUE, 0): ObjectEntry('Position demand value', i32, ro, 0),
+        (o.POSITION_ACTUAL_VALUE, 0): ObjectEntry('Position actual value', i32, ro, 0),
+        (o.FOLLOWING_ERROR_WINDOW, 0): ObjectEntry(
+            'Following error window', u32, rw, FOLLOWING_ERROR_WINDOW_OFF),
+        (o.FOLLOWING_ERROR_TIME_OUT, 0): ObjectEntry('Following error time out', u16, rw, 0),
+        (o.VELOCITY_ACTUAL_VALUE, 0): ObjectEntry('Velocity actual value', i32, ro, 0),
+        (o.TARGET_POSITION, 0): ObjectEntry('Target position', i32, rw, 0),
+        **record(o.SOFTWARE_POSITION_LIMIT, 'Software position limit', [
+            ObjectEntry('Min position limit', i32, rw, I32_MIN),
+            ObjectEntry('Max position limit', i32, rw, I32_MAX)]),
+        (o.PROFILE_DECELERATION, 0): ObjectEntry('Profile deceleration', u32, rw, decel // 2, 1),
+        (o.QUICK_STOP_DECELERATION, 0): ObjectEntry('Quick stop deceleration', u32, rw, decel, 1),
+        **record(o.INTERPOLATION_TIME_PERIOD, 'Interpolation time period', [
+            ObjectEntry('Interpolation time period value', u8, rw, 1),
+            ObjectEntry('Interpolation time index', i8, rw, -3, -6, 0)]),
+        (o.FOLLOWING_ERROR_ACTUAL_VALUE, 0): ObjectEntry(
+            'Following error actual value', i32, ro, 0),
+        (o.SUPPORTED_DRIVE_MODES, 0): ObjectEntry(
+            'Supported drive modes', u32, const, SUPPORTED_MODES_CSP),
+    }
+
+
+def drive_object_dictionary(config: SimDriveConfig) -> cod.ObjectDictionary:
+    """Return the drive's objects as a ``canopen.ObjectDictionary`` (for RemoteNode)."""
+    return to_canopen_od(drive_object_table(config))
+
+
+#: Communication profile area reset by NMT reset communication (CiA 301 §7.3.2.2.3).
+_COMMUNICATION_AREA = range(0x1000, 0x2000)
+#: Modes the simulation supports in 0x6060.
+_SUPPORTED_MODES = frozenset({OperationMode.NO_MODE, OperationMode.CYCLIC_SYNCHRONOUS_POSITION})
+
+
+@dataclass
+class _Segment:
+    """The demand's linear interpolation from ``start`` to ``end`` (counts) over ``period`` s."""
+
+    t0: float
+    start: float
+    end: float
+    period: float
+
+    def at(self, t: float) -> tuple[float, float]:
+        """Demand position (counts) and velocity (counts/s) at time ``t``."""
+        if self.period <= 0.0 or t >= self.t0 + self.period:
+            return self.end, 0.0
+        fraction = max(0.0, (t - self.t0) / self.period)
+        velocity = (self.end - self.start) / self.period
+        return self.start + (self.end - self.start) * fraction, velocity
+
+
+@dataclass
+class _Motor:
+    position: float  #: counts
+    velocity: float = 0.0  #: counts/s
+    hold: float = 0.0  #: counts, where a stopped, enabled motor holds
+
+
+@dataclass
+class DriveSnapshot:
+    """What a test or a diagnostics view sees of a simulated drive."""
+
+    nmt_state: NmtState | None
+    state: Cia402State
+    statusword: int
+    position_counts: int
+    velocity_counts: float
+    demand_counts: float
+    following_error_counts: float
+    error_code: int
+    injected: frozenset[FaultKind] = field(default_factory=frozenset)
+
+
+class SimulatedDrive:
+    """One CiA 402 slave on ``bus``, run by :meth:`handle` (frames) and :meth:`advance` (time).
+
+    Not thread-safe by itself: :class:`SimulatedDrives` serialises access.
+    """
+
+    def __init__(self, bus: can.BusABC, config: SimDriveConfig,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.bus = bus
+        self.config = config
+        self.node_id = config.node_id
+        self._clock = clock
+        self.objects = drive_object_table(config)
+        self._values: dict[ObjectKey, Value] = {k: e.default for k, e in self.objects.items()}
+        self._sdo = SdoServer(self.objects, self._sdo_read, self._sdo_write)
+        self._live: dict[ObjectKey, Callable[[], int]] = {
+            (ObjectIndex.STATUSWORD, 0): lambda: self.statusword,
+            (ObjectIndex.POSITION_ACTUAL_VALUE, 0): lambda: self.position_counts,
+            (ObjectIndex.POSITION_DEMAND_VALUE, 0): lambda: _to_i32(self._demand(self._t)[0]),
+            (ObjectIndex.VELOCITY_ACTUAL_VALUE, 0): lambda: _to_i32(self._motor.velocity),
+            (ObjectIndex.FOLLOWING_ERROR_ACTUAL_VALUE, 0):
+                lambda: _to_i32(self.following_error_counts),
+            (ObjectIndex.MODES_OF_OPERATION_DISPLAY, 0):
+                lambda: int(self._values[ObjectIndex.MODES_OF_OPERATION, 0]),
+        }
+        self._t = clock()
+        self.nmt_state: NmtState | None = None
+        self.state = Cia402State.START
+        self._boot_at: float | None = None
+        self._heartbeat_at: float | None = None
+        self._consumer_deadline: float | None = None
+        self._controlword = 0
+        self._pending_rpdo: pdo.Rpdo1 | None = None
+        self._motor = _Motor(float(config.initial_position_counts))
+        self._segment = _Segment(self._t, self._motor.position, self._motor.position, 0.0)
+        self._limit_active = False
+        self._over_window_since: float | None = None
+        self._following_error_flag = False
+        self._communication_warning = False
+        self.injected: set[FaultKind] = set()
+        self.transitions: list[int] = []  #: CiA 402 transition numbers taken, oldest first
+
+    # ------------------------------------------------------------------ views
+    @property
+    def statusword(self) -> int:
+        """Statusword 0x6041: the state's pattern plus voltage, remote, CSP bits."""
+        state = self.state
+        word = state.statusword | Statusword.REMOTE
+        if state not in (Cia402State.START, Cia402State.NOT_READY_TO_SWITCH_ON):
+            word |= Statusword.VOLTAGE_ENABLED
+        if state not in (Cia402State.QUICK_STOP_ACTIVE, Cia402State.START,
+                         Cia402State.NOT_READY_TO_SWITCH_ON):
+            word |= Statusword.QUICK_STOP
+        if state is Cia402State.OPERATION_ENABLED and self._csp:
+            word |= Statusword.DRIVE_FOLLOWS_COMMAND
+        if self._limit_active:
+            word |= Statusword.INTERNAL_LIMIT_ACTIVE
+        if self._following_error_flag:
+            word |= Statusword.FOLLOWING_ERROR
+        if self._communication_warning:
+            word |= Statusword.WARNING
+        return int(word)
+
+    @property
+    def position_counts(self) -> int:
+        """Position actual value 0x6064 (counts)."""
+        return _to_i32(self._motor.position)
+
+    @property
+    def following_error_counts(self) -> float:
+        """Position demand minus position actual (counts), 0 unless operation is enabled."""
+        if self.state is not Cia402State.OPERATION_ENABLED:
+            return 0.0
+        return self._demand(self._t)[0] - self._motor.position
+
+    def value(self, index: int, sub: int = 0) -> Value:
+        """Return the current value of an object (what an SDO upload returns)."""
+        return self._sdo_read(index, sub)
+
+    def snapshot(self) -> DriveSnapshot:
+        """Return the drive's state now (at the last :meth:`advance`)."""
+        return DriveSnapshot(
+            self.nmt_state, self.state, self.statusword, self.position_counts,
+            self._motor.velocity, self._demand(self._t)[0], self.following_error_counts,
+            int(self._values[ObjectIndex.ERROR_CODE, 0]), frozenset(self.injected))
+
+    @property
+    def _csp(self) -> bool:
+        mode = self._values[ObjectIndex.MODES_OF_OPERATION, 0]
+        return mode == OperationMode.CYCLIC_SYNCHRONOUS_POSITION
+
+    def _od_int(self, index: int, sub: int = 0) -> int:
+        return int(self._values[index, sub])
+
+    # ------------------------------------------------------------------ power and NMT
+    def power_on(self, now: float | None = None) -> None:
+        """Switch the drive on: transition 0, boot-up after ``boot_delay``."""
+        now = self._now(now)
+        self._t = now
+        self._reset_application(now)
+
+    def _reset_application(self, now: float) -> None:
+        self._values = {k: e.default for k, e in self.objects.items()}
+        self._controlword = 0
+        self.state = Cia402State.START
+        self._take(Cia402Event.POWER_ON)
+        self._reset_communication(now)
+
+    def _reset_communication(self, now: float) -> None:
+        for key, entry in self.objects.items():
+            if key[0] in _COMMUNICATION_AREA and entry.access is Access.RW:
+                self._values[key] = entry.default
+        self._sdo.reset()
+        self.nmt_state = None
+        self._heartbeat_at = None
+        self._consumer_deadline = None
+        self._pending_rpdo = None
+        self._boot_at = now + self.config.boot_delay
+
+    def _boot(self, now: float) -> None:
+        self._boot_at = None
+        self.nmt_state = NmtState.PRE_OPERATIONAL
+        self._send(cob_id(CobFunction.HEARTBEAT, self.node_id),
+                   pdo.encode_heartbeat(NmtState.BOOT_UP))
+        if self.state is Cia402State.NOT_READY_TO_SWITCH_ON:
+            self._take(Cia402Event.SELF_TEST_DONE)
+        self._restart_heartbeat(now)
+        logger.info('node %d (%s) booted: pre-operational', self.node_id, self.config.name)
+
+    def _on_nmt(self, frame: pdo.NmtFrame, now: float) -> None:
+        if frame.node_id not in (0, self.node_id):
+            return
+        command = frame.command
+        if command is NmtCommand.RESET_NODE:
+            self._abort_connection(now)
+            self._reset_application(now)
+        elif command is NmtCommand.RESET_COMMUNICATION:
+            self._abort_connection(now)
+            self._reset_communication(now)
+        elif command is NmtCommand.START:
+            self.nmt_state = NmtState.OPERATIONAL
+        elif command is NmtCommand.STOP:
+            self._abort_connection(now)
+            self.nmt_state = NmtState.STOPPED
+        elif command is NmtCommand.ENTER_PRE_OPERATIONAL:
+            self.nmt_state = NmtState.PRE_OPERATIONAL
+        logger.info('node %d: NMT %s -> %s', self.node_id, command.name,
+                    self.nmt_state.name if self.nmt_state is not None else 'booting')
+
+    def _abort_connection(self, now: float) -> None:
+        """React per 0x6007 to losing the master (only while the motor is powered)."""
+        if not self.state.power_enabled:
+            return
+        option = self._od_int(ObjectIndex.ABORT_CONNECTION_OPTION_CODE)
+        if option == ABORT_FAULT:
+            self._fault('heartbeat', now)
+        elif option == ABORT_DISABLE_VOLTAGE:
+            self._command(Cia402Command.DISABLE_VOLTAGE, now)
+        elif option == ABORT_QUICK_STOP:
+            self._command(Cia402Command.QUICK_STOP, now)
+
+    # ------------------------------------------------------------------ heartbeat
+    def _restart_heartbeat(self, now: float) -> None:
+        period = self._od_int(ObjectIndex.PRODUCER_HEARTBEAT_TIME) / 1000.0
+        self._heartbeat_at = now + period if period > 0 and self.nmt_state is not None else None
+
+    def _produce_heartbeat(self, now: float) -> None:
+        period = self._od_int(ObjectIndex.PRODUCER_HEARTBEAT_TIME) / 1000.0
+        assert self._heartbeat_at is not None and self.nmt_state is not None
+        if FaultKind.HEARTBEAT_SILENCE not in self.injected:
+            self._send(cob_id(CobFunction.HEARTBEAT, self.node_id),
+                       pdo.encode_heartbeat(self.nmt_state))
+        self._heartbeat_at += period
+        if self._heartbeat_at <= now:  # fell behind (a stalled process): no burst
+            self._heartbeat_at = now + period
+
+    def _consumer(self) -> tuple[int, float] | None:
+        entry = self._od_int(ObjectIndex.CONSUMER_HEARTBEAT_TIME, 1)
+        node_id, time_ms = (entry >> 16) & 0xFF, entry & 0xFFFF
+        if node_id == 0 or time_ms == 0:
+            return None
+        return node_id, time_ms / 1000.0
+
+    def _on_heartbeat(self, node_id: int, now: float) -> None:
+        consumer = self._consumer()
+        if consumer is not None and consumer[0] == node_id:
+            self._consumer_deadline = now + consumer[1]
+
+    def _heartbeat_lost(self, now: float) -> None:
+        self._consumer_deadline = None  # re-armed by the next heartbeat (CiA 301 §7.2.8.3.2.2)
+        consumer = self._consumer()
+        logger.warning('node %d: heartbeat of node %s lost', self.node_id,
+                       consumer[0] if consumer else '?')
+        code, register = FAULT_CODES['heartbeat']
+        self._values[ObjectIndex.ERROR_REGISTER, 0] = self._od_int(ObjectIndex.ERROR_REGISTER) \
+            | register
+        self._communication_warning = True
+        if self._od_int(ObjectIndex.ABORT_CONNECTION_OPTION_CODE) != ABORT_FAULT \
+                or not self.state.power_enabled:
+            self._emcy(code, now)
+        self._abort_connection(now)
+        behaviour = self._od_int(ObjectIndex.ERROR_BEHAVIOUR, 1)
+        if behaviour == ON_ERROR_PRE_OPERATIONAL and self.nmt_state is NmtState.OPERATIONAL:
+            self.nmt_state = NmtState.PRE_OPERATIONAL
+        elif behaviour == ON_ERROR_STOPPED:
+            self.nmt_state = NmtState.STOPPED
+
+    # ------------------------------------------------------------------ state machine
+    def _take(self, trigger: Cia402Command | Cia402Event) -> bool:
+        option = self._od_int(ObjectIndex.QUICK_STOP_OPTION_CODE)
+        state, number = next_state(self.state, trigger, option)
+        if number is None:
+            return False
+        self._enter(state, (number,))
+        return True
+
+    def _enter(self, state: Cia402State, numbers: tuple[int, ...]) -> None:
+        previous, self.state = self.state, state
+        self.transitions.extend(numbers)
+        logger.debug('node %d: %s -> %s (transition %s)', self.node_id, previous.value,
+                     state.value, ', '.join(map(str, numbers)))
+        motor = self._motor
+        motor.hold = motor.position
+        if state is not Cia402State.OPERATION_ENABLED:
+            self._limit_active = False
+        if state is Cia402State.OPERATION_ENABLED:
+            self._segment = _Segment(self._t, motor.position, motor.position, 0.0)
+            self._over_window_since = None
+            self._following_error_flag = False
+        elif state is Cia402State.QUICK_STOP_ACTIVE \
+                and self._od_int(ObjectIndex.QUICK_STOP_OPTION_CODE) == 0:
+            self._take(Cia402Event.QUICK_STOP_DONE)  # disable drive function at once
+        elif state is Cia402State.FAULT_REACTION_ACTIVE \
+                and self._od_int(ObjectIndex.FAULT_REACTION_OPTION_CODE) == FAULT_REACTION_DISABLE:
+            self._take(Cia402Event.FAULT_REACTION_DONE)
+        elif state in (Cia402State.QUICK_STOP_ACTIVE, Cia402State.FAULT_REACTION_ACTIVE):
+            self._after_step()  # already standing: the ramp is done at once
+
+    def _on_controlword(self, controlword: int, now: float) -> None:
+        previous, self._controlword = self._controlword, controlword
+        self._values[ObjectIndex.CONTROLWORD, 0] = controlword
+        option = self._od_int(ObjectIndex.QUICK_STOP_OPTION_CODE)
+        result = apply_controlword(self.state, controlword, previous, option)
+        if result.transitions:
+            if 15 in result.transitions:
+                self._fault_reset(now)
+            self._enter(result.state, result.transitions)
+
+    def _command(self, command: Cia402Command, now: float) -> None:
+        self._on_controlword(int(command), now)
+
+    def _fault(self, kind: str, now: float) -> None:
+        code, register = FAULT_CODES[kind]
+        if self.state in (Cia402State.FAULT, Cia402State.FAULT_REACTION_ACTIVE):
+            return
+        logger.warning('node %d: fault %s (0x%04X)', self.node_id, kind, code)
+        self._values[ObjectIndex.ERROR_CODE, 0] = code
+        self._values[ObjectIndex.ERROR_REGISTER, 0] = \
+            self._od_int(ObjectIndex.ERROR_REGISTER) | register
+        if kind == 'following_error':
+            self._following_error_flag = True  # statusword bit 13 shown until fault reset
+        self._take(Cia402Event.FAULT)
+        self._emcy(code, now)
+
+    def _fault_reset(self, now: float) -> None:
+        self._values[ObjectIndex.ERROR_REGISTER, 0] = 0
+        self._communication_warning = False
+        self._following_error_flag = False
+        self._emcy(FAULT_CODES['error_reset'][0], now)
+
+    def _emcy(self, code: int, _now: float) -> None:
+        if self.nmt_state not in (NmtState.PRE_OPERATIONAL, NmtState.OPERATIONAL):
+            return  # CiA 301: no EMCY in stopped
+        register = self._od_int(ObjectIndex.ERROR_REGISTER)
+        self._send(cob_id(CobFunction.EMCY, self.node_id), pdo.encode_emcy(code, register))
+
+    # ------------------------------------------------------------------ fault injection
+    def inject_fault(self, kind: FaultKind | str, now: float | None = None) -> None:
+        """Inject a fault (see :class:`FaultKind`); lasting ones hold until cleared."""
+        now = self._now(now)
+        kind = FaultKind(kind)
+        self.advance(now)
+        logger.warning('node %d: injected %s', self.node_id, kind.value)
+        if kind is FaultKind.EMCY:
+            self._fault('over_current', now)
+        elif kind is FaultKind.FOLLOWING_ERROR:
+            self._fault('following_error', now)
+        else:
+            self.injected.add(kind)
+
+    def clear_injected_faults(self) -> None:
+        """End the lasting injected faults (jam, silences); a latched drive fault stays."""
+        self.injected.clear()
+
+    # ------------------------------------------------------------------ frames
+    def handle(self, msg: can.Message, now: float | None = None) -> None:
+        """Process one received frame at time ``now`` (s; default: the clock)."""
+        now = self._now(now)
+        self.advance(now)
+        if self.nmt_state is None or msg.is_error_frame or msg.is_remote_frame:
+            return  # booting: deaf; RTR (node guarding) not supported
+        function, node_id = split_cob_id(msg.arbitration_id, msg.is_extended_id)
+        try:
+            if function is CobFunction.NMT:
+                self._on_nmt(pdo.decode_nmt(msg.data), now)
+            elif function is CobFunction.HEARTBEAT:
+                self._on_heartbeat(node_id, now)
+            elif self.nmt_state is NmtState.STOPPED:
+                return
+            elif function is CobFunction.SDO_RX and node_id == self.node_id:
+                response = self._sdo.handle_request(msg.data)
+                if response is not None:
+                    self._send(cob_id(CobFunction.SDO_TX, self.node_id), response)
+            elif self.nmt_state is not NmtState.OPERATIONAL:
+                return
+            elif function is CobFunction.SYNC:
+                self._on_sync(now)
+            elif function is CobFunction.RPDO1 and node_id == self.node_id:
+                self._pending_rpdo = pdo.decode_rpdo1(msg.data)
+        except pdo.FrameError as exc:
+            logger.warning('node %d: bad %s frame: %s', self.node_id, function.name, exc)
+
+    def _on_sync(self, now: float) -> None:
+        if FaultKind.TPDO_SILENCE not in self.injected:
+            self._send(cob_id(CobFunction.TPDO1, self.node_id),
+                       pdo.encode_tpdo1(self.statusword, self.position_counts))
+        rpdo, self._pending_rpdo = self._pending_rpdo, None
+        if rpdo is None:
+            return
+        self._on_controlword(rpdo.controlword, now)
+        self._values[ObjectIndex.TARGET_POSITION, 0] = rpdo.target_counts
+        self._latch_target(now)
+
+    def _latch_target(self, now: float) -> None:
+        """CSP: interpolate from the present demand to the (limited) target."""
+        if self.state is not Cia402State.OPERATION_ENABLED or not self._csp:
+            return
+        target = self._od_int(ObjectIndex.TARGET_POSITION)
+        low = self._od_int(ObjectIndex.SOFTWARE_POSITION_LIMIT, 1)
+        high = self._od_int(ObjectIndex.SOFTWARE_POSITION_LIMIT, 2)
+        limited = min(max(target, low), high) if low < high else target
+        self._limit_active = limited != target
+        value = self._od_int(ObjectIndex.INTERPOLATION_TIME_PERIOD, 1)
+        index = self._od_int(ObjectIndex.INTERPOLATION_TIME_PERIOD, 2)
+        self._segment = _Segment(now, self._demand(now)[0], float(limited), value * 10.0**index)
+
+    def _send(self, arbitration_id: int, data: bytes) -> None:
+        msg = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
+        try:
+            self.bus.send(msg)
+        except can.CanError as exc:
+            logger.warning('node %d: send 0x%03X failed: %s', self.node_id, arbitration_id, exc)
+
+    # ------------------------------------------------------------------ SDO objects
+    def _sdo_read(self, index: int, sub: int) -> Value:
+        live = self._live.get((index, sub))
+        return live() if live is not None else self._values[index, sub]
+
+    def _sdo_write(self, index: int, sub: int, value: Value) -> None:
+        assert isinstance(value, int)
+        now = self._t
+        if index == ObjectIndex.MODES_OF_OPERATION and value not in _SUPPORTED_MODES:
+            raise SdoAbort(SdoAbortCode.VALUE_RANGE_EXCEEDED, f'mode {value} not supported')
+        self._values[index, sub] = value
+        if index == ObjectIndex.CONTROLWORD:
+            self._on_controlword(value, now)
+        elif index == ObjectIndex.PRODUCER_HEARTBEAT_TIME:
+            self._restart_heartbeat(now)
+        elif index == ObjectIndex.CONSUMER_HEARTBEAT_TIME:
+            self._consumer_deadline = None
+        elif index == ObjectIndex.TARGET_POSITION:
+            self._latch_target(now)
+
+    # ------------------------------------------------------------------ time
+    def _now(self, now: float | None) -> float:
+        return self._clock() if now is None else now
+
+    def next_deadline(self) -> float | None:
+        """Return the next time (s) something happens without a frame (boot, heartbeat...)."""
+        times = [t for t in (self._boot_at, self._heartbeat_at, self._consumer_deadline)
+                 if t is not None]
+        if not self._at_rest():
+            times.append(self._t + self.config.motor.integration_step * 8)
+        return min(times) if times else None
+
+    def advance(self, now: float | None = None) -> None:
+        """Run the drive up to ``now`` (s): motor dynamics and timed events in order."""
+        now = self._now(now)
+        while True:
+            events = [(t, name) for t, name in ((self._boot_at, 'boot'),
+                                                (self._heartbeat_at, 'heartbeat'),
+                                                (self._consumer_deadline, 'consumer'))
+                      if t is not None and t <= now]
+            if not events:
+                break
+            t, name = min(events)
+            self._integrate(t)
+            if name == 'boot':
+                self._boot(t)
+            elif name == 'heartbeat':
+                self._produce_heartbeat(t)
+            else:
+                self._heartbeat_lost(t)
+        self._integrate(now)
+
+    def _demand(self, t: float) -> tuple[float, float]:
+        if self.state is Cia402State.OPERATION_ENABLED and self._csp:
+            return self._segment.at(t)
+        if self.state.power_enabled:
+            return self._motor.hold, 0.0
+        return self._motor.position, 0.0
+
+    def _at_rest(self) -> bool:
+        """Return True if integrating changes nothing: motor still, on a constant demand."""
+        motor = self._motor
+        demand, demand_velocity = self._demand(self._t)
+        return (motor.velocity == 0.0 and demand_velocity == 0.0
+                and abs(demand - motor.position) <= _REST_POSITION)
+
+    def _integrate(self, until: float) -> None:
+        span = until - self._t
+        if span <= 0.0:
+            return
+        if self._at_rest():
+            self._t = until
+            return
+        step = self.config.motor.integration_step
+        count = max(1, math.ceil(span / step - 1e-9))
+        dt = span / count
+        for _ in range(count):
+            self._motor_step(dt)  # explicit in the demand: it uses the step's start time
+            self._t += dt
+            self._after_step()
+        self._t = until
+
+    def _ramp_deceleration(self) -> float:
+        """Deceleration (counts/s²) of the quick stop or fault reaction under way."""
+        motor = self.config.motor
+        if self.state is Cia402State.FAULT_REACTION_ACTIVE:
+            option = self._od_int(ObjectIndex.FAULT_REACTION_OPTION_CODE)
+            ramp = {FAULT_REACTION_SLOW_DOWN: ObjectIndex.PROFILE_DECELERATION,
+                    FAULT_REACTION_QUICK_STOP: ObjectIndex.QUICK_STOP_DECELERATION}.get(option)
+        else:
+            option = self._od_int(ObjectIndex.QUICK_STOP_OPTION_CODE) % 4 or 4  # 5..8 -> 1..4
+            ramp = {1: ObjectIndex.PROFILE_DECELERATION,
+                    2: ObjectIndex.QUICK_STOP_DECELERATION}.get(option)
+        if ramp is None:  # current / voltage limit: the torque limit
+            return motor.max_acceleration
+        return min(float(self._od_int(ramp)), motor.max_acceleration)
+
+    def _motor_step(self, dt: float) -> None:
+        motor, model, state = self._motor, self.config.motor, self.state
+        if FaultKind.JAM in self.injected:
+            motor.velocity = 0.0
+        elif state in (Cia402State.QUICK_STOP_ACTIVE, Cia402State.FAULT_REACTION_ACTIVE) \
+                and motor.velocity != 0.0:
+            self._brake(self._ramp_deceleration(), dt)
+            motor.hold = motor.position
+        elif state.power_enabled:
+            demand, demand_velocity = self._demand(self._t)
+            error = demand - motor.position
+            commanded = model.velocity_feedforward * demand_velocity \
+                + model.position_gain * error
+            commanded = max(-model.max_velocity, min(model.max_velocity, commanded))
+            accel = (commanded - motor.velocity) / model.velocity_time_constant
+            accel = max(-model.max_acceleration, min(model.max_acceleration, accel))
+            motor.velocity += accel * dt
+            motor.position += motor.velocity * dt
+            if demand_velocity == 0.0 and abs(error) <= _REST_POSITION \
+                    and abs(motor.velocity) <= _REST_VELOCITY:
+                motor.position, motor.velocity = demand, 0.0
+        else:  # not powered: the holding brake stops the motor at the torque limit
+            self._brake(model.max_acceleration, dt)
+
+    def _brake(self, deceleration: float, dt: float) -> None:
+        motor = self._motor
+        change = min(abs(motor.velocity), deceleration * dt)
+        velocity = motor.velocity - math.copysign(change, motor.velocity)
+        motor.position += 0.5 * (motor.velocity + velocity) * dt
+        motor.velocity = velocity
+
+    def _after_step(self) -> None:
+        state = self.state
+        if state is Cia402State.QUICK_STOP_ACTIVE and self._motor.velocity == 0.0:
+            option = QuickStopOption(self._od_int(ObjectIndex.QUICK_STOP_OPTION_CODE))
+            if not option.stays_in_quick_stop:
+                self._take(Cia402Event.QUICK_STOP_DONE)
+        elif state is Cia402State.FAULT_REACTION_ACTIVE and self._motor.velocity == 0.0:
+            self._take(Cia402Event.FAULT_REACTION_DONE)
+        elif state is Cia402State.OPERATION_ENABLED:
+            self._monitor_following_error()
+
+    def _monitor_following_error(self) -> None:
+        window = self._od_int(ObjectIndex.FOLLOWING_ERROR_WINDOW)
+        if window == FOLLOWING_ERROR_WINDOW_OFF or not self._csp:
+            return
+        if abs(self.following_error_counts) <= window:
+            self._over_window_since = None
+            self._following_error_flag = False
+            return
+        if self._over_window_since is None:
+            self._over_window_since = self._t
+        self._following_error_flag = True
+        timeout = self._od_int(ObjectIndex.FOLLOWING_ERROR_TIME_OUT) / 1000.0
+        if self._t - self._over_window_since >= timeout:
+            self._fault('following_error', self._t)
+
+
+def _to_i32(value: float) -> int:
+    return max(I32_MIN, min(I32_MAX, round(value)))
+
+
+# --------------------------------------------------------------------------- both drives
+#: s, the shortest the drives' thread waits for a frame between two model steps.
+MIN_LOOP_WAIT_S = 0.0002
+
+
+class SimulatedDrives:
+    """Several simulated drives on one bus, stepped together (host tests) or by a thread.
+
+    >>> import can
+    >>> bus = can.Bus(interface='virtual', channel='doc2', receive_own_messages=False)
+    >>> from spheroplat_ros.core.config import load_parameters
+    >>> drives = SimulatedDrives.from_parameters(bus, load_parameters(), clock=ManualClock())
+    >>> {name: drive.node_id for name, drive in drives.drives.items()}
+    {'yaw': 1, 'crank': 2}
+    >>> drives.close(); bus.shutdown()
+    """
+
+    def __init__(self, bus: can.BusABC, configs: Iterable[SimDriveConfig],
+                 clock: Callable[[], float] = time.monotonic,
+                 wall_clock: Callable[[], float] = time.time) -> None:
+        self.bus = bus
+        self.clock = clock
+        #: The time base of the frames' timestamps (python-can: Unix time, s).
+        self.wall_clock = wall_clock
+        self._handled_at = -math.inf  # clock time of the last frame handled
+        self.drives: dict[str, SimulatedDrive] = {}
+        for config in configs:
+            if any(d.node_id == config.node_id for d in self.drives.values()):
+                raise ValueError(f'two drives with node id {config.node_id}')
+            self.drives[config.name] = SimulatedDrive(bus, config, clock)
+        self.lock = threading.RLock()
+        self._thread: RealtimeThread | None = None
+        self._stop = threading.Event()
+
+    @classmethod
+    def from_parameters(cls, bus: can.BusABC, params: Mapping[str, Any],
+                        joints: Sequence[str] = ('yaw', 'crank'),
+                        clock: Callable[[], float] = time.monotonic) -> SimulatedDrives:
+        """Build drives for ``joints`` from flat parameters (see SimDriveConfig)."""
+        return cls(bus, [SimDriveConfig.from_parameters(params, j) for j in joints], clock)
+
+    def __getitem__(self, joint: str) -> SimulatedDrive:
+        return self.drives[joint]
+
+    def power_on(self) -> None:
+        """Power all drives on (each boots after its boot delay)."""
+        with self.lock:
+            now = self.clock()
+            for drive in self.drives.values():
+                drive.power_on(now)
+
+    def step(self, now: float | None = None) -> int:
+        """Process every frame waiting on the bus, then advance all drives to ``now``.
+
+        Returns the number of frames processed. For deterministic host tests with a
+        :class:`ManualClock` and the virtual bus (whose send delivers at once).
+        """
+        count = 0
+        with self.lock:
+            now = self.clock() if now is None else now
+            for drive in self.drives.values():
+                drive.advance(now)
+            while (msg := self.bus.recv(timeout=0.0)) is not None:
+                count += 1
+                for drive in self.drives.values():
+                    drive.handle(msg, now)
+        return count
+
+    def inject_fault(self, joint: str, kind: FaultKind | str) -> None:
+        """Inject ``kind`` into the drive of ``joint``."""
+        with self.lock:
+            self.drives[joint].inject_fault(kind, self.clock())
+
+    def clear_injected_faults(self, joint: str) -> None:
+        """End the lasting injected faults of ``joint``'s drive."""
+        with self.lock:
+            self.drives[joint].clear_injected_faults()
+
+    def snapshot(self) -> dict[str, DriveSnapshot]:
+        """Every drive's :class:`DriveSnapshot`."""
+        with self.lock:
+            return {name: drive.snapshot() for name, drive in self.drives.items()}
+
+    # ------------------------------------------------------------------ real time
+    def _run(self) -> None:
+        max_wait = 0.05  # s: also bounds how late a stop request is seen
+        while not self._stop.is_set():
+            with self.lock:
+                deadlines = [d for d in (drive.next_deadline() for drive in self.drives.values())
+                             if d is not None]
+            # Never a zero wait: a real-time thread that cannot keep up with its model
+            # must still give the CPU back between steps (recv returns on a frame anyway).
+            wait = max_wait if not deadlines else min(max_wait, max(MIN_LOOP_WAIT_S, min(
+                deadlines) - self.clock()))
+            try:
+                msg = self.bus.recv(timeout=wait)
+            except can.CanError as exc:
+                logger.error('bus receive failed: %s', exc)
+                self._stop.wait(max_wait)
+                continue
+            if msg is None:
+                with self.lock:
+                    now = self.clock()
+                    for drive in self.drives.values():
+                        drive.advance(now)
+            else:
+                self.receive(msg)
+
+    def receive(self, msg: can.Message) -> None:
+        """Handle one frame from the bus at the time it arrived, not when this thread ran.
+
+        A real drive acts on a frame when it arrives; this thread may be starved of the
+        CPU (another process, the GIL) and then find several cycles' SYNCs and RPDOs
+        queued. Handled all at once, their targets would jump, a following error the
+        motor never had. So each frame is handled at its arrival time: its timestamp
+        taken back to this clock (:func:`.frame_time.arrival_time`), never before the
+        previous frame's.
+        """
+        with self.lock:
+            now = arrival_time(msg.timestamp, self.wall_clock(), self.clock(),
+                               self._handled_at)
+            self._handled_at = now
+            for drive in self.drives.values():
+                drive.handle(msg, now)
+
+    def start(self, power_on: bool = True, priority: int = 0) -> RealtimeGrant | None:
+        """Run the drives in a daemon thread on the real clock (``power_on`` first).
+
+        The thread asks for SCHED_FIFO ``priority`` (0: normal scheduling), as a real
+        drive's control loop has the CPU when it needs it; returns what it got.
+        """
+        if self._thread is not None:
+            raise RuntimeError('already running')
+        if power_on:
+            self.power_on()
+        self._stop.clear()
+        self._thread = RealtimeThread(self._run, 'sim_drives', priority)
+        self._thread.start()
+        return self._thread.wait_granted()
+
+    def close(self) -> None:
+        """Stop the thread (if any); the bus stays the caller's to shut down."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None

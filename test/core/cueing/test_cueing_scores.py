@@ -1,0 +1,66 @@
+"""The evaluation tables in docs/cueing.md, recomputed from the same code and parameters.
+
+Tolerances: ±0.01 on nRMSE and correlation coefficients, ±0.02 s on delays, ±1 on
+false-cue counts, ±0.2 s on false-cue durations, ±1 on tilt % and yaw degrees (floating
+point differences between machines, not behaviour); the workspace verdict exactly.
+"""
+
+import dataclasses
+import re
+
+import pytest
+
+from spheroplat_ros.cli.evaluate import TABLE_COLUMNS, table_row
+from spheroplat_ros.core.config import load_parameters
+from spheroplat_ros.core.cueing.washout import CueingConfig
+from spheroplat_ros.core.runs.evaluation import evaluate
+from spheroplat_ros.core.runs.manoeuvres import MANOEUVRES, load_drive, manoeuvre
+
+from conftest import EXTDATA, REPO_ROOT
+
+DOC = REPO_ROOT / 'docs' / 'cueing.md'
+DRIVES = [EXTDATA / 'vehicle_motion' / 'comma2k19_example' / 'imu_100hz.csv',
+          EXTDATA / 'vehicle_motion' / 'balzer82_carpc' / '2014-03-26-000-Data.csv']
+TOLERANCE = {
+    'f_x nRMSE': 0.01, 'f_x r': 0.01, 'f_x delay s': 0.02, 'f_y nRMSE': 0.01, 'f_y r': 0.01,
+    'ω_y nRMSE': 0.01, 'ω_z nRMSE': 0.01, 'ω_z r': 0.01, 'false cues': 1,
+    'false cue s': 0.2, 'tilt %': 1, 'yaw °': 1,
+}
+
+
+def _documented(mode):
+    text = DOC.read_text()
+    block = re.search(rf'<!-- evaluation-table {mode}:start -->\n(.*?)<!-- evaluation-table '
+                      rf'{mode}:end -->', text, re.S)
+    assert block, f'docs/cueing.md has no {mode} evaluation table'
+    lines = [ln for ln in block.group(1).strip().splitlines() if ln.startswith('|')]
+    header = [c.strip() for c in lines[0].strip('|').split('|')]
+    assert tuple(header) == TABLE_COLUMNS
+    return {row[0]: dict(zip(header, row, strict=True)) for row in
+            ([c.strip() for c in ln.strip('|').split('|')] for ln in lines[2:])}
+
+
+@pytest.fixture(scope='module')
+def motions():
+    return [manoeuvre(name) for name in MANOEUVRES] + [load_drive(p) for p in DRIVES]
+
+
+@pytest.mark.parametrize('mode', ['heading', 'spherical'])
+def test_documented_scores_are_what_the_code_measures(mode, motions):
+    params = load_parameters()
+    config = dataclasses.replace(CueingConfig.from_parameters(params), mode=mode)
+    documented = _documented(mode)
+    assert set(documented) == {m.name for m in motions}
+    for motion in motions:
+        summary = evaluate(params, motion, config).summary
+        measured = dict(zip(TABLE_COLUMNS, table_row(summary), strict=True))
+        doc = documented[motion.name]
+        assert measured['mode'] == doc['mode'] == mode
+        assert measured['in workspace'] == doc['in workspace'] == 'yes', motion.name
+        for column, tolerance in TOLERANCE.items():
+            got, want = measured[column], doc[column]
+            if '–' in (got, want):
+                assert got == want, (motion.name, column, got, want)
+            else:
+                assert float(got) == pytest.approx(float(want), abs=tolerance + 1e-9), \
+                    (motion.name, column, got, want)
