@@ -32,6 +32,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import functools
+import gc
 import logging
 import os
 import sys
@@ -155,6 +156,24 @@ def make_current_thread_realtime(priority: int) -> RealtimeGrant:
         sys.setswitchinterval(REALTIME_SWITCH_INTERVAL_S)
     locked, reason = _lock_memory()
     return RealtimeGrant(name, priority, 'SCHED_FIFO', priority, locked, reason)
+
+
+def freeze_heap() -> int:
+    """Take every object alive now out of the garbage collector's walks; return how many.
+
+    CPython's full collection walks every tracked object with the GIL held, so every
+    thread of the process stops meanwhile, the real-time ones too. In a node's process
+    (rclpy, numpy, the package: ~90 000 objects) that took 25-38 ms on a 2-core machine,
+    three to nine 4 ms cycles: a full collection 22 s into a demo left the driver's
+    cycle 15 ms late and its receive thread with three SYNCs' TPDO1s unread, and the
+    drives were quick-stopped. What is alive once a node is built (modules, classes, the
+    node, its bus) lives as long as the process anyway; frozen (:func:`gc.freeze`) it is
+    never walked again, and a full collection costs what was allocated since (µs).
+    Call it once a process has built what it keeps, before its cycle starts.
+    """
+    gc.collect()
+    gc.freeze()
+    return gc.get_freeze_count()
 
 
 def make_process_realtime(cycle_priority: int,

@@ -66,6 +66,7 @@ from spheroplat_ros.core.cueing.washout import (
 )
 from spheroplat_ros.core.motion.kinematics import GEOMETRY_PARAMETERS
 from spheroplat_ros.core.motion.limits import LIMIT_PARAMETERS
+from spheroplat_ros.nodes.realtime_log import freeze_start_up
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
 
 #: Input topics in priority order.
@@ -301,6 +302,7 @@ def main(args: list[str] | None = None) -> None:
     node = CueingNode()
     executor = EventsExecutor()
     executor.add_node(node)
+    freeze_start_up(node)  # a full collection would hold the 250 Hz output back by 25 ms+
     try:
         # Not executor.spin(): in rclpy 7.1 the EventsExecutor's spin() does not return
         # after SIGINT/SIGTERM (it keeps a core busy); spin_once() raises as it should.

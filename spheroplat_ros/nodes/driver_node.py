@@ -82,7 +82,11 @@ from spheroplat_ros.core.realtime import (
     RT_PRIORITY_DESCRIPTION,
 )
 from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor
-from spheroplat_ros.nodes.realtime_log import claim_process_priority, log_grant
+from spheroplat_ros.nodes.realtime_log import (
+    claim_process_priority,
+    freeze_start_up,
+    log_grant,
+)
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
 
 _I32 = (-(2**31), 2**31 - 1)
@@ -279,6 +283,7 @@ class DriverNode(LifecycleNode):
             f"configured {', '.join(f'{d.name} (node {d.node_id})' for d in config.drives)} on "
             f"{interface}:{params['can.channel']}, cycle {config.cycle_period * 1e3:g} ms, "
             f"SYNC from {'the kernel (BCM)' if config.use_bcm_sync else 'the cycle thread'}")
+        freeze_start_up(self)  # the master, its object dictionaries: kept until cleanup
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:

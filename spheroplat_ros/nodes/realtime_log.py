@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from spheroplat_ros.core.realtime import RealtimeGrant, make_process_realtime
+from spheroplat_ros.core.realtime import RealtimeGrant, freeze_heap, make_process_realtime
 
 
 def log_grant(logger: Any, grant: RealtimeGrant | None, thread: str = 'a cycle thread') -> None:
@@ -17,13 +17,25 @@ def log_grant(logger: Any, grant: RealtimeGrant | None, thread: str = 'a cycle t
         logger.info(grant.describe())
 
 
-def claim_process_priority(node: Any, executor_priority: int) -> None:
-    """In ``main()``: the executor's thread at SCHED_FIFO ``executor_priority``.
+def freeze_start_up(node: Any) -> None:
+    """Freeze what the process has built so far, with one line in ``node``'s log.
 
-    Only when ``rt.priority`` is on. See
+    No full garbage collection walks these objects again
+    (:func:`~spheroplat_ros.core.realtime.freeze_heap` says why).
+    """
+    node.get_logger().info(f'garbage collector: {freeze_heap()} objects of the start-up '
+                           'frozen')
+
+
+def claim_process_priority(node: Any, executor_priority: int) -> None:
+    """In ``main()``: freeze the start-up's heap, the executor's thread at SCHED_FIFO.
+
+    The scheduling only when ``rt.priority`` is on (``executor_priority``). See
     :data:`spheroplat_ros.core.realtime.CONTROL_EXECUTOR_PRIORITY` for why the rest of
     the process follows the cycle threads into real-time scheduling, and at which level.
+    The heap is frozen either way: a full garbage collection stops every thread.
     """
+    freeze_start_up(node)
     priority = int(node.get_parameter('rt.priority').value)
     log_grant(node.get_logger(), make_process_realtime(priority, executor_priority),
               'the executor thread')

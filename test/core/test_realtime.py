@@ -12,6 +12,7 @@ from spheroplat_ros.core.realtime import (
     ReceiveThread,
     check_priority,
     current_policy,
+    freeze_heap,
 )
 
 
@@ -112,3 +113,29 @@ def test_a_receive_error_is_reported_and_the_thread_reads_on():
             threading.Event().wait(0.01)
         receiver.stop()
     assert [str(e) for e in errors] == ['bus down'] and len(frames) == 1
+
+
+class _Cycle:
+    """An object in a reference cycle: only the garbage collector frees it."""
+
+    def __init__(self) -> None:
+        self.me = self
+
+
+def test_freezing_the_heap_collects_garbage_first_then_keeps_live_objects_out_of_full_walks():
+    import gc
+    import weakref
+
+    kept = [{'i': i} for i in range(20_000)]  # a start-up's worth of live objects
+    garbage = weakref.ref(_Cycle())
+    try:
+        frozen = freeze_heap()
+        assert garbage() is None  # the garbage went before the freeze, not into it
+        assert frozen == gc.get_freeze_count() >= len(kept)
+        assert len(gc.get_objects()) < len(kept)  # a full collection no longer walks them
+        later = weakref.ref(_Cycle())
+        gc.collect()
+        assert later() is None  # the collector still frees what comes after
+    finally:
+        gc.unfreeze()
+    assert kept[-1] == {'i': 19_999}
