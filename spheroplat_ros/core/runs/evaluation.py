@@ -45,14 +45,14 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import signal
 
-from spheroplat_ros.core.cueing.washout import GRAVITY, ClassicalWashout, CueingConfig
-from spheroplat_ros.core.motion.limits import JointRange
-from spheroplat_ros.core.runs.manoeuvres import VehicleMotion
 from spheroplat_ros.core.cueing.perception import (
     THRESHOLDS,
     perceived_angular_velocity,
     perceived_specific_force,
 )
+from spheroplat_ros.core.cueing.washout import GRAVITY, ClassicalWashout, CueingConfig
+from spheroplat_ros.core.motion.limits import JointRange
+from spheroplat_ros.core.runs.manoeuvres import VehicleMotion
 
 logger = logging.getLogger(__name__)
 

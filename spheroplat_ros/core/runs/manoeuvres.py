@@ -36,13 +36,13 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from spheroplat_ros.core.cueing.washout import VehicleSample
 from spheroplat_ros.core.cueing.filters import TransferFunction
 from spheroplat_ros.core.cueing.input_conventions import (
     STANDARD_GRAVITY,
     InputConvention,
     convention,
 )
+from spheroplat_ros.core.cueing.washout import VehicleSample
 
 logger = logging.getLogger(__name__)
 

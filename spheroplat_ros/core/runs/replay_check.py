@@ -35,8 +35,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from spheroplat_ros.core.can.canopen_ids import CobFunction, cob_id
-from spheroplat_ros.core.motion.joint_scaling import JointScaling
 from spheroplat_ros.core.can.pdo import FrameError, decode_tpdo1
+from spheroplat_ros.core.motion.joint_scaling import JointScaling
 from spheroplat_ros.core.runs.run_folder import Table
 
 logger = logging.getLogger(__name__)

@@ -8,6 +8,7 @@ import pytest
 
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.cueing.washout import GRAVITY, ClassicalWashout, CueingConfig
+from spheroplat_ros.core.motion.joint_scaling import JointScaling
 from spheroplat_ros.core.runs.evaluation import (
     CHANNELS,
     CueingRun,
@@ -19,7 +20,6 @@ from spheroplat_ros.core.runs.evaluation import (
     score_channel,
     simulate,
 )
-from spheroplat_ros.core.motion.joint_scaling import JointScaling
 from spheroplat_ros.core.runs.manoeuvres import VehicleMotion, braking_stop, demo_drive
 
 PARAMS = load_parameters()
