@@ -7,6 +7,7 @@ No timing is asserted, only that each answer comes and is right.
 
 import itertools
 import struct
+import threading
 import time
 
 import can
@@ -38,10 +39,16 @@ def remote():
     network.connect()
     node = canopen.RemoteNode(CONFIG.node_id, drive_object_dictionary(CONFIG))
     network.add_node(node)
+    # Heard from before the drive powers on: canopen's wait_for_bootup() only hears a
+    # boot-up that comes while it waits, and a loaded machine let the simulated drive
+    # boot (20 ms after start) before this thread got there.
+    booted = threading.Event()
+    network.subscribe(0x700 + CONFIG.node_id,
+                      lambda _cob_id, data, _stamp: bytes(data) == b'\x00' and booted.set())
     drives = SimulatedDrives(sim_bus, [CONFIG], clock=time.monotonic)
     drives.start()
     try:
-        node.nmt.wait_for_bootup(timeout=5.0)
+        assert booted.wait(30.0), 'no boot-up message from the simulated drive'
         yield node, drives
     finally:
         drives.close()
