@@ -49,7 +49,7 @@ def remote():
     drives.start()
     try:
         assert booted.wait(30.0), 'no boot-up message from the simulated drive'
-        yield node, drives
+        yield node, drives, booted
     finally:
         drives.close()
         network.disconnect()
@@ -57,7 +57,7 @@ def remote():
 
 
 def test_canopen_sdo_client_reads_and_writes(remote):
-    node, drives = remote
+    node, drives, _booted = remote
     sdo = node.sdo
     assert sdo['Device type'].raw == 0x00020192
     assert sdo['Manufacturer device name'].raw == 'spheroplat simulated CiA 402 drive (crank)'
@@ -93,7 +93,7 @@ def test_canopen_sdo_client_reads_and_writes(remote):
 
 
 def test_canopen_nmt_and_state_machine_over_sdo(remote):
-    node, _drives = remote
+    node, _drives, booted = remote
     node.sdo['Producer heartbeat time'].raw = 20
     assert node.nmt.wait_for_heartbeat(timeout=2.0) == 'PRE-OPERATIONAL'
     node.nmt.state = 'OPERATIONAL'
@@ -105,8 +105,9 @@ def test_canopen_nmt_and_state_machine_over_sdo(remote):
     for controlword, state in expected:
         node.sdo['Controlword'].raw = controlword
         assert decode_state(node.sdo['Statusword'].raw) is state
+    booted.clear()
     node.nmt.state = 'RESET COMMUNICATION'
-    node.nmt.wait_for_bootup(timeout=2.0)
+    assert booted.wait(30.0), 'no boot-up after the reset'
     assert node.sdo['Producer heartbeat time'].raw == 0
 
 
