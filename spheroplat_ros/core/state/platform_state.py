@@ -99,8 +99,9 @@ JOINT_NAMES = ACTIVE_JOINTS + PASSIVE_JOINTS
 #: Defaults of the tracker's own parameters (``state.*`` in platform.yaml).
 DEFAULT_VELOCITY_SAMPLES = 4
 DEFAULT_MAX_SAMPLE_GAP = 0.5  # s
-#: Closed cycles the tracker keeps until :meth:`PlatformStateTracker.take_cycles`.
-DEFAULT_CYCLE_BACKLOG = 1024
+#: Closed cycles the tracker keeps until :meth:`PlatformStateTracker.take_cycles`
+#: (``state.cycle_backlog``: from_parameters reads it).
+DEFAULT_CYCLE_BACKLOG = 1000
 
 
 class FrameKind(Enum):
@@ -306,6 +307,7 @@ class PlatformStateTracker:
             float(params['limits.head_radius']),
             int(params.get('state.velocity_samples', DEFAULT_VELOCITY_SAMPLES)),
             float(params.get('state.max_sample_gap', DEFAULT_MAX_SAMPLE_GAP)),
+            int(params['state.cycle_backlog']),
         )
 
     # ------------------------------------------------------------------ frames

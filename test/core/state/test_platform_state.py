@@ -460,3 +460,11 @@ def test_a_full_cycle_backlog_keeps_the_newest_and_counts_the_rest():
     assert (tr.cycles_closed, tr.cycles_dropped) == (5, 2)
     with pytest.raises(ValueError, match='cycle_backlog'):
         PlatformStateTracker(tr.kinematics, tr.scalings, NODE, 0.01, cycle_backlog=0)
+
+
+def test_the_backlog_is_state_cycle_backlog():
+    # from_parameters once kept 1024 cycles whatever platform.yaml said.
+    tr = tracker(**{'state.cycle_backlog': 2})
+    for k in range(4):
+        feed_pose(tr, 0.01 * k, 0.0, 0.004 * k)
+    assert len(tr.take_cycles()) == 2 and tr.cycles_dropped == 2
