@@ -26,7 +26,18 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from spheroplat_ros.core.parameters import ParameterSpec
+
 PACKAGE = 'spheroplat_ros'
+
+#: ``demo.*``: how ``spheroplat demo`` runs the chain (read by the demo, no node).
+DEMO_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec('demo.max_recoveries', int, '',
+                  'driver/recover calls after a fault, then the platform stays stopped', 0),
+    ParameterSpec('demo.startup_limit', float, 's',
+                  'allowed for the platform to come up before the drive starts', 0.0),
+    ParameterSpec('demo.tail', float, 's', "recorded after the drive's last sample", 0.0),
+)
 
 
 @dataclass(frozen=True)

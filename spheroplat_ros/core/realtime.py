@@ -42,17 +42,22 @@ from typing import Self
 
 import can
 
+from spheroplat_ros.core.parameters import ParameterSpec
+
 logger = logging.getLogger(__name__)
 
 #: ``rt.priority``'s default: SCHED_FIFO 50, the middle of 1..99, as ros2_control uses.
 DEFAULT_PRIORITY = 50
-#: The description every node declares ``rt.priority`` with.
-RT_PRIORITY_DESCRIPTION = ('SCHED_FIFO priority of the cycle threads (1..99; 0: normal '
-                           'scheduling); refused by the OS, they run normally with a warning')
 #: SCHED_FIFO priorities Linux accepts (sched_get_priority_min/max for SCHED_FIFO).
 PRIORITY_RANGE = (1, 99)
-#: What ``rt.priority`` may be set to: 0 (off) or a SCHED_FIFO priority.
-PRIORITY_RANGE_OR_OFF = (0, PRIORITY_RANGE[1])
+#: ``rt.priority``, which the driver, the state node and the simulated drives declare:
+#: 0 (off) or a SCHED_FIFO priority (platform.yaml: 50, the middle, as ros2_control uses).
+RT_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec('rt.priority', int, '',
+                  'SCHED_FIFO priority of the cycle threads (1..99; 0: normal scheduling); '
+                  'refused by the OS, they run normally with a warning', 0, PRIORITY_RANGE[1],
+                  read_only=True),
+)
 #: SCHED_FIFO priorities of a node process's other threads (its executor's), below every
 #: cycle thread and above every ordinary process. In CPython a real-time thread is only
 #: as prompt as the thread holding the interpreter lock; were that an ordinary thread,

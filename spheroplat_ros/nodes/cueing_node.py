@@ -21,7 +21,7 @@ readers platform/setpoint has matched, and the input in use.
 The algorithm is :class:`spheroplat_ros.core.cueing.washout.ClassicalWashout`; this node only
 turns messages into samples and setpoints into messages. Refused samples (NaN, inf,
 absurd) are logged at most once a second with the reason. Parameters are declared with
-descriptors from :data:`CUEING_PARAMETERS` (the values come from
+descriptors from their specs (:data:`PARAMETERS`; the values come from
 ``--params-file config/platform.yaml``) and validated when set; geometry and limits are
 read-only here (shared with the driver).
 """
@@ -36,12 +36,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import AccelStamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -50,7 +45,6 @@ from rclpy.qos import qos_profile_sensor_data
 from rclpy.time import Time
 from sensor_msgs.msg import Imu, JointState
 
-from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.cueing.input_conventions import (
     InputConvention,
     OdometryToSpecificForce,
@@ -61,11 +55,12 @@ from spheroplat_ros.core.cueing.washout import (
     ClassicalWashout,
     CueingConfig,
     CueingError,
-    ParameterSpec,
     VehicleSample,
 )
 from spheroplat_ros.core.motion.kinematics import GEOMETRY_PARAMETERS
-from spheroplat_ros.core.motion.limits import LIMIT_PARAMETERS
+from spheroplat_ros.core.motion.limits import JOINT_LIMIT_PARAMETERS
+from spheroplat_ros.core.parameters import by_name
+from spheroplat_ros.nodes.parameters import check, declare
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
 
 #: Input topics in priority order.
@@ -73,35 +68,13 @@ SOURCES = ('imu', 'accel', 'odom')
 #: Longest lag (s) one timer callback catches up with; past it the grid restarts at now.
 MAX_CATCH_UP = 1.0
 JOINT_NAMES = ['yaw', 'crank']
-#: Shared platform parameters the cueing reads (read-only here): name -> description.
-_PLATFORM_PARAMETERS = {
-    **{f'geometry.{name}': f'm, {text}' for name, text in GEOMETRY_PARAMETERS.items()},
-    'geometry.assembly': "'above' or 'below': coupler above / hanging below A-D",
-    'geometry.rod_centre_height': 'm, neutral rod centre above base_link',
-    **{name: text for name, text in LIMIT_PARAMETERS.items() if name != 'limits.head_radius'},
-}
+#: Parameters the cueing reads, by name: the platform's geometry and joint limits
+#: (read-only, shared with the driver) and its own.
+PARAMETERS = by_name((*GEOMETRY_PARAMETERS, *JOINT_LIMIT_PARAMETERS, *CUEING_PARAMETERS))
 #: s between this node's /diagnostics messages.
 DIAGNOSTICS_PERIOD = 1.0
 #: The /diagnostics key of how many readers platform/setpoint has matched.
 SETPOINT_READERS = 'platform/setpoint readers'
-
-
-def _descriptor(spec: ParameterSpec) -> ParameterDescriptor:
-    text = spec.description
-    if spec.choices:
-        text += f' ({" | ".join(spec.choices)})'
-    descriptor = ParameterDescriptor(name=spec.name, description=text,
-                                     read_only=spec.read_only)
-    if spec.choices:
-        descriptor.additional_constraints = 'one of: ' + ', '.join(spec.choices)
-    if spec.low is not None and spec.high is not None and not isinstance(spec.default, bool):
-        if isinstance(spec.default, int):
-            descriptor.integer_range = [IntegerRange(from_value=int(spec.low),
-                                                     to_value=int(spec.high), step=1)]
-        elif isinstance(spec.default, float):
-            descriptor.floating_point_range = [FloatingPointRange(
-                from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
-    return descriptor
 
 
 def _seconds(stamp: Any) -> float:
@@ -113,13 +86,7 @@ class CueingNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('cueing', **kwargs)
-        shipped = load_parameters()
-        for name, text in _PLATFORM_PARAMETERS.items():
-            self.declare_parameter(name, shipped[name], ParameterDescriptor(
-                name=name, description=text, read_only=True))
-        for spec in CUEING_PARAMETERS:
-            self.declare_parameter(spec.name, spec.default, _descriptor(spec))
-        params = self._values()
+        params = declare(self, PARAMETERS.values())
         self._washout = ClassicalWashout.from_parameters(params)  # raises with the reason
         config = self._washout.config
         self._convention: InputConvention = convention(config.input_convention)
@@ -148,8 +115,7 @@ class CueingNode(Node):
 
     # ------------------------------------------------------------------ parameters
     def _values(self, changes: Mapping[str, Any] | None = None) -> dict[str, Any]:
-        names = [*_PLATFORM_PARAMETERS, *(spec.name for spec in CUEING_PARAMETERS)]
-        values = {name: self.get_parameter(name).value for name in names}
+        values = {name: self.get_parameter(name).value for name in PARAMETERS}
         values.update(changes or {})
         return values
 
@@ -158,12 +124,12 @@ class CueingNode(Node):
         washout = getattr(self, '_washout', None)
         if washout is None:  # declaration time: checked by from_parameters in __init__
             return SetParametersResult(successful=True)
-        changes = {p.name: p.value for p in parameters}
-        for name, value in changes.items():
-            if isinstance(value, float) and not math.isfinite(value):
-                return SetParametersResult(successful=False, reason=f'{name} must be finite')
+        result = check(PARAMETERS, parameters)
+        if not result.successful:
+            return result
         try:
-            config = CueingConfig.from_parameters(self._values(changes))
+            config = CueingConfig.from_parameters(self._values({p.name: p.value
+                                                                for p in parameters}))
             washout.check_reconfigure(config)
         except CueingError as exc:
             return SetParametersResult(successful=False, reason=str(exc))

@@ -37,7 +37,6 @@ TPDO1s itself), so the driver publishes none.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import replace
 from typing import Any
@@ -45,12 +44,7 @@ from typing import Any
 import can
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
@@ -59,10 +53,9 @@ from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from spheroplat_ros.core.can.can_bus import open_bus
-from spheroplat_ros.core.can.canopen_ids import NmtState
+from spheroplat_ros.core.can.can_bus import CAN_BUS_PARAMETERS, CAN_CYCLE_PARAMETERS, open_bus
+from spheroplat_ros.core.can.canopen_ids import DRIVE_NODE_ID_PARAMETERS, NmtState
 from spheroplat_ros.core.can.cia402 import Cia402State
-from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.driver.drive_master import (
     DRIVEN_JOINTS,
     DRIVER_PARAMETERS,
@@ -75,91 +68,33 @@ from spheroplat_ros.core.driver.drive_master import (
     SetpointError,
     parse_setpoint,
 )
-from spheroplat_ros.core.driver.supervision import Fault
-from spheroplat_ros.core.realtime import (
-    CONTROL_EXECUTOR_PRIORITY,
-    PRIORITY_RANGE_OR_OFF,
-    RT_PRIORITY_DESCRIPTION,
-)
+from spheroplat_ros.core.driver.supervision import FOLLOWING_ERROR_PARAMETERS, Fault
+from spheroplat_ros.core.motion.joint_scaling import SCALING_PARAMETERS
+from spheroplat_ros.core.motion.kinematics import GEOMETRY_PARAMETERS
+from spheroplat_ros.core.motion.limits import JOINT_LIMIT_PARAMETERS
+from spheroplat_ros.core.parameters import by_name, expand
+from spheroplat_ros.core.realtime import CONTROL_EXECUTOR_PRIORITY, RT_PARAMETERS
 from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor
+from spheroplat_ros.nodes.parameters import check, declare
 from spheroplat_ros.nodes.realtime_log import claim_process_priority, log_grant
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
 
-_I32 = (-(2**31), 2**31 - 1)
 #: Warnings about refused setpoints at most this often (s).
 SETPOINT_WARNING_PERIOD = 1.0
 
-
-def _floats(low: float, high: float) -> dict[str, Any]:
-    return {'floating_point_range': [FloatingPointRange(from_value=low, to_value=high)]}
-
-
-def _ints(low: int, high: int) -> dict[str, Any]:
-    return {'integer_range': [IntegerRange(from_value=low, to_value=high, step=1)]}
-
-
-def _drive_parameters(joint: str) -> dict[str, tuple[str, dict[str, Any], bool]]:
-    p = f'drives.{joint}.'
-    return {
-        p + 'node_id': (f'CANopen node id of the {joint} drive', _ints(1, 127), True),
-        p + 'counts_per_rev': ('motor encoder counts per motor revolution',
-                               _ints(1, _I32[1]), True),
-        p + 'gear_ratio': ('motor revolutions per joint revolution', _floats(1e-6, 1e6), True),
-        p + 'direction': ('+1 or -1: sign of the motor count for a positive joint angle',
-                          _ints(-1, 1), True),
-        p + 'zero_offset': ('drive position (counts) at joint angle 0', _ints(*_I32), True),
-        p + 'following_error_window': ('counts (0x6065); beyond it the driver quick-stops',
-                                       _ints(0, _I32[1]), True),
-    }
-
-
-#: Every parameter the driver reads: name -> (description, ranges, read_only). Values and
-#: defaults come from config/platform.yaml. Geometry, limits, bus and drives are read-only:
-#: changing them under a moving platform makes no sense (cleanup, edit, configure).
-PARAMETERS: dict[str, tuple[str, dict[str, Any], bool]] = {
-    'geometry.ground_link': ('l0, m: ground pivots A-D', _floats(1e-3, 10.0), True),
-    'geometry.input_crank': ('l1, m: input crank A-B', _floats(1e-3, 10.0), True),
-    'geometry.coupler': ('l2, m: coupler B-C', _floats(1e-3, 10.0), True),
-    'geometry.output_crank': ('l3, m: output crank D-C', _floats(1e-3, 10.0), True),
-    'geometry.head_height': ('h, m: rod centre to head centre', _floats(1e-3, 10.0), True),
-    'geometry.assembly': ("'above' or 'below'", {}, True),
-    'geometry.rod_centre_height': ('m, neutral rod centre above base_link',
-                                   _floats(-10.0, 10.0), True),
-    'limits.tilt': ('rad, chair tilt limit (the crank range follows)', _floats(1e-3, 1.5), True),
-    'limits.yaw_continuous': ('true: turntable without end stops', {}, True),
-    'limits.yaw_min': ('rad, lowest turntable angle', _floats(-100.0, 0.0), True),
-    'limits.yaw_max': ('rad, highest turntable angle', _floats(0.0, 100.0), True),
-    'limits.yaw_velocity': ('rad/s, turntable speed limit', _floats(1e-3, 100.0), True),
-    'limits.yaw_acceleration': ('rad/s², turntable acceleration limit', _floats(1e-3, 1e3),
-                                True),
-    'limits.crank_velocity': ('rad/s, input crank speed limit', _floats(1e-3, 100.0), True),
-    'limits.crank_acceleration': ('rad/s², input crank acceleration limit',
-                                  _floats(1e-3, 1e3), True),
-    'can.interface': ('python-can interface: socketcan, or virtual (in-process only)', {},
-                      True),
-    'can.channel': ('CAN channel: vcan0 (default, nothing real) or can0', {}, True),
-    'can.cycle_period': ('s, SYNC/RPDO cycle (0.004; 0.001 works)', _floats(0.0005, 0.1), True),
-    'can.master_node_id': ("the driver's node id (heartbeat 0x700 + id)", _ints(1, 127), True),
-    'can.master_heartbeat_period': ("s, the driver's heartbeat", _floats(0.01, 10.0), True),
-    'can.drive_heartbeat_period': ("s, the drives' heartbeat (0x1017); lost after 3x",
-                                   _floats(0.01, 10.0), True),
-    'can.tpdo_missing_cycles': ('SYNC cycles without TPDO1 before a quick stop',
-                                _ints(1, 1000), True),
-    **{name: spec for joint in DRIVEN_JOINTS for name, spec in _drive_parameters(joint).items()},
-    'driver.setpoint_timeout': (DRIVER_PARAMETERS['driver.setpoint_timeout'][1],
-                                _floats(0.001, 10.0), False),
-    'driver.use_bcm_sync': (DRIVER_PARAMETERS['driver.use_bcm_sync'][1], {}, True),
-    'driver.startup_timeout': (DRIVER_PARAMETERS['driver.startup_timeout'][1],
-                               _floats(0.1, 600.0), True),
-    'driver.sdo_timeout': (DRIVER_PARAMETERS['driver.sdo_timeout'][1], _floats(0.01, 60.0),
-                           True),
-    'driver.quick_stop_option': (DRIVER_PARAMETERS['driver.quick_stop_option'][1],
-                                 _ints(0, 8), True),
-    'driver.autostart': (DRIVER_PARAMETERS['driver.autostart'][1], {}, True),
-    'driver.diagnostics_period': (DRIVER_PARAMETERS['driver.diagnostics_period'][1],
-                                  _floats(0.01, 60.0), True),
-    'rt.priority': (RT_PRIORITY_DESCRIPTION, _ints(*PRIORITY_RANGE_OR_OFF), True),
-}
+#: Every parameter the driver reads, by name (values: config/platform.yaml). Geometry,
+#: limits, bus and drives are read-only: changing them under a moving platform makes no
+#: sense (cleanup, edit, configure).
+PARAMETERS = by_name((
+    *GEOMETRY_PARAMETERS,
+    *JOINT_LIMIT_PARAMETERS,
+    *CAN_BUS_PARAMETERS,
+    *CAN_CYCLE_PARAMETERS,
+    *expand((*DRIVE_NODE_ID_PARAMETERS, *SCALING_PARAMETERS, *FOLLOWING_ERROR_PARAMETERS),
+            DRIVEN_JOINTS),
+    *DRIVER_PARAMETERS,
+    *RT_PARAMETERS,
+))
 
 
 class DriverNode(LifecycleNode):
@@ -169,13 +104,7 @@ class DriverNode(LifecycleNode):
         super().__init__('driver', **kwargs)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
-        defaults = load_parameters()
-        for name, (text, ranges, read_only) in PARAMETERS.items():
-            default = defaults.get(name, DRIVER_PARAMETERS.get(name, (None,))[0])
-            if default is None:
-                raise KeyError(f'{name} is missing from the shipped config/platform.yaml')
-            self.declare_parameter(name, default, ParameterDescriptor(
-                name=name, description=text, read_only=read_only, **ranges))
+        declare(self, PARAMETERS.values())
         self._injected_bus = bus
         self._bus: can.BusABC | None = None
         self.master: DriveMaster | None = None
@@ -219,22 +148,15 @@ class DriverNode(LifecycleNode):
         return self.get_parameter(name).value
 
     def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        result = check(PARAMETERS, parameters)
+        if not result.successful:
+            return result
         for parameter in parameters:
-            name, value = parameter.name, parameter.value
-            if isinstance(value, float) and not math.isfinite(value):
-                return SetParametersResult(successful=False, reason=f'{name} must be finite')
-            if name.endswith('.direction') and value not in (1, -1):
-                return SetParametersResult(successful=False, reason=f'{name} must be +1 or -1')
-            if name == 'geometry.assembly' and value not in ('above', 'below'):
-                return SetParametersResult(successful=False,
-                                           reason="geometry.assembly: 'above' or 'below'")
-            if name in ('can.interface', 'can.channel') and not str(value):
-                return SetParametersResult(successful=False, reason=f'{name} must not be empty')
-            if name == 'driver.setpoint_timeout' and self.has_parameter('can.cycle_period') \
-                    and value < self._param('can.cycle_period'):
+            if parameter.name == 'driver.setpoint_timeout' and self.has_parameter(
+                    'can.cycle_period') and parameter.value < self._param('can.cycle_period'):
                 return SetParametersResult(
                     successful=False, reason='driver.setpoint_timeout must be >= can.cycle_period')
-        return SetParametersResult(successful=True)
+        return result
 
     def _apply_parameters(self, parameters: list[Parameter]) -> None:
         master = getattr(self, 'master', None)

@@ -25,89 +25,46 @@ It publishes each drive's NMT and CiA 402 state, position and following error on
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import can
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    SetParametersResult,
-)
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
-from spheroplat_ros.core.can.can_bus import open_bus
+from spheroplat_ros.core.can.can_bus import CAN_BUS_PARAMETERS, open_bus
+from spheroplat_ros.core.can.canopen_ids import DRIVE_NODE_ID_PARAMETERS
 from spheroplat_ros.core.can.cia402 import Cia402State
-from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.realtime import (
-    CONTROL_EXECUTOR_PRIORITY,
-    PRIORITY_RANGE_OR_OFF,
-    RT_PRIORITY_DESCRIPTION,
+from spheroplat_ros.core.motion.joint_scaling import SCALING_PARAMETERS
+from spheroplat_ros.core.parameters import by_name, expand
+from spheroplat_ros.core.realtime import CONTROL_EXECUTOR_PRIORITY, RT_PARAMETERS
+from spheroplat_ros.core.sim.sim_drive import (
+    CLEAR_FAULTS,
+    MOTOR_LIMIT_PARAMETERS,
+    SIM_JOINT_PARAMETERS,
+    SIM_JOINTS,
+    SIM_PARAMETERS,
+    FaultKind,
+    SimulatedDrives,
 )
-from spheroplat_ros.core.sim.sim_drive import FaultKind, SimulatedDrives
+from spheroplat_ros.nodes.parameters import check, declare
 from spheroplat_ros.nodes.realtime_log import claim_process_priority, log_grant
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
 
 #: The value of ``sim.<joint>.inject_fault`` that ends the lasting injected faults.
-CLEAR = 'clear'
-_KNOWN_JOINTS = ('yaw', 'crank')
-_I32 = (-(2**31), 2**31 - 1)
-
-
-def _range(low: float, high: float, integer: bool = False) -> dict[str, Any]:
-    if integer:
-        return {'integer_range': [IntegerRange(from_value=int(low), to_value=int(high),
-                                               step=1)]}
-    return {'floating_point_range': [FloatingPointRange(from_value=float(low),
-                                                        to_value=float(high), step=0.0)]}
-
-
-def _joint_parameters(joint: str) -> dict[str, tuple[str, dict[str, Any], bool]]:
-    return {
-        f'drives.{joint}.node_id': ('CANopen node id', _range(1, 127, True), True),
-        f'drives.{joint}.counts_per_rev': ('motor encoder counts per motor revolution',
-                                           _range(1, _I32[1], True), True),
-        f'drives.{joint}.gear_ratio': ('motor revolutions per joint revolution',
-                                       _range(1e-6, 1e6), True),
-        f'drives.{joint}.direction': ('+1 or -1: sign of the motor count for a positive angle',
-                                      _range(-1, 1, True), True),
-        f'drives.{joint}.zero_offset': ('counts at joint angle 0', _range(*_I32, True), True),
-        f'drives.{joint}.max_velocity': ('rad/s at the joint: the motor velocity limit',
-                                         _range(1e-6, 1e3), True),
-        f'drives.{joint}.max_acceleration': ('rad/s² at the joint: the torque limit',
-                                             _range(1e-6, 1e5), True),
-        f'sim.{joint}.initial_position': ('rad at the joint: where the encoder starts',
-                                          _range(-1e3, 1e3), True),
-        f'sim.{joint}.inject_fault': (
-            f"set to inject a fault: {', '.join(k.value for k in FaultKind)}; "
-            f"'{CLEAR}' ends the lasting ones", {}, False),
-    }
-
-
-#: Parameters: name -> (description, descriptor ranges, read_only). Values and defaults
-#: come from config/platform.yaml, which holds every one of them.
-_PARAMETERS: dict[str, tuple[str, dict[str, Any], bool]] = {
-    'can.interface': ('python-can interface: socketcan, or virtual (in-process only)', {},
-                      True),
-    'can.channel': ('CAN channel, e.g. vcan0 (default) or can0', {}, True),
-    'sim.joints': ('joints to simulate, a drive each (yaw, crank)', {}, True),
-    'sim.boot_delay': ('s, power-on / NMT reset to the boot-up message', _range(0.0, 60.0),
-                       True),
-    'sim.position_gain': ('1/s, the position loop gain', _range(1e-3, 1e4), True),
-    'sim.velocity_time_constant': ('s, lag of the velocity loop', _range(1e-5, 1.0), True),
-    'sim.velocity_feedforward': ('0..1, velocity feed-forward of the position loop',
-                                 _range(0.0, 1.0), True),
-    'sim.integration_step': ('s, motor model time step', _range(1e-5, 0.01), True),
-    'sim.diagnostic_period': ('s, period of /diagnostics', _range(0.05, 60.0), True),
-    'rt.priority': (RT_PRIORITY_DESCRIPTION, _range(*PRIORITY_RANGE_OR_OFF, True), True),
-    **{name: spec for joint in _KNOWN_JOINTS for name, spec in _joint_parameters(joint).items()},
-}
+CLEAR = CLEAR_FAULTS
+#: Parameters, by name (values: config/platform.yaml, which holds every one of them).
+#: Only the fault injection may change at run time.
+PARAMETERS = by_name((
+    *CAN_BUS_PARAMETERS,
+    *SIM_PARAMETERS,
+    *RT_PARAMETERS,
+    *expand((*DRIVE_NODE_ID_PARAMETERS, *SCALING_PARAMETERS, *MOTOR_LIMIT_PARAMETERS,
+             *SIM_JOINT_PARAMETERS), SIM_JOINTS),
+))
 
 
 class SimDriveNode(Node):
@@ -115,15 +72,10 @@ class SimDriveNode(Node):
 
     def __init__(self, bus: can.BusABC | None = None, **kwargs: Any) -> None:
         super().__init__('sim_drive', **kwargs)
-        self.add_on_set_parameters_callback(self._validate_parameters)
+        # The specs say all there is to check here (choices of inject_fault, sim.joints).
+        self.add_on_set_parameters_callback(lambda changes: check(PARAMETERS, changes))
         self.add_post_set_parameters_callback(self._apply_parameters)
-        defaults = load_parameters()
-        for name, (text, ranges, read_only) in _PARAMETERS.items():
-            if name not in defaults:
-                raise KeyError(f'{name} is missing from the shipped config/platform.yaml')
-            self.declare_parameter(name, defaults[name], ParameterDescriptor(
-                name=name, description=text, read_only=read_only, **ranges))
-        params = {name: self.get_parameter(name).value for name in _PARAMETERS}
+        params = declare(self, PARAMETERS.values())
         joints = list(params['sim.joints'])
 
         self._owns_bus = bus is None
@@ -145,24 +97,6 @@ class SimDriveNode(Node):
         log_grant(self.get_logger(), grant, 'the drives thread')
 
     # ------------------------------------------------------------------ parameters
-    def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
-        kinds = [k.value for k in FaultKind] + [CLEAR]
-        for parameter in parameters:
-            name, value = parameter.name, parameter.value
-            if name.endswith('.inject_fault') and value not in [*kinds, '']:
-                return SetParametersResult(
-                    successful=False, reason=f"{name}: one of {', '.join(kinds)} (or '')")
-            if name.endswith('.direction') and value not in (1, -1):
-                return SetParametersResult(successful=False, reason=f'{name} must be +1 or -1')
-            if isinstance(value, float) and not math.isfinite(value):
-                return SetParametersResult(successful=False, reason=f'{name} must be finite')
-            if name in ('can.interface', 'can.channel') and not str(value):
-                return SetParametersResult(successful=False, reason=f'{name} must not be empty')
-            if name == 'sim.joints' and (not value or not set(value) <= set(_KNOWN_JOINTS)):
-                return SetParametersResult(
-                    successful=False, reason=f"sim.joints: some of {', '.join(_KNOWN_JOINTS)}")
-        return SetParametersResult(successful=True)
-
     def _apply_parameters(self, parameters: list[Parameter]) -> None:
         drives = getattr(self, 'drives', None)
         for parameter in parameters:

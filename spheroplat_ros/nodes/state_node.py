@@ -45,7 +45,6 @@ serve guard conditions, so it cannot run this node (docs/state.md).
 
 from __future__ import annotations
 
-import math
 import threading
 from collections import deque
 from typing import Any
@@ -54,12 +53,7 @@ import can
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PoseStamped
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import ClockType
 from rclpy.executors import ExternalShutdownException
@@ -70,11 +64,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Float64
 from visualization_msgs.msg import Marker, MarkerArray
 
-from spheroplat_ros.core.can.can_bus import open_bus
+from spheroplat_ros.core.can.can_bus import CAN_BUS_PARAMETERS, open_bus
+from spheroplat_ros.core.can.canopen_ids import DRIVE_NODE_ID_PARAMETERS
 from spheroplat_ros.core.can.frame_time import arrival_time
-from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.motion.joint_scaling import SCALING_PARAMETERS
 from spheroplat_ros.core.motion.kinematics import GEOMETRY_PARAMETERS, LinkageError
+from spheroplat_ros.core.motion.limits import HEAD_SPHERE_PARAMETERS
 from spheroplat_ros.core.motion.platform_markers import (
     BodyDimensions,
     HeadTrail,
@@ -82,63 +77,31 @@ from spheroplat_ros.core.motion.platform_markers import (
     Shape,
     platform_markers,
 )
-from spheroplat_ros.core.realtime import (
-    MONITOR_EXECUTOR_PRIORITY,
-    PRIORITY_RANGE_OR_OFF,
-    RT_PRIORITY_DESCRIPTION,
-    ReceiveThread,
-)
+from spheroplat_ros.core.parameters import by_name, expand
+from spheroplat_ros.core.realtime import MONITOR_EXECUTOR_PRIORITY, RT_PARAMETERS, ReceiveThread
 from spheroplat_ros.core.state.platform_state import (
     ACTIVE_JOINTS,
+    STATE_PARAMETERS,
     CycleSample,
     PlatformState,
     PlatformStateTracker,
 )
+from spheroplat_ros.nodes.parameters import check, declare
 from spheroplat_ros.nodes.realtime_log import claim_process_priority, log_grant
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
 
-_I32 = (-(2**31), 2**31 - 1)
 #: History depth of the per-cycle topics (0.4 s of cycles at 4 ms).
 _CYCLE_DEPTH = 100
-#: Ranges of the drives' scaling parameters (``direction`` is further checked to be ±1).
-_SCALING_BOUNDS: dict[str, tuple[float, float] | None] = {
-    'counts_per_rev': (1, _I32[1]),
-    'gear_ratio': (1e-6, 1e6),
-    'direction': (-1, 1),
-    'zero_offset': _I32,
-}
-
-#: Parameters the node reads: name -> (description, (low, high) or None, read_only).
-#: Their values (and defaults) come from config/platform.yaml.
-_PARAMETERS: dict[str, tuple[str, tuple[float, float] | None, bool]] = {
-    **{f'geometry.{name}': (f'm, {text}', (1e-3, 10.0), True)
-       for name, text in GEOMETRY_PARAMETERS.items()},
-    'geometry.assembly': ("'above' or 'below': coupler above / hanging below A-D", None, True),
-    'geometry.rod_centre_height': ('m, neutral rod centre above base_link', (-10.0, 10.0),
-                                   True),
-    'limits.head_radius': ('m, radius r of the head-centre sphere', (1e-4, 1.0), False),
-    **{f'drives.{joint}.{name}': (f'{joint} drive: {text}', _SCALING_BOUNDS[name], True)
-       for joint in ACTIVE_JOINTS for name, text in SCALING_PARAMETERS.items()},
-    **{f'drives.{joint}.node_id': (f'{joint} drive: CANopen node id', (1, 127), True)
-       for joint in ACTIVE_JOINTS},
-    'can.interface': ('python-can interface: socketcan, or virtual (one process)', None,
-                      True),
-    'can.channel': ('CAN channel, e.g. vcan0 or can0', None, True),
-    'state.marker_rate': ('Hz, rate of platform/markers (joint states: every cycle)',
-                          (0.1, 1000.0), True),
-    'state.cycle_backlog': ('drive cycles queued for publishing at most (more are counted '
-                            'as dropped)', (1, 1000000), True),
-    'state.cycles_per_publish': ('publish every Nth drive cycle (1: every cycle)',
-                                 (1, 1000), True),
-    'state.diagnostic_period': ('s, period of /diagnostics', (0.05, 60.0), True),
-    'state.trail_length': ('points of the head trail marker (0: none)', (0, 100000), False),
-    'state.velocity_samples': ('TPDO1 samples of the least-squares velocity (2: backward '
-                               'difference)', (2, 100), True),
-    'state.max_sample_gap': ('s, a longer gap between TPDO1s restarts the velocity window',
-                             (1e-4, 60.0), True),
-    'state.frame_id': ('frame of the head pose and the markers', None, True),
-    'rt.priority': (RT_PRIORITY_DESCRIPTION, PRIORITY_RANGE_OR_OFF, True),
-}
+#: Parameters the node reads, by name (values: config/platform.yaml). The head radius and
+#: the trail length may change at run time.
+PARAMETERS = by_name((
+    *GEOMETRY_PARAMETERS,
+    *HEAD_SPHERE_PARAMETERS,
+    *expand((*SCALING_PARAMETERS, *DRIVE_NODE_ID_PARAMETERS), ACTIVE_JOINTS),
+    *CAN_BUS_PARAMETERS,
+    *STATE_PARAMETERS,
+    *RT_PARAMETERS,
+))
 
 #: The /diagnostics key of how many readers the joint_states publisher has matched (a
 #: recorder started first knows from it when it will hear every cycle).
@@ -152,30 +115,13 @@ _SHAPES = {
 }
 
 
-def _descriptor(name: str, default: Any) -> ParameterDescriptor:
-    text, bounds, read_only = _PARAMETERS[name]
-    descriptor = ParameterDescriptor(name=name, description=text, read_only=read_only)
-    if bounds is not None and isinstance(default, float):
-        descriptor.floating_point_range = [
-            FloatingPointRange(from_value=float(bounds[0]), to_value=float(bounds[1]), step=0.0)]
-    elif bounds is not None and isinstance(default, int) and not isinstance(default, bool):
-        descriptor.integer_range = [
-            IntegerRange(from_value=int(bounds[0]), to_value=int(bounds[1]), step=1)]
-    return descriptor
-
-
 class StateNode(Node):
     """Publishes the platform's measured state; ``bus`` may be injected (tests)."""
 
     def __init__(self, bus: can.BusABC | None = None, **kwargs: Any) -> None:
         super().__init__('state', **kwargs)
         self.add_on_set_parameters_callback(self._validate_parameters)
-        defaults = load_parameters()
-        for name in _PARAMETERS:
-            if name not in defaults:
-                raise KeyError(f'{name} is missing from the shipped config/platform.yaml')
-            self.declare_parameter(name, defaults[name], _descriptor(name, defaults[name]))
-        params = {name: self.get_parameter(name).value for name in _PARAMETERS}
+        params = declare(self, PARAMETERS.values())
 
         self._lock = threading.Lock()
         self._tracker = PlatformStateTracker.from_parameters(params)
@@ -229,22 +175,10 @@ class StateNode(Node):
 
     # ------------------------------------------------------------------ parameters
     def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
-        for parameter in parameters:
-            value = parameter.value
-            if parameter.name == 'geometry.assembly' and value not in ('above', 'below'):
-                return SetParametersResult(successful=False,
-                                           reason="geometry.assembly: 'above' or 'below'")
-            if parameter.name.endswith('.direction') and value not in (1, -1):
-                return SetParametersResult(successful=False,
-                                           reason=f'{parameter.name} must be +1 or -1')
-            if isinstance(value, float) and not math.isfinite(value):
-                return SetParametersResult(successful=False,
-                                           reason=f'{parameter.name} must be finite')
-            if parameter.name in ('can.interface', 'can.channel', 'state.frame_id') \
-                    and not str(value):
-                return SetParametersResult(successful=False,
-                                           reason=f'{parameter.name} must not be empty')
-        # Run-time changes: applied here, once rclpy has checked types and ranges.
+        result = check(PARAMETERS, parameters)
+        if not result.successful:
+            return result
+        # Run-time changes: applied here, once rclpy and the specs have checked them.
         tracker = getattr(self, '_tracker', None)
         if tracker is not None:
             with self._lock:
@@ -253,7 +187,7 @@ class StateNode(Node):
                         tracker.head_radius = float(parameter.value)
                     elif parameter.name == 'state.trail_length':
                         self._trail.resize(int(parameter.value))
-        return SetParametersResult(successful=True)
+        return result
 
     # ------------------------------------------------------------------ CAN side
     def _on_receive_error(self, exc: Exception) -> None:

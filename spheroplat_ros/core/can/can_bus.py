@@ -30,6 +30,38 @@ from typing import Any
 
 import can
 
+from spheroplat_ros.core.can.canopen_ids import NODE_ID_MAX, NODE_ID_MIN
+from spheroplat_ros.core.parameters import ParameterSpec
+
+#: ``can.interface`` and ``can.channel``: the bus every node and tool opens (read-only).
+CAN_BUS_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec('can.interface', str, '',
+                  'python-can interface: socketcan, udp_multicast, or virtual (one process)',
+                  read_only=True),
+    ParameterSpec('can.channel', str, '',
+                  'CAN channel: vcan0 (nothing real), can0 on the platform; udp_multicast: '
+                  'GROUP[:PORT]', read_only=True),
+)
+#: The CANopen cycle on that bus, which the driver keeps (read-only: cleanup, edit,
+#: configure).
+CAN_CYCLE_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec('can.cycle_period', float, 's',
+                  'SYNC/RPDO cycle period (0.004: 250 Hz; 0.001 must work)', 0.0005, 0.1,
+                  read_only=True),
+    ParameterSpec('can.master_node_id', int, '',
+                  "the driver's CANopen node id (its heartbeat is 0x700 + id)", NODE_ID_MIN,
+                  NODE_ID_MAX, read_only=True),
+    ParameterSpec('can.master_heartbeat_period', float, 's',
+                  "the driver's heartbeat period; the drives consume it (0x1016)", 0.01, 10.0,
+                  read_only=True),
+    ParameterSpec('can.drive_heartbeat_period', float, 's',
+                  "each drive's heartbeat period (0x1017); lost after 3 periods", 0.01, 10.0,
+                  read_only=True),
+    ParameterSpec('can.tpdo_missing_cycles', int, 'cycles',
+                  'SYNC cycles without a TPDO1 before the driver quick-stops', 1, 1000,
+                  read_only=True),
+)
+
 UDP_MULTICAST = 'udp_multicast'
 #: python-can's default port of the udp_multicast interface.
 UDP_DEFAULT_PORT = 43113

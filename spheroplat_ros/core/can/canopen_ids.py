@@ -19,6 +19,8 @@ from __future__ import annotations
 
 from enum import Enum, IntEnum
 
+from spheroplat_ros.core.parameters import ParameterSpec
+
 #: Lowest and highest node id of a CANopen slave (CiA 301 §7.3.5, node-ID 1..127).
 NODE_ID_MIN = 1
 NODE_ID_MAX = 127
@@ -26,6 +28,12 @@ NODE_ID_MAX = 127
 NMT_ALL_NODES = 0
 _NODE_ID_MASK = 0x7F
 _STANDARD_ID_MAX = 0x7FF
+
+#: ``drives.<joint>.node_id``: where each drive answers on the bus (read-only everywhere).
+DRIVE_NODE_ID_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec('drives.{joint}.node_id', int, '', 'CANopen node id of the {joint} drive',
+                  NODE_ID_MIN, NODE_ID_MAX, read_only=True),
+)
 
 
 class CobFunction(Enum):

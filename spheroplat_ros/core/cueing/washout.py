@@ -60,6 +60,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.cueing.filters import (
     DISCRETISATIONS,
     Discretisation,
@@ -83,6 +84,7 @@ from spheroplat_ros.core.motion.limits import (
     platform_limits,
     soft_saturate,
 )
+from spheroplat_ros.core.parameters import ParameterSpec, check_value
 
 logger = logging.getLogger(__name__)
 
@@ -98,86 +100,69 @@ class CueingError(ValueError):
 
 
 # --------------------------------------------------------------------------- parameters
-@dataclass(frozen=True)
-class ParameterSpec:
-    """One ``cueing.*`` parameter: default, meaning with unit, bounds, run-time mutability."""
-
-    name: str
-    default: float | int | str | bool
-    description: str
-    low: float | None = None
-    high: float | None = None
-    read_only: bool = False
-    choices: tuple[str, ...] = ()
-
-
-def _filter_parameters(
-    prefix: str, what: str, order: int, frequency: float, damping: float, gain: float,
-    gain_unit: str,
-) -> list[ParameterSpec]:
+def _filter_parameters(prefix: str, what: str, gain_unit: str) -> list[ParameterSpec]:
     return [
-        ParameterSpec(f'{prefix}.order', order, f'{what}: filter order (1 or 2)', 1, 2),
-        ParameterSpec(f'{prefix}.frequency', frequency,
-                      f'{what}: natural frequency ω, rad/s', 0.01, 100.0),
-        ParameterSpec(f'{prefix}.damping', damping,
-                      f'{what}: damping ratio ζ (order 2)', 0.05, 10.0),
-        ParameterSpec(f'{prefix}.gain', gain, f'{what}: gain k, {gain_unit}', 0.0, 2.0),
+        ParameterSpec(f'{prefix}.order', int, '', f'{what}: filter order', 1, 2),
+        ParameterSpec(f'{prefix}.frequency', float, 'rad/s', f'{what}: natural frequency ω',
+                      0.01, 100.0),
+        ParameterSpec(f'{prefix}.damping', float, '', f'{what}: damping ratio ζ (order 2)',
+                      0.05, 10.0),
+        ParameterSpec(f'{prefix}.gain', float, gain_unit, f'{what}: gain k', 0.0, 2.0),
     ]
 
 
-#: Every ``cueing.*`` parameter; ``config/platform.yaml`` holds the same defaults.
+#: Every ``cueing.*`` parameter (values: ``config/platform.yaml``). All but the mode, the
+#: input convention and the output rate may change at run time
+#: (:meth:`ClassicalWashout.check_reconfigure` says which changes the cueing can take).
 CUEING_PARAMETERS: tuple[ParameterSpec, ...] = (
-    ParameterSpec('cueing.mode', 'heading',
+    ParameterSpec('cueing.mode', str, '',
                   'heading: yaw follows the vehicle, crank renders longitudinal cues; '
                   'spherical: the plane turns toward the horizontal force (telexistence '
-                  'with a heading-compensating HMD)', read_only=True,
-                  choices=('heading', 'spherical')),
-    ParameterSpec('cueing.input_convention', 'rep103',
+                  'with a heading-compensating HMD)', choices=('heading', 'spherical'),
+                  read_only=True),
+    ParameterSpec('cueing.input_convention', str, '',
                   'frame, gravity and sign convention of the inputs (a preset name)',
-                  read_only=True, choices=tuple(PRESETS)),
-    ParameterSpec('cueing.accel_includes_gravity', False,
+                  choices=tuple(PRESETS), read_only=True),
+    ParameterSpec('cueing.accel_includes_gravity', bool, '',
                   'vehicle/accel carries specific force with gravity (true) or kinematic '
                   'acceleration (false)'),
-    ParameterSpec('cueing.output_rate', 250.0, 'setpoint rate, Hz', 10.0, 2000.0,
+    ParameterSpec('cueing.output_rate', float, 'Hz', 'rate of platform/setpoint', 10.0, 2000.0,
                   read_only=True),
-    ParameterSpec('cueing.interpolation', 'linear',
+    ParameterSpec('cueing.interpolation', str, '',
                   'hold: each input sample held; linear: ramped to over one input interval',
                   choices=('hold', 'linear')),
-    ParameterSpec('cueing.discretisation', 'zoh',
+    ParameterSpec('cueing.discretisation', str, '',
                   'zoh (exact for held input) or tustin (prewarped at each ω)',
                   choices=tuple(DISCRETISATIONS)),
-    ParameterSpec('cueing.stale_timeout', 0.2,
-                  'input older than this is stale: return to neutral, s', 0.01, 5.0),
-    ParameterSpec('cueing.stale_return_time', 2.0,
-                  'shortest return to neutral of the rotational channels, s', 0.1, 60.0),
-    ParameterSpec('cueing.stale_yaw_rate', 0.1,
-                  'turntable speed of the return to neutral, rad/s', 0.005, 1.5),
-    ParameterSpec('cueing.max_specific_force', 50.0,
-                  'larger |specific force| is refused as absurd, m/s²', 1.0, 1000.0),
-    ParameterSpec('cueing.max_angular_velocity', 20.0,
-                  'larger |angular velocity| is refused as absurd, rad/s', 0.1, 1000.0),
-    ParameterSpec('cueing.tilt_rate_limit', math.radians(3.0),
-                  'tilt-coordination rate limit, below the perception threshold, rad/s',
-                  0.001, 1.0),
-    ParameterSpec('cueing.tilt_acceleration_limit', math.radians(20.0),
-                  'tilt-coordination acceleration limit, rad/s²', 0.001, 20.0),
-    ParameterSpec('cueing.saturation_knee', 0.8,
+    ParameterSpec('cueing.stale_timeout', float, 's',
+                  'input older than this is stale: return to neutral', 0.01, 5.0),
+    ParameterSpec('cueing.stale_return_time', float, 's',
+                  'shortest return to neutral of the rotational channels', 0.1, 60.0),
+    ParameterSpec('cueing.stale_yaw_rate', float, 'rad/s',
+                  'turntable speed of the return to neutral', 0.005, 1.5),
+    ParameterSpec('cueing.max_specific_force', float, 'm/s²',
+                  'larger |specific force| is refused as absurd', 1.0, 1000.0),
+    ParameterSpec('cueing.max_angular_velocity', float, 'rad/s',
+                  'larger |angular velocity| is refused as absurd', 0.1, 1000.0),
+    ParameterSpec('cueing.tilt_rate_limit', float, 'rad/s',
+                  'tilt-coordination rate limit, below the perception threshold', 0.001, 1.0),
+    ParameterSpec('cueing.tilt_acceleration_limit', float, 'rad/s²',
+                  'tilt-coordination acceleration limit', 0.001, 20.0),
+    ParameterSpec('cueing.saturation_knee', float, '',
                   'soft saturation starts at this fraction of a limit', 0.1, 0.99),
-    *_filter_parameters('cueing.tilt', 'tilt coordination low-pass of f_x', 2, 2.0, 1.0,
-                        0.6, 'dimensionless (rendered / vehicle force)'),
-    *_filter_parameters('cueing.onset', 'onset high-pass of f_x', 1, 2.0, 1.0, 0.6,
-                        'dimensionless'),
-    *_filter_parameters('cueing.pitch', 'rotational high-pass of the pitch rate', 2, 1.0,
-                        1.0, 0.6, 'rad of tilt per rad of vehicle pitch'),
-    *_filter_parameters('cueing.yaw', 'yaw washout high-pass of the yaw rate', 2, 0.05,
-                        0.7, 0.8, 'rad of turntable per rad of vehicle yaw'),
-    ParameterSpec('cueing.spherical.yaw_rate_limit', math.radians(1.2),
-                  'spherical mode: turntable rate limit, below the yaw threshold, rad/s',
-                  0.001, 1.5),
-    ParameterSpec('cueing.spherical.yaw_acceleration_limit', math.radians(2.0),
-                  'spherical mode: turntable acceleration limit, rad/s²', 0.001, 3.0),
-    ParameterSpec('cueing.spherical.deadband', 0.1,
-                  'spherical mode: below this horizontal force the plane holds, m/s²',
+    *_filter_parameters('cueing.tilt', 'tilt coordination low-pass of f_x',
+                        'rendered / vehicle force'),
+    *_filter_parameters('cueing.onset', 'onset high-pass of f_x', ''),
+    *_filter_parameters('cueing.pitch', 'rotational high-pass of the pitch rate',
+                        'rad of tilt per rad of vehicle pitch'),
+    *_filter_parameters('cueing.yaw', 'yaw washout high-pass of the yaw rate',
+                        'rad of turntable per rad of vehicle yaw'),
+    ParameterSpec('cueing.spherical.yaw_rate_limit', float, 'rad/s',
+                  'spherical mode: turntable rate limit, below the yaw threshold', 0.001, 1.5),
+    ParameterSpec('cueing.spherical.yaw_acceleration_limit', float, 'rad/s²',
+                  'spherical mode: turntable acceleration limit', 0.001, 3.0),
+    ParameterSpec('cueing.spherical.deadband', float, 'm/s²',
+                  'spherical mode: below this horizontal force the plane holds its heading',
                   0.0, 5.0),
 )
 
@@ -221,8 +206,8 @@ class CueingConfig:
 
     @classmethod
     def defaults(cls) -> CueingConfig:
-        """Return the configuration of :data:`CUEING_PARAMETERS`' defaults."""
-        return cls.from_parameters({})
+        """Return the configuration of the shipped ``config/platform.yaml``."""
+        return cls.from_parameters(load_parameters())
 
     @property
     def dt(self) -> float:
@@ -231,14 +216,15 @@ class CueingConfig:
 
     @classmethod
     def from_parameters(cls, params: Mapping[str, Any]) -> CueingConfig:
-        """Build from flat ``cueing.*`` parameters; missing ones take the table's defaults.
+        """Build from flat ``cueing.*`` parameters, as in ``config/platform.yaml``.
 
-        Raises :class:`CueingError` with the reason for a value out of range.
+        Raises :class:`CueingError` with the reason for a value missing or out of range.
         """
         values: dict[str, Any] = {}
         for spec in CUEING_PARAMETERS:
-            value = params.get(spec.name, spec.default)
-            values[spec.name] = check_parameter(spec, value)
+            if spec.name not in params:
+                raise CueingError(f'missing parameter {spec.name}')
+            values[spec.name] = check_parameter(spec, params[spec.name])
         v = values
         try:
             filters = {
@@ -271,25 +257,9 @@ class CueingConfig:
 
 def check_parameter(spec: ParameterSpec, value: Any) -> Any:
     """Return ``value`` if it suits ``spec``, else raise :class:`CueingError` saying why."""
-    default = spec.default
-    if isinstance(default, bool):
-        if not isinstance(value, bool):
-            raise CueingError(f'{spec.name} must be true or false, got {value!r}')
-        return value
-    if isinstance(default, str):
-        if not isinstance(value, str) or (spec.choices and value not in spec.choices):
-            raise CueingError(f'{spec.name} must be one of {", ".join(spec.choices)}, '
-                              f'got {value!r}')
-        return value
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise CueingError(f'{spec.name} must be a number, got {value!r}')
-    if isinstance(default, int) and not isinstance(value, int):
-        raise CueingError(f'{spec.name} must be an integer, got {value!r}')
-    if not math.isfinite(value):
-        raise CueingError(f'{spec.name} must be finite, got {value!r}')
-    too_low = spec.low is not None and value < spec.low
-    if too_low or (spec.high is not None and value > spec.high):
-        raise CueingError(f'{spec.name} = {value} is outside [{spec.low}, {spec.high}]')
+    reason = check_value(spec, value)
+    if reason is not None:
+        raise CueingError(reason)
     return value
 
 

@@ -133,6 +133,7 @@ from spheroplat_ros.core.motion.limits import (
     MotionLimiter,
     platform_limits,
 )
+from spheroplat_ros.core.parameters import ParameterSpec
 from spheroplat_ros.core.realtime import (
     RealtimeGrant,
     RealtimeLoop,
@@ -153,16 +154,30 @@ DEMAND_LAG_CYCLES = 2
 #: :meth:`DriveMaster.tick` runs at least this many times per master heartbeat period.
 TICKS_PER_HEARTBEAT = 4
 
-#: ``driver.*`` parameters: name -> (default, description). The node declares them.
-DRIVER_PARAMETERS: dict[str, tuple[Any, str]] = {
-    'driver.setpoint_timeout': (0.1, 's without a setpoint before the joints ramp to neutral'),
-    'driver.use_bcm_sync': (True, 'SYNC from the kernel broadcast manager, not from Python'),
-    'driver.startup_timeout': (5.0, 's allowed for boot-up, SDO configuration and enabling'),
-    'driver.sdo_timeout': (0.3, 's the SDO client waits for each response (start-up only)'),
-    'driver.quick_stop_option': (6, '0x605A written to the drives; 6: quick-stop ramp, stay'),
-    'driver.autostart': (False, 'configure and activate at start, without a lifecycle manager'),
-    'driver.diagnostics_period': (0.5, 's between diagnostics messages'),
-}
+#: ``driver.*``: the CANopen master's own parameters; only the setpoint timeout may change
+#: at run time (the node applies it to the running master).
+DRIVER_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec('driver.setpoint_timeout', float, 's',
+                  'without a platform/setpoint for this long the joints ramp to neutral, then '
+                  'hold', 0.001, 10.0),
+    ParameterSpec('driver.use_bcm_sync', bool, '',
+                  "SYNC from the kernel's broadcast manager (socketcan only), not from Python",
+                  read_only=True),
+    ParameterSpec('driver.startup_timeout', float, 's',
+                  'allowed for boot-up, SDO configuration and enabling, each', 0.1, 600.0,
+                  read_only=True),
+    ParameterSpec('driver.sdo_timeout', float, 's',
+                  'the SDO client waits this long for each response (start-up only)', 0.01,
+                  60.0, read_only=True),
+    ParameterSpec('driver.quick_stop_option', int, '',
+                  '0x605A written to the drives; 6: quick-stop ramp, then stay in quick stop '
+                  'active', 0, 8, read_only=True),
+    ParameterSpec('driver.autostart', bool, '',
+                  'configure and activate at start, without a lifecycle manager',
+                  read_only=True),
+    ParameterSpec('driver.diagnostics_period', float, 's', "period of the driver's /diagnostics",
+                  0.01, 60.0, read_only=True),
+)
 
 
 class MasterError(RuntimeError):
@@ -284,8 +299,6 @@ class MasterConfig:
         def get(name: str) -> Any:
             if name in params:
                 return params[name]
-            if name in DRIVER_PARAMETERS:
-                return DRIVER_PARAMETERS[name][0]
             raise ValueError(f'missing parameter {name}')
 
         drives = tuple(

@@ -48,6 +48,8 @@ from enum import Enum
 from spheroplat_ros.core.can.canopen_ids import NmtState
 from spheroplat_ros.core.can.cia402 import Cia402Error, Cia402State, Statusword, decode_state
 from spheroplat_ros.core.can.pdo import Emcy
+from spheroplat_ros.core.motion.joint_scaling import I32_MAX
+from spheroplat_ros.core.parameters import ParameterSpec
 
 logger = logging.getLogger(__name__)
 
@@ -56,6 +58,14 @@ logger = logging.getLogger(__name__)
 #: ms under load, more in an emulated VM); without SYNC the drives hold their last target
 #: and send no TPDO1, so a late report costs no motion.
 MIN_SYNC_TIMEOUT = 0.2
+
+#: ``drives.<joint>.following_error_window``: the driver writes it to 0x6065 and
+#: supervises it (read-only).
+FOLLOWING_ERROR_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec('drives.{joint}.following_error_window', int, 'counts',
+                  'following-error window of the {joint} drive (0x6065): beyond it the '
+                  'driver quick-stops', 0, I32_MAX, read_only=True),
+)
 
 #: SocketCAN error frames (linux/can/error.h): class bits in the identifier, details in data.
 CAN_ERR_CRTL = 0x00000004  #: controller problems, details in data[1]

@@ -24,16 +24,25 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from spheroplat_ros.core.parameters import ParameterSpec
+
 I32_MIN = -(2**31)
 I32_MAX = 2**31 - 1
 
-#: Per-joint parameters under ``drives.<joint>.``, see :meth:`JointScaling.from_parameters`.
-SCALING_PARAMETERS = {
-    'counts_per_rev': 'motor encoder counts per motor revolution',
-    'gear_ratio': 'motor revolutions per joint revolution',
-    'direction': '+1 or -1: sign of the motor count for a positive joint angle',
-    'zero_offset': 'drive position (counts) at joint angle 0',
-}
+#: ``drives.<joint>.*`` of the scaling, see :meth:`JointScaling.from_parameters`; read-only
+#: in every node (expanded per joint by :func:`~spheroplat_ros.core.parameters.expand`).
+SCALING_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec('drives.{joint}.counts_per_rev', int, 'counts',
+                  'motor encoder counts per motor revolution of the {joint} drive', 1, I32_MAX,
+                  read_only=True),
+    ParameterSpec('drives.{joint}.gear_ratio', float, '',
+                  'motor revolutions per {joint} joint revolution', 1e-6, 1e6, read_only=True),
+    ParameterSpec('drives.{joint}.direction', int, '',
+                  '+1 or -1: sign of the {joint} motor count for a positive joint angle', -1, 1,
+                  choices=(1, -1), read_only=True),
+    ParameterSpec('drives.{joint}.zero_offset', int, 'counts',
+                  '{joint} drive position at joint angle 0', I32_MIN, I32_MAX, read_only=True),
+)
 
 
 class ScalingError(ValueError):

@@ -40,19 +40,36 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from spheroplat_ros.core.parameters import ParameterSpec
+
 logger = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
 Assembly = Literal['above', 'below']
 
-#: Names of the geometry parameters in ``config/platform.yaml`` (metres).
-GEOMETRY_PARAMETERS = {
-    'ground_link': 'l0, distance between the ground pivots A and D',
-    'input_crank': 'l1, input crank A-B, driven by the crank motor',
-    'coupler': 'l2, connecting rod B-C that carries the chair',
-    'output_crank': 'l3, output crank D-C',
-    'head_height': 'h, rod centre S to the operator head centre H (cochlea)',
-}
+#: The link lengths and the head height of :class:`LinkageGeometry`, as ``geometry.<name>``.
+LENGTHS = ('ground_link', 'input_crank', 'coupler', 'output_crank', 'head_height')
+
+
+def _length(name: str, text: str) -> ParameterSpec:
+    return ParameterSpec(f'geometry.{name}', float, 'm', text, 1e-3, 10.0, read_only=True)
+
+
+#: ``geometry.*``: the four-bar, as ``spheroplat synth`` writes it (read-only in every node:
+#: changing it under a moving platform makes no sense).
+GEOMETRY_PARAMETERS: tuple[ParameterSpec, ...] = (
+    _length('ground_link', 'l0: distance between the ground pivots A and D'),
+    _length('input_crank', 'l1: input crank A-B, driven by the crank motor'),
+    _length('coupler', 'l2: connecting rod (coupler) B-C that carries the chair'),
+    _length('output_crank', 'l3: output crank D-C'),
+    _length('head_height', "h: rod centre S to the operator's head centre H (cochlea)"),
+    ParameterSpec('geometry.assembly', str, '',
+                  'the coupler above the ground pivots A-D, or hanging below them',
+                  choices=('above', 'below'), read_only=True),
+    ParameterSpec('geometry.rod_centre_height', float, 'm',
+                  'neutral rod centre above base_link (the turntable top)', -10.0, 10.0,
+                  read_only=True),
+)
 
 #: Largest |cos| of the transmission angle accepted inside the working range; past it
 #: the linkage is so close to a toggle that dθ/dφ1 is ill-conditioned.
@@ -115,7 +132,7 @@ class LinkageGeometry:
     rod_centre_height: float = 0.6
 
     def __post_init__(self) -> None:
-        lengths = {name: getattr(self, name) for name in GEOMETRY_PARAMETERS}
+        lengths = {name: getattr(self, name) for name in LENGTHS}
         for name, value in lengths.items():
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0.0):
                 raise AssemblyError(
@@ -138,7 +155,7 @@ class LinkageGeometry:
     def from_parameters(cls, params: Mapping[str, Any]) -> LinkageGeometry:
         """Build from flat parameters (``geometry.ground_link``, ...), as in platform.yaml."""
         try:
-            values = {name: float(params[f'geometry.{name}']) for name in GEOMETRY_PARAMETERS}
+            values = {name: float(params[f'geometry.{name}']) for name in LENGTHS}
         except KeyError as exc:
             raise AssemblyError(f'missing parameter {exc.args[0]}') from exc
         return cls(

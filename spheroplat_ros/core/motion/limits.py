@@ -30,19 +30,35 @@ from typing import Any
 import numpy as np
 
 from spheroplat_ros.core.motion.kinematics import PlatformKinematics
+from spheroplat_ros.core.parameters import ParameterSpec
 
-#: Limit parameters in config/platform.yaml, with their meaning and unit.
-LIMIT_PARAMETERS = {
-    'limits.tilt': 'chair tilt limit α, rad',
-    'limits.head_radius': 'radius r of the head-centre sphere, m',
-    'limits.yaw_continuous': 'true: the turntable turns without end stops',
-    'limits.yaw_min': 'lowest turntable angle, rad (when not continuous)',
-    'limits.yaw_max': 'highest turntable angle, rad (when not continuous)',
-    'limits.yaw_velocity': 'turntable speed limit, rad/s',
-    'limits.yaw_acceleration': 'turntable acceleration limit, rad/s²',
-    'limits.crank_velocity': 'input crank speed limit, rad/s',
-    'limits.crank_acceleration': 'input crank acceleration limit, rad/s²',
-}
+
+def _limit(name: str, unit: str, text: str, low: float, high: float) -> ParameterSpec:
+    return ParameterSpec(f'limits.{name}', float, unit, text, low, high, read_only=True)
+
+
+#: ``limits.*`` of the joints, shared by the cueing node (shaping) and the driver
+#: (enforcing); read-only in both.
+JOINT_LIMIT_PARAMETERS: tuple[ParameterSpec, ...] = (
+    _limit('tilt', 'rad', 'chair tilt limit α (the crank range follows from it)', 1e-3, 1.5),
+    ParameterSpec('limits.yaw_continuous', bool, '',
+                  'true: the turntable turns without end stops (slip ring)', read_only=True),
+    _limit('yaw_min', 'rad', 'lowest turntable angle, its end stop (when not continuous)',
+           -100.0, 0.0),
+    _limit('yaw_max', 'rad', 'highest turntable angle, its end stop (when not continuous)',
+           0.0, 100.0),
+    _limit('yaw_velocity', 'rad/s', 'turntable speed limit', 1e-3, 100.0),
+    _limit('yaw_acceleration', 'rad/s²', 'turntable acceleration limit', 1e-3, 1e3),
+    _limit('crank_velocity', 'rad/s', 'input crank speed limit', 1e-3, 100.0),
+    _limit('crank_acceleration', 'rad/s²', 'input crank acceleration limit', 1e-3, 1e3),
+)
+#: ``limits.head_radius``: the state node judges the head against it, and lets it change.
+HEAD_SPHERE_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec('limits.head_radius', float, 'm',
+                  'radius r of the sphere the head centre must stay inside', 1e-4, 1.0),
+)
+#: Every ``limits.*`` parameter.
+LIMIT_PARAMETERS = (*JOINT_LIMIT_PARAMETERS, *HEAD_SPHERE_PARAMETERS)
 
 
 class LimitsError(ValueError):

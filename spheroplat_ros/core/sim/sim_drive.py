@@ -106,6 +106,7 @@ from spheroplat_ros.core.can.sdo_server import (
     to_canopen_od,
 )
 from spheroplat_ros.core.motion.joint_scaling import JointScaling
+from spheroplat_ros.core.parameters import ParameterSpec, StringList
 from spheroplat_ros.core.realtime import RealtimeGrant, RealtimeThread
 
 logger = logging.getLogger(__name__)
@@ -155,6 +156,51 @@ class FaultKind(StrEnum):
 
 #: The injected faults that are conditions (they last until cleared), not events.
 LASTING_FAULTS = frozenset({FaultKind.JAM, FaultKind.HEARTBEAT_SILENCE, FaultKind.TPDO_SILENCE})
+
+#: The joints a drive can be simulated for (``sim.joints`` takes some of them).
+SIM_JOINTS = ('yaw', 'crank')
+#: The value of ``sim.<joint>.inject_fault`` that ends the lasting injected faults.
+CLEAR_FAULTS = 'clear'
+
+#: ``sim.*``: the simulated drives' model, read by the sim_drive node only (read-only).
+SIM_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec('sim.joints', StringList, '',
+                  'joints to simulate, one drive each (node ids and scaling: drives.*)',
+                  choices=SIM_JOINTS, read_only=True),
+    ParameterSpec('sim.boot_delay', float, 's', 'power-on / NMT reset to the boot-up message',
+                  0.0, 60.0, read_only=True),
+    ParameterSpec('sim.position_gain', float, '1/s', "gain of the drive's position loop", 1e-3,
+                  1e4, read_only=True),
+    ParameterSpec('sim.velocity_time_constant', float, 's', 'lag of the velocity loop', 1e-5,
+                  1.0, read_only=True),
+    ParameterSpec('sim.velocity_feedforward', float, '',
+                  'velocity feed-forward of the position loop, 0..1; steady following error '
+                  '(1 - ff)·v / position_gain', 0.0, 1.0, read_only=True),
+    ParameterSpec('sim.integration_step', float, 's', 'time step of the motor model', 1e-5,
+                  0.01, read_only=True),
+    ParameterSpec('sim.diagnostic_period', float, 's', "period of the sim_drive node's "
+                  '/diagnostics', 0.05, 60.0, read_only=True),
+)
+#: ``sim.<joint>.*``: each simulated drive's start, and its fault injection (at run time).
+SIM_JOINT_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec('sim.{joint}.initial_position', float, 'rad',
+                  'where the simulated {joint} encoder starts, at the joint', -1e3, 1e3,
+                  read_only=True),
+    ParameterSpec('sim.{joint}.inject_fault', str, '',
+                  'set at run time to inject a fault into the simulated {joint} drive; '
+                  f"'{CLEAR_FAULTS}' ends the lasting ones",
+                  choices=('', *(k.value for k in FaultKind), CLEAR_FAULTS)),
+)
+#: ``drives.<joint>.max_*``: what the drive itself can do (motor speed and torque limits,
+#: seen at the joint); only the simulated drives read them (read-only).
+MOTOR_LIMIT_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec('drives.{joint}.max_velocity', float, 'rad/s',
+                  'motor velocity limit of the {joint} drive, at the joint', 1e-6, 1e3,
+                  read_only=True),
+    ParameterSpec('drives.{joint}.max_acceleration', float, 'rad/s²',
+                  'torque limit of the {joint} drive, as an acceleration at the joint', 1e-6,
+                  1e5, read_only=True),
+)
 
 #: Error code (CiA 301/402) and error register bits of each fault the drive detects.
 FAULT_CODES: dict[str, tuple[int, int]] = {
@@ -926,7 +972,7 @@ class SimulatedDrives:
 
     @classmethod
     def from_parameters(cls, bus: can.BusABC, params: Mapping[str, Any],
-                        joints: Sequence[str] = ('yaw', 'crank'),
+                        joints: Sequence[str] = SIM_JOINTS,
                         clock: Callable[[], float] = time.monotonic) -> SimulatedDrives:
         """Build drives for ``joints`` from flat parameters (see SimDriveConfig)."""
         return cls(bus, [SimDriveConfig.from_parameters(params, j) for j in joints], clock)

@@ -86,6 +86,7 @@ from spheroplat_ros.core.can.pdo import (
 )
 from spheroplat_ros.core.motion.joint_scaling import JointScaling
 from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
+from spheroplat_ros.core.parameters import ParameterSpec
 
 logger = logging.getLogger(__name__)
 
@@ -96,6 +97,31 @@ PASSIVE_JOINTS = ('coupler', 'output_crank')
 #: The joints of ``joint_states``, in this order.
 JOINT_NAMES = ACTIVE_JOINTS + PASSIVE_JOINTS
 
+#: ``state.*``: the state node's own parameters, and the tracker's (velocity window,
+#: backlog). Only the head trail may change at run time.
+STATE_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec('state.marker_rate', float, 'Hz',
+                  'rate of platform/markers (joint states and head pose: every cycle)', 0.1,
+                  1000.0, read_only=True),
+    ParameterSpec('state.cycle_backlog', int, 'cycles',
+                  'drive cycles queued for publishing at most; more are dropped and counted',
+                  1, 1000000, read_only=True),
+    ParameterSpec('state.cycles_per_publish', int, '',
+                  'publish every Nth drive cycle (1: every cycle)', 1, 1000, read_only=True),
+    ParameterSpec('state.diagnostic_period', float, 's',
+                  'period of /diagnostics (drive states, refused frames, head sphere)', 0.05,
+                  60.0, read_only=True),
+    ParameterSpec('state.trail_length', int, 'points',
+                  'points of the head trail marker (0: none)', 0, 100000),
+    ParameterSpec('state.velocity_samples', int, 'samples',
+                  'TPDO1 samples of the least-squares velocity (2: backward difference)', 2,
+                  100, read_only=True),
+    ParameterSpec('state.max_sample_gap', float, 's',
+                  'a longer gap between TPDO1s restarts the velocity window', 1e-4, 60.0,
+                  read_only=True),
+    ParameterSpec('state.frame_id', str, '', 'frame of platform/head_pose and platform/markers',
+                  read_only=True),
+)
 #: Defaults of the tracker's own parameters (``state.*`` in platform.yaml).
 DEFAULT_VELOCITY_SAMPLES = 4
 DEFAULT_MAX_SAMPLE_GAP = 0.5  # s

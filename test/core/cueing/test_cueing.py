@@ -2,6 +2,7 @@
 
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -54,10 +55,12 @@ def tilts(w, outputs):
     return np.asarray(w.kinematics.tilt(np.array([o.crank.position for o in outputs])))
 
 
-def test_table_defaults_are_the_shipped_yaml():
+def test_the_configuration_comes_from_the_parameters_file_alone():
+    assert CueingConfig.defaults() == DEFAULTS  # the shipped platform.yaml
     for spec in CUEING_PARAMETERS:
-        assert PARAMS[spec.name] == pytest.approx(spec.default) if not isinstance(
-            spec.default, str | bool) else PARAMS[spec.name] == spec.default, spec.name
+        incomplete = {name: value for name, value in PARAMS.items() if name != spec.name}
+        with pytest.raises(CueingError, match=re.escape(f'missing parameter {spec.name}')):
+            CueingConfig.from_parameters(incomplete)
 
 
 @pytest.mark.parametrize('rate', [250.0, 1000.0])

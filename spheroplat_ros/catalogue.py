@@ -1,0 +1,48 @@
+"""Every parameter of ``config/platform.yaml``, gathered from the groups that own them.
+
+Each group lives beside the code that reads its values (see
+:mod:`spheroplat_ros.core.parameters`); this module only puts them in one list, in the
+order of the file, with the per-joint ones expanded. A test holds ``platform.yaml`` to
+:data:`CATALOGUE` (every value has a spec, every spec a value of its type, within its
+bounds). No rclpy here.
+"""
+
+from __future__ import annotations
+
+from spheroplat_ros.chain import DEMO_PARAMETERS
+from spheroplat_ros.core.can.can_bus import CAN_BUS_PARAMETERS, CAN_CYCLE_PARAMETERS
+from spheroplat_ros.core.can.canopen_ids import DRIVE_NODE_ID_PARAMETERS
+from spheroplat_ros.core.cueing.washout import CUEING_PARAMETERS
+from spheroplat_ros.core.driver.drive_master import DRIVEN_JOINTS, DRIVER_PARAMETERS
+from spheroplat_ros.core.driver.supervision import FOLLOWING_ERROR_PARAMETERS
+from spheroplat_ros.core.motion.joint_scaling import SCALING_PARAMETERS
+from spheroplat_ros.core.motion.kinematics import GEOMETRY_PARAMETERS
+from spheroplat_ros.core.motion.limits import LIMIT_PARAMETERS
+from spheroplat_ros.core.parameters import ParameterSpec, by_name, expand
+from spheroplat_ros.core.realtime import RT_PARAMETERS
+from spheroplat_ros.core.sim.sim_drive import (
+    MOTOR_LIMIT_PARAMETERS,
+    SIM_JOINT_PARAMETERS,
+    SIM_JOINTS,
+    SIM_PARAMETERS,
+)
+from spheroplat_ros.core.state.platform_state import STATE_PARAMETERS
+
+#: Every parameter, in the order of ``config/platform.yaml``.
+CATALOGUE: tuple[ParameterSpec, ...] = (
+    *GEOMETRY_PARAMETERS,
+    *LIMIT_PARAMETERS,
+    *CAN_BUS_PARAMETERS,
+    *CAN_CYCLE_PARAMETERS,
+    *expand((*DRIVE_NODE_ID_PARAMETERS, *SCALING_PARAMETERS, *FOLLOWING_ERROR_PARAMETERS,
+             *MOTOR_LIMIT_PARAMETERS), DRIVEN_JOINTS),
+    *RT_PARAMETERS,
+    *DRIVER_PARAMETERS,
+    *STATE_PARAMETERS,
+    *SIM_PARAMETERS,
+    *expand(SIM_JOINT_PARAMETERS, SIM_JOINTS),
+    *CUEING_PARAMETERS,
+    *DEMO_PARAMETERS,
+)
+#: :data:`CATALOGUE` by name (building it refuses a name specified twice).
+SPECS = by_name(CATALOGUE)
