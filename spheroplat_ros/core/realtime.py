@@ -46,8 +46,6 @@ from spheroplat_ros.core.parameters import ParameterSpec
 
 logger = logging.getLogger(__name__)
 
-#: ``rt.priority``'s default: SCHED_FIFO 50, the middle of 1..99, as ros2_control uses.
-DEFAULT_PRIORITY = 50
 #: SCHED_FIFO priorities Linux accepts (sched_get_priority_min/max for SCHED_FIFO).
 PRIORITY_RANGE = (1, 99)
 #: ``rt.priority``, which the driver, the state node and the simulated drives declare:

@@ -323,7 +323,7 @@ class MasterConfig:
             startup_timeout=float(get('driver.startup_timeout')),
             sdo_timeout=float(get('driver.sdo_timeout')),
             quick_stop_option=int(get('driver.quick_stop_option')),
-            realtime_priority=int(params.get('rt.priority', 0)),
+            realtime_priority=int(get('rt.priority')),
         )
 
 

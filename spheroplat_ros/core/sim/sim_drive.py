@@ -269,17 +269,17 @@ class SimDriveConfig:
         motor = MotorModel(
             max_velocity=scaling.counts_per_rad * float(params[prefix + 'max_velocity']),
             max_acceleration=scaling.counts_per_rad * float(params[prefix + 'max_acceleration']),
-            position_gain=float(params.get('sim.position_gain', 100.0)),
-            velocity_time_constant=float(params.get('sim.velocity_time_constant', 0.005)),
-            velocity_feedforward=float(params.get('sim.velocity_feedforward', 0.9)),
-            integration_step=float(params.get('sim.integration_step', 0.0005)),
+            position_gain=float(params['sim.position_gain']),
+            velocity_time_constant=float(params['sim.velocity_time_constant']),
+            velocity_feedforward=float(params['sim.velocity_feedforward']),
+            integration_step=float(params['sim.integration_step']),
         )
-        initial = float(params.get(f'sim.{joint}.initial_position', 0.0))
+        initial = float(params[f'sim.{joint}.initial_position'])
         return cls(
             name=joint,
             node_id=int(params[prefix + 'node_id']),
             motor=motor,
-            boot_delay=float(params.get('sim.boot_delay', 0.05)),
+            boot_delay=float(params['sim.boot_delay']),
             initial_position_counts=scaling.to_counts(initial),
             serial_number=int(params[prefix + 'node_id']),
         )

@@ -122,12 +122,6 @@ STATE_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('state.frame_id', str, '', 'frame of platform/head_pose and platform/markers',
                   read_only=True),
 )
-#: Defaults of the tracker's own parameters (``state.*`` in platform.yaml).
-DEFAULT_VELOCITY_SAMPLES = 4
-DEFAULT_MAX_SAMPLE_GAP = 0.5  # s
-#: Closed cycles the tracker keeps until :meth:`PlatformStateTracker.take_cycles`
-#: (``state.cycle_backlog``: from_parameters reads it).
-DEFAULT_CYCLE_BACKLOG = 1000
 
 
 class FrameKind(Enum):
@@ -144,7 +138,7 @@ class FrameKind(Enum):
 class VelocityEstimator:
     """Least-squares slope (rad/s) of the last ``samples`` positions (rad) over time (s).
 
-    >>> est = VelocityEstimator(samples=3)
+    >>> est = VelocityEstimator(samples=3, max_gap=0.5)
     >>> est.velocity
     0.0
     >>> for t in (0.0, 0.1, 0.2, 0.3):
@@ -153,8 +147,7 @@ class VelocityEstimator:
     (2.0, True)
     """
 
-    def __init__(self, samples: int = DEFAULT_VELOCITY_SAMPLES,
-                 max_gap: float = DEFAULT_MAX_SAMPLE_GAP) -> None:
+    def __init__(self, samples: int, max_gap: float) -> None:
         if samples < 2:
             raise ValueError(f'velocity needs at least 2 samples, got {samples}')
         if not (math.isfinite(max_gap) and max_gap > 0.0):
@@ -286,8 +279,10 @@ class PlatformStateTracker:
     """Drive states from raw CAN frames, and the platform's state from them.
 
     ``scalings`` and ``node_ids`` are keyed by the active joints (``yaw``, ``crank``).
-    ``head_radius`` (m) is limits.head_radius. Not thread-safe: the node feeds it from
-    one thread and reads it under a lock.
+    ``head_radius`` (m) is limits.head_radius; ``velocity_samples`` and ``max_sample_gap``
+    (s) are state.*'s, and ``cycle_backlog`` (state.cycle_backlog) the closed cycles kept
+    until :meth:`take_cycles`. Not thread-safe: the node feeds it from one thread and
+    reads it under a lock.
     """
 
     def __init__(
@@ -296,9 +291,9 @@ class PlatformStateTracker:
         scalings: Mapping[str, JointScaling],
         node_ids: Mapping[str, int],
         head_radius: float,
-        velocity_samples: int = DEFAULT_VELOCITY_SAMPLES,
-        max_sample_gap: float = DEFAULT_MAX_SAMPLE_GAP,
-        cycle_backlog: int = DEFAULT_CYCLE_BACKLOG,
+        velocity_samples: int,
+        max_sample_gap: float,
+        cycle_backlog: int,
     ) -> None:
         if cycle_backlog < 1:
             raise ValueError(f'cycle_backlog must be at least 1, got {cycle_backlog}')
@@ -331,8 +326,8 @@ class PlatformStateTracker:
             {j: JointScaling.from_parameters(params, j) for j in ACTIVE_JOINTS},
             {j: int(params[f'drives.{j}.node_id']) for j in ACTIVE_JOINTS},
             float(params['limits.head_radius']),
-            int(params.get('state.velocity_samples', DEFAULT_VELOCITY_SAMPLES)),
-            float(params.get('state.max_sample_gap', DEFAULT_MAX_SAMPLE_GAP)),
+            int(params['state.velocity_samples']),
+            float(params['state.max_sample_gap']),
             int(params['state.cycle_backlog']),
         )
 

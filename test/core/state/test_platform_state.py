@@ -168,7 +168,7 @@ def test_velocity_degenerate_cases():
     est.add(5.0, 9.0)  # a gap longer than max_gap: the old samples say nothing now
     assert not est.valid and est.restarts == 2
     with pytest.raises(ValueError):
-        VelocityEstimator(samples=1)
+        VelocityEstimator(samples=1, max_gap=0.5)
 
 
 def test_single_sample_gives_zero_velocity_and_finite_state():
@@ -453,13 +453,14 @@ def test_without_sync_a_drives_second_tpdo1_closes_the_cycle():
 
 def test_a_full_cycle_backlog_keeps_the_newest_and_counts_the_rest():
     tr = PlatformStateTracker(KIN, SCALING, NODE, PARAMS['limits.head_radius'],
+                              PARAMS['state.velocity_samples'], PARAMS['state.max_sample_gap'],
                               cycle_backlog=3)
     for k in range(5):
         feed_pose(tr, 0.01 * k, 0.0, 0.004 * k)
     assert [round(c.positions[0], 6) for c in tr.take_cycles()] == [0.02, 0.03, 0.04]
     assert (tr.cycles_closed, tr.cycles_dropped) == (5, 2)
     with pytest.raises(ValueError, match='cycle_backlog'):
-        PlatformStateTracker(tr.kinematics, tr.scalings, NODE, 0.01, cycle_backlog=0)
+        PlatformStateTracker(tr.kinematics, tr.scalings, NODE, 0.01, 4, 0.5, cycle_backlog=0)
 
 
 def test_the_backlog_is_state_cycle_backlog():
