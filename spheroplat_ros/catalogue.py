@@ -4,7 +4,8 @@ Each group lives beside the code that reads its values (see
 :mod:`spheroplat_ros.core.parameters`); this module only puts them in one list, in the
 order of the file, with the per-joint ones expanded. A test holds ``platform.yaml`` to
 :data:`CATALOGUE` (every value has a spec, every spec a value of its type, within its
-bounds). No rclpy here.
+bounds), and ``docs/parameters.md`` is :func:`document`, written by ``spheroplat params``.
+No rclpy here.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from spheroplat_ros.core.driver.supervision import FOLLOWING_ERROR_PARAMETERS
 from spheroplat_ros.core.motion.joint_scaling import SCALING_PARAMETERS
 from spheroplat_ros.core.motion.kinematics import GEOMETRY_PARAMETERS
 from spheroplat_ros.core.motion.limits import LIMIT_PARAMETERS
-from spheroplat_ros.core.parameters import ParameterSpec, by_name, expand
+from spheroplat_ros.core.parameters import ParameterSpec, by_name, expand, markdown
 from spheroplat_ros.core.realtime import RT_PARAMETERS
 from spheroplat_ros.core.sim.sim_drive import (
     MOTOR_LIMIT_PARAMETERS,
@@ -46,3 +47,27 @@ CATALOGUE: tuple[ParameterSpec, ...] = (
 )
 #: :data:`CATALOGUE` by name (building it refuses a name specified twice).
 SPECS = by_name(CATALOGUE)
+
+#: The command that writes ``docs/parameters.md``.
+REGENERATE = 'python -m spheroplat_ros.cli.main params > docs/parameters.md'
+
+
+def document() -> str:
+    """Return ``docs/parameters.md``: the catalogue as markdown, a table per group."""
+    return '\n'.join([
+        '# Parameters',
+        '',
+        f'<!-- Generated from the parameter specs: `{REGENERATE}`',
+        '     (`spheroplat params`). Edit the specs in the code, not this file. -->',
+        '',
+        'Every parameter of `config/platform.yaml`, the one parameters file of the platform:',
+        'the nodes load it with `--params-file`, the core and the CLI read it through',
+        '`spheroplat_ros.core.config.load_parameters()`. The values, defaults included, are',
+        "the file's; each parameter is specified once, beside the code that reads it",
+        '(`spheroplat_ros.core.parameters.ParameterSpec`), and a node declares the groups it',
+        'reads with these descriptions, ranges and read-only flags and refuses a change',
+        'outside them, saying why. Read-only parameters change only with a restart (the',
+        "driver's: cleanup, edit, configure). Units: SI, angles in rad; a range is inclusive.",
+        '',
+        markdown(CATALOGUE),
+    ])

@@ -1,8 +1,8 @@
-"""The parameter catalogue: config/platform.yaml held to the specs."""
+"""The parameter catalogue: config/platform.yaml held to the specs, docs/parameters.md."""
 
 import pytest
 
-from spheroplat_ros.catalogue import CATALOGUE, SPECS
+from spheroplat_ros.catalogue import CATALOGUE, REGENERATE, SPECS, document
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.parameters import (
     ParameterSpec,
@@ -51,6 +51,18 @@ def test_a_catalogue_and_a_file_that_disagree_are_told_apart(tmp_path):
     edited = load_parameters(path)
     assert 'demo.extra' not in SPECS and 'demo.extra' in edited
     assert check_values(CATALOGUE, edited).startswith('state.cycle_backlog = 0 cycles is outside')
+
+
+def test_docs_parameters_md_is_the_catalogue():
+    committed = (REPO_ROOT / 'docs' / 'parameters.md').read_text()
+    assert committed == document(), f'docs/parameters.md is out of date: run `{REGENERATE}`'
+
+
+def test_the_params_subcommand_prints_the_document(capsys):
+    from spheroplat_ros.cli.main import main
+
+    assert main(['params']) == 0
+    assert capsys.readouterr().out == document()
 
 
 def test_markdown_has_a_table_per_group():
