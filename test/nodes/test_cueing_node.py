@@ -40,14 +40,22 @@ def rig():
     rclpy.try_shutdown(context=ctx)
 
 
-def _spin(executor, seconds, tick=None, period=0.02):
+def _spin(executor, seconds, tick=None, period=0.02, until=None):
+    """Spin for ``seconds`` (calling ``tick`` every ``period``), or until ``until()``.
+
+    With ``until``, ``seconds`` is only a guard against a hang: how soon a loaded
+    machine delivers the first input is not the cueing's behaviour.
+    """
     end = time.monotonic() + seconds
     next_tick = time.monotonic()
     while time.monotonic() < end:
+        if until is not None and until():
+            return
         if tick is not None and time.monotonic() >= next_tick:
             tick()
             next_tick += period
         executor.spin_once(timeout_sec=0.005)
+    assert until is None, f'{until} not reached in {seconds} s'
 
 
 def _imu(fx=0.0, fy=0.0, wz=0.0, fz=G):
@@ -85,11 +93,11 @@ def test_forward_force_on_vehicle_imu_tilts_back_and_nan_is_refused(rig):
         count[0] += 1
         pub.publish(_imu(fx=math.nan if count[0] % 3 == 0 else 2.0))
 
-    _spin(executor, 1.5, tick)
-    assert node.washout.refused > 0
+    # leaning back, on its way
+    _spin(executor, 60.0, tick, until=lambda: bool(got) and _tilt(node, got[-1])
+          < -math.radians(0.5) and node.washout.refused > 0)
     tilts = [_tilt(node, m) for m in got]
     assert all(math.isfinite(t) for t in tilts)
-    assert tilts[-1] < -math.radians(0.5)  # leaning back, on its way
     dt = node.washout.config.dt
     rates = np.diff(tilts) / dt  # per published period (one step each)
     assert np.max(np.abs(rates)) <= node.washout.config.tilt_rate_limit * (1 + 1e-6)
