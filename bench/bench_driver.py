@@ -60,12 +60,9 @@ sys.path.insert(0, str(REPO))
 
 from spheroplat_ros.core.can.pdo import decode_rpdo1  # noqa: E402
 from spheroplat_ros.core.config import load_parameters, use_loopback_dds  # noqa: E402
-from spheroplat_ros.core.driver.drive_master import (  # noqa: E402
-    CycleRunner,
-    DriveMaster,
-    MasterConfig,
-    parse_setpoint,
-)
+from spheroplat_ros.core.driver.config import MasterConfig  # noqa: E402
+from spheroplat_ros.core.driver.drive_master import CycleRunner, DriveMaster  # noqa: E402
+from spheroplat_ros.core.driver.setpoints import parse_setpoint  # noqa: E402
 from spheroplat_ros.core.sim.sim_drive import (  # noqa: E402
     SimDriveConfig,
     SimulatedDrives,

@@ -250,7 +250,7 @@ class DemoRun(DemoOperator):
 
     def platform_ready(self) -> bool:
         """Whether the driver has both drives enabled and joint states flow."""
-        from spheroplat_ros.core.driver.drive_master import MasterPhase
+        from spheroplat_ros.core.driver.status import MasterPhase
 
         master = self.driver.master
         return (master is not None and master.phase is MasterPhase.ENABLED

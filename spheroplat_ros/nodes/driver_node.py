@@ -63,18 +63,10 @@ from spheroplat_ros.core.can.can_bus import open_bus
 from spheroplat_ros.core.can.canopen_ids import NmtState
 from spheroplat_ros.core.can.cia402 import Cia402State
 from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.driver.drive_master import (
-    DRIVEN_JOINTS,
-    DRIVER_PARAMETERS,
-    CycleRunner,
-    DriveMaster,
-    MasterConfig,
-    MasterError,
-    MasterPhase,
-    MasterStatus,
-    SetpointError,
-    parse_setpoint,
-)
+from spheroplat_ros.core.driver.config import DRIVEN_JOINTS, DRIVER_PARAMETERS, MasterConfig
+from spheroplat_ros.core.driver.drive_master import CycleRunner, DriveMaster
+from spheroplat_ros.core.driver.setpoints import SetpointError, parse_setpoint
+from spheroplat_ros.core.driver.status import MasterError, MasterPhase, MasterStatus
 from spheroplat_ros.core.driver.supervision import Fault
 from spheroplat_ros.core.realtime import (
     CONTROL_EXECUTOR_PRIORITY,

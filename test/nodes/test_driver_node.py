@@ -19,7 +19,7 @@ from std_srvs.srv import Trigger
 from spheroplat_ros.core.can.cia402 import Cia402State
 from spheroplat_ros.core.can.pdo import decode_rpdo1
 from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.driver.drive_master import MasterPhase
+from spheroplat_ros.core.driver.status import MasterPhase
 from spheroplat_ros.core.driver.supervision import FaultCause
 from spheroplat_ros.core.sim.sim_drive import FaultKind, SimulatedDrives
 from spheroplat_ros.nodes.driver_node import PARAMETERS, DriverNode

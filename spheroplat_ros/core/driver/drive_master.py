@@ -2,16 +2,17 @@
 
 :class:`DriveMaster` owns nothing but what it is given: a ``can.BusABC`` (socketcan on
 vcan0/can0, python-can's ``virtual`` in host tests), a monotonic clock (s) and a
-:class:`MasterConfig` built from ``config/platform.yaml``. It does, in this order:
+:class:`~.config.MasterConfig` built from ``config/platform.yaml``. It does, in this order:
 
 1. **Start-up** (:meth:`start_up`, blocking, only while the cycle does not run): NMT reset
    communication for each drive, wait for its boot-up (0x700 + id, data 0x00), SDO
-   configuration with the ``canopen`` package's SDO client (0x6060 = 8 cyclic
-   synchronous position, 0x60C2 interpolation period = the cycle, 0x1017 producer
-   heartbeat, 0x1016 consumer of the master's heartbeat, 0x607D software position limits
-   from the joint range, 0x6065 following-error window, 0x605A quick-stop option), read
-   0x6064 and 0x6041, then NMT start (0x000, ``01 id``). The SDO client blocks for up to
-   ``sdo_timeout`` per transfer; that is why it never runs inside the cycle.
+   configuration with the ``canopen`` package's SDO client (:mod:`.sdo_configuration`:
+   0x6060 = 8 cyclic synchronous position, 0x60C2 interpolation period = the cycle,
+   0x1017 producer heartbeat, 0x1016 consumer of the master's heartbeat, 0x607D software
+   position limits from the joint range, 0x6065 following-error window, 0x605A
+   quick-stop option), read 0x6064 and 0x6041, then NMT start (0x000, ``01 id``). The SDO
+   client blocks for up to ``sdo_timeout`` per transfer; that is why it never runs inside
+   the cycle.
 2. **The cycle** (:meth:`cycle`, every ``cycle_period``, default 4 ms): supervision, then
    for each drive a controlword from the CiA 402 table (:func:`.cia402.controlword_towards`)
    and a target from its :class:`~.limits.MotionLimiter`, SYNC (0x080) and RPDO1
@@ -61,14 +62,11 @@ both drives (controlword 0x02) until :meth:`recover`.
 from __future__ import annotations
 
 import logging
-import math
-import struct
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from enum import Enum
 from functools import partial
 from typing import Any
 
@@ -76,7 +74,6 @@ import can
 import canopen
 from canopen.objectdictionary import ObjectDictionary
 from canopen.sdo import SdoClient
-from canopen.sdo.exceptions import SdoCommunicationError, SdoError
 
 from spheroplat_ros.core.can.canopen_ids import (
     NMT_COB_ID,
@@ -88,18 +85,10 @@ from spheroplat_ros.core.can.canopen_ids import (
     split_cob_id,
 )
 from spheroplat_ros.core.can.cia402 import (
-    FOLLOWING_ERROR_WINDOW_OFF,
-    INTERPOLATION_PERIOD_INDEX_SUB,
-    INTERPOLATION_PERIOD_VALUE_SUB,
-    SOFTWARE_POSITION_LIMIT_MAX_SUB,
-    SOFTWARE_POSITION_LIMIT_MIN_SUB,
     Cia402Command,
     Cia402Error,
     Cia402State,
     Controlword,
-    ObjectIndex,
-    OperationMode,
-    QuickStopOption,
     controlword_towards,
 )
 from spheroplat_ros.core.can.pdo import (
@@ -112,10 +101,18 @@ from spheroplat_ros.core.can.pdo import (
     encode_rpdo1,
     encode_sync,
 )
+from spheroplat_ros.core.driver.config import DriveConfig, MasterConfig
+from spheroplat_ros.core.driver.sdo_configuration import configure_drive, wait_for_sdo
+from spheroplat_ros.core.driver.setpoints import Setpoint
+from spheroplat_ros.core.driver.status import (
+    DriveStatus,
+    MasterError,
+    MasterPhase,
+    MasterStatus,
+)
 from spheroplat_ros.core.driver.supervision import (
     COMMUNICATION_RULES,
     CYCLE_RULES,
-    MIN_SYNC_TIMEOUT,
     MOTION_RULES,
     BusObservation,
     DriveObservation,
@@ -125,277 +122,14 @@ from spheroplat_ros.core.driver.supervision import (
     bus_error_from_frame,
     evaluate,
 )
-from spheroplat_ros.core.motion.joint_scaling import JointScaling
-from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
-from spheroplat_ros.core.motion.limits import (
-    JointLimits,
-    LimitsError,
-    MotionLimiter,
-    platform_limits,
-)
-from spheroplat_ros.core.realtime import (
-    RealtimeGrant,
-    RealtimeLoop,
-    ReceiveThread,
-    check_priority,
-)
+from spheroplat_ros.core.motion.limits import LimitsError, MotionLimiter
+from spheroplat_ros.core.realtime import RealtimeGrant, RealtimeLoop, ReceiveThread
 
 logger = logging.getLogger(__name__)
 
-#: The joints with a drive, in the order of every per-drive tuple.
-DRIVEN_JOINTS = ('yaw', 'crank')
-#: A drive's heartbeat is lost after this many of its periods (issue 4: 3x); the drives
-#: consume the master's heartbeat (0x1016) with the same factor.
-HEARTBEAT_TIMEOUT_FACTOR = 3
 #: Cycles from an RPDO to the TPDO1 that shows its target reached: the RPDO sent after
 #: SYNC k is applied at SYNC k + 1 and its position is sampled at SYNC k + 2.
 DEMAND_LAG_CYCLES = 2
-#: :meth:`DriveMaster.tick` runs at least this many times per master heartbeat period.
-TICKS_PER_HEARTBEAT = 4
-
-#: ``driver.*`` parameters: name -> (default, description). The node declares them.
-DRIVER_PARAMETERS: dict[str, tuple[Any, str]] = {
-    'driver.setpoint_timeout': (0.1, 's without a setpoint before the joints ramp to neutral'),
-    'driver.use_bcm_sync': (True, 'SYNC from the kernel broadcast manager, not from Python'),
-    'driver.startup_timeout': (5.0, 's allowed for boot-up, SDO configuration and enabling'),
-    'driver.sdo_timeout': (0.3, 's the SDO client waits for each response (start-up only)'),
-    'driver.quick_stop_option': (6, '0x605A written to the drives; 6: quick-stop ramp, stay'),
-    'driver.autostart': (False, 'configure and activate at start, without a lifecycle manager'),
-    'driver.diagnostics_period': (0.5, 's between diagnostics messages'),
-}
-
-
-class MasterError(RuntimeError):
-    """Start-up, enabling or recovery did not succeed; the message says where and why."""
-
-
-class SetpointError(ValueError):
-    """A setpoint message that cannot be used (names, lengths, non-finite values)."""
-
-
-class MasterPhase(Enum):
-    """Where the master is; faults are kept apart (:attr:`DriveMaster.faults`)."""
-
-    IDLE = 'idle'  #: bus given, drives not (yet) configured
-    STARTING = 'starting'  #: start-up running (NMT, boot-up, SDO)
-    CONFIGURED = 'configured'  #: drives NMT operational, heartbeats supervised, disabled
-    ENABLING = 'enabling'  #: power state machine on its way to operation enabled
-    ENABLED = 'enabled'  #: both drives in operation enabled, following the setpoints
-    STOPPING = 'stopping'  #: braking to rest before disabling (deactivate)
-    DISABLING = 'disabling'  #: power state machine on its way to switch on disabled
-    CLOSED = 'closed'  #: released
-
-
-@dataclass(frozen=True)
-class DriveConfig:
-    """One drive: its joint, node id, scaling and limits."""
-
-    name: str
-    node_id: int
-    scaling: JointScaling
-    limits: JointLimits
-    following_error_window_counts: int  #: 0x6065, counts
-
-    @property
-    def counts_range(self) -> tuple[int, int] | None:
-        """(lowest, highest) drive position (counts) of the joint range; None: continuous."""
-        rng = self.limits.range
-        if rng.continuous:
-            return None
-        ends = sorted((self.scaling.to_counts(rng.lower), self.scaling.to_counts(rng.upper)))
-        return ends[0], ends[1]
-
-    def clamp_counts(self, counts: int) -> int:
-        """Clamp a target (counts) into :attr:`counts_range`."""
-        span = self.counts_range
-        return counts if span is None else min(max(counts, span[0]), span[1])
-
-
-@dataclass(frozen=True)
-class MasterConfig:
-    """Everything the master needs, times in s."""
-
-    drives: tuple[DriveConfig, ...]
-    cycle_period: float = 0.004
-    master_node_id: int = 127
-    master_heartbeat_period: float = 0.1
-    drive_heartbeat_period: float = 0.1
-    tpdo_missing_cycles: int = 3
-    setpoint_timeout: float = 0.1
-    use_bcm_sync: bool = False
-    startup_timeout: float = 5.0
-    sdo_timeout: float = 0.3
-    quick_stop_option: int = QuickStopOption.QUICK_STOP_RAMP_STAY
-    #: SCHED_FIFO priority of the receive and cycle threads (``rt.priority``; 0: normal)
-    realtime_priority: int = 0
-
-    def __post_init__(self) -> None:
-        positive = ('cycle_period', 'master_heartbeat_period', 'drive_heartbeat_period',
-                    'setpoint_timeout', 'startup_timeout', 'sdo_timeout')
-        for name in positive:
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0.0):
-                raise ValueError(f'{name} must be a positive time in s, got {value!r}')
-        if not 0.0005 <= self.cycle_period <= 0.1:
-            raise ValueError(f'cycle_period must be in [0.5 ms, 100 ms], got {self.cycle_period}')
-        if self.tpdo_missing_cycles < 1:
-            raise ValueError('tpdo_missing_cycles must be at least 1')
-        QuickStopOption(self.quick_stop_option)  # raises ValueError for an unknown code
-        check_priority(self.realtime_priority)
-        ids = [d.node_id for d in self.drives] + [self.master_node_id]
-        if len(set(ids)) != len(ids):
-            raise ValueError(f'node ids must differ: drives and master use {ids}')
-
-    @property
-    def heartbeat_timeout(self) -> float:
-        """Time (s) without a drive's heartbeat before it counts as lost."""
-        return HEARTBEAT_TIMEOUT_FACTOR * self.drive_heartbeat_period
-
-    @property
-    def tick_period(self) -> float:
-        """Period (s) of :meth:`DriveMaster.tick` (and, with Python SYNC, of the cycle).
-
-        With the kernel's SYNC the cycle runs on each SYNC seen; the tick only sends the
-        heartbeat and supervises times of hundreds of ms, so it need not run every cycle
-        (and every wake-up of a Python executor costs CPU the cycle may need).
-        """
-        if not self.use_bcm_sync:
-            return self.cycle_period
-        return max(self.cycle_period, self.master_heartbeat_period / TICKS_PER_HEARTBEAT)
-
-    @property
-    def sync_timeout(self) -> float:
-        """Time (s) without the kernel's SYNC before it counts as missing."""
-        return max(self.tpdo_missing_cycles * self.cycle_period, MIN_SYNC_TIMEOUT)
-
-    def drive(self, name: str) -> DriveConfig:
-        """Return the drive of joint ``name``."""
-        for drive in self.drives:
-            if drive.name == name:
-                return drive
-        raise KeyError(name)
-
-    @classmethod
-    def from_parameters(cls, params: Mapping[str, Any]) -> MasterConfig:
-        """Build from the flat parameters of ``config/platform.yaml`` (``can.*``, ...)."""
-        kinematics = PlatformKinematics(LinkageGeometry.from_parameters(params))
-        limits = platform_limits(params, kinematics)
-
-        def get(name: str) -> Any:
-            if name in params:
-                return params[name]
-            if name in DRIVER_PARAMETERS:
-                return DRIVER_PARAMETERS[name][0]
-            raise ValueError(f'missing parameter {name}')
-
-        drives = tuple(
-            DriveConfig(
-                name=joint,
-                node_id=int(get(f'drives.{joint}.node_id')),
-                scaling=JointScaling.from_parameters(params, joint),
-                limits=limits[joint],
-                following_error_window_counts=int(get(f'drives.{joint}.following_error_window')),
-            )
-            for joint in DRIVEN_JOINTS
-        )
-        return cls(
-            drives=drives,
-            cycle_period=float(get('can.cycle_period')),
-            master_node_id=int(get('can.master_node_id')),
-            master_heartbeat_period=float(get('can.master_heartbeat_period')),
-            drive_heartbeat_period=float(get('can.drive_heartbeat_period')),
-            tpdo_missing_cycles=int(get('can.tpdo_missing_cycles')),
-            setpoint_timeout=float(get('driver.setpoint_timeout')),
-            use_bcm_sync=bool(get('driver.use_bcm_sync')),
-            startup_timeout=float(get('driver.startup_timeout')),
-            sdo_timeout=float(get('driver.sdo_timeout')),
-            quick_stop_option=int(get('driver.quick_stop_option')),
-            realtime_priority=int(params.get('rt.priority', 0)),
-        )
-
-
-@dataclass(frozen=True)
-class Setpoint:
-    """Joint targets: positions (rad) and feed-forward velocities (rad/s), by joint name."""
-
-    positions: Mapping[str, float]
-    velocities: Mapping[str, float]
-    received: float  #: s, master's clock
-
-
-def parse_setpoint(
-    names: Sequence[str],
-    positions: Sequence[float],
-    velocities: Sequence[float],
-    received: float,
-    joints: Iterable[str] = DRIVEN_JOINTS,
-) -> Setpoint:
-    """Check a JointState-like setpoint and pick the driven joints by name.
-
-    Refuses (:class:`SetpointError`) missing joints, duplicated names, lengths that do not
-    match (velocities may be empty: no feed-forward) and non-finite values.
-
-    >>> parse_setpoint(['crank', 'yaw'], [0.1, 0.2], [], 0.0).positions
-    {'yaw': 0.2, 'crank': 0.1}
-    >>> parse_setpoint(['yaw', 'crank'], [float('nan'), 0.0], [], 0.0)
-    Traceback (most recent call last):
-    ...
-    spheroplat_ros.core.driver.drive_master.SetpointError: yaw position is not finite: nan
-    """
-    names = list(names)
-    if len(set(names)) != len(names):
-        raise SetpointError(f'duplicated joint names {names}')
-    if len(positions) != len(names):
-        raise SetpointError(f'{len(names)} names but {len(positions)} positions')
-    if len(velocities) not in (0, len(names)):
-        raise SetpointError(f'{len(names)} names but {len(velocities)} velocities')
-    out_pos: dict[str, float] = {}
-    out_vel: dict[str, float] = {}
-    for joint in joints:
-        if joint not in names:
-            raise SetpointError(f'joint {joint!r} missing from names {names}')
-        i = names.index(joint)
-        position = float(positions[i])
-        velocity = float(velocities[i]) if velocities else 0.0
-        if not math.isfinite(position):
-            raise SetpointError(f'{joint} position is not finite: {position}')
-        if not math.isfinite(velocity):
-            raise SetpointError(f'{joint} velocity is not finite: {velocity}')
-        out_pos[joint], out_vel[joint] = position, velocity
-    return Setpoint(out_pos, out_vel, received)
-
-
-@dataclass(frozen=True)
-class DriveStatus:
-    """A drive as the diagnostics show it."""
-
-    name: str
-    node_id: int
-    nmt_state: NmtState | None
-    cia402_state: Cia402State | None
-    statusword: int | None
-    position: float | None  #: rad at the joint
-    target: float  #: rad, the last target sent
-    following_error_counts: int
-    following_error: float  #: rad
-    faults: tuple[Fault, ...]
-    last_emcy: str  #: '' for none
-    tpdo_count: int
-    malformed: int
-
-
-@dataclass(frozen=True)
-class MasterStatus:
-    """A consistent snapshot of the master for diagnostics and tests."""
-
-    phase: MasterPhase
-    cycling: bool
-    bus_state: str  #: 'active', 'error passive', 'down: ...'
-    drives: tuple[DriveStatus, ...]
-    faults: tuple[Fault, ...]
-    setpoint_fresh: bool  #: False: the watchdog holds the joints at neutral
-    cycles: int
-    syncs: int
 
 
 @dataclass
@@ -642,7 +376,7 @@ class DriveMaster:
                        f'{drive.config.name} (node {drive.config.node_id}): no boot-up '
                        f'after reset communication')
         for drive in self._drives:
-            self._wait_for_sdo(drive, deadline)
+            wait_for_sdo(drive.config, drive.sdo, deadline)
             self._configure_drive(drive)
         for drive in self._drives:
             self._send_nmt(NmtCommand.START, drive.config.node_id)
@@ -668,64 +402,9 @@ class DriveMaster:
                     raise MasterError(f'{what} within {self.config.startup_timeout} s')
                 self._changed.wait(min(left, 0.05))
 
-    def _wait_for_sdo(self, drive: _Drive, deadline: float) -> None:
-        """Read 0x1000 until the drive answers: a boot-up seen may be an earlier one.
-
-        A drive that was still booting from power-on ignores the reset communication and
-        sends its power-on boot-up; one that was up reboots and is deaf for its boot time.
-        Either way, the first SDO answer says that its SDO server is listening.
-        """
-        while True:
-            try:
-                drive.sdo.upload(ObjectIndex.DEVICE_TYPE, 0)
-                return
-            except SdoCommunicationError as exc:
-                if time.monotonic() >= deadline:
-                    raise MasterError(f'{drive.config.name} (node {drive.config.node_id}): '
-                                      f'no SDO answer after boot-up: {exc}') from exc
-            except (SdoError, can.CanError) as exc:
-                raise MasterError(f'{drive.config.name} (node {drive.config.node_id}): SDO '
-                                  f'read of the device type 0x1000 failed: {exc}') from exc
-
     def _configure_drive(self, drive: _Drive) -> None:
-        cfg, c = drive.config, self.config
-        value, index = interpolation_period(c.cycle_period)
-        consumer = (c.master_node_id << 16) | round(
-            HEARTBEAT_TIMEOUT_FACTOR * c.master_heartbeat_period * 1000)
-        writes: list[tuple[int, int, str, int, str]] = [
-            (ObjectIndex.MODES_OF_OPERATION, 0, '<b', OperationMode.CYCLIC_SYNCHRONOUS_POSITION,
-             'mode of operation (CSP)'),
-            (ObjectIndex.INTERPOLATION_TIME_PERIOD, INTERPOLATION_PERIOD_VALUE_SUB, '<B', value,
-             'interpolation period value'),
-            (ObjectIndex.INTERPOLATION_TIME_PERIOD, INTERPOLATION_PERIOD_INDEX_SUB, '<b', index,
-             'interpolation period index'),
-            (ObjectIndex.PRODUCER_HEARTBEAT_TIME, 0, '<H',
-             round(c.drive_heartbeat_period * 1000), 'producer heartbeat time (ms)'),
-            (ObjectIndex.CONSUMER_HEARTBEAT_TIME, 1, '<I', consumer,
-             "consumer heartbeat time of the master's heartbeat"),
-            (ObjectIndex.FOLLOWING_ERROR_WINDOW, 0, '<I',
-             cfg.following_error_window_counts or FOLLOWING_ERROR_WINDOW_OFF,
-             'following error window (counts)'),
-            (ObjectIndex.QUICK_STOP_OPTION_CODE, 0, '<h', c.quick_stop_option,
-             'quick stop option code'),
-        ]
-        span = cfg.counts_range
-        if span is not None:
-            writes += [
-                (ObjectIndex.SOFTWARE_POSITION_LIMIT, SOFTWARE_POSITION_LIMIT_MIN_SUB, '<i',
-                 span[0], 'software position limit min (counts)'),
-                (ObjectIndex.SOFTWARE_POSITION_LIMIT, SOFTWARE_POSITION_LIMIT_MAX_SUB, '<i',
-                 span[1], 'software position limit max (counts)'),
-            ]
-        for obj, sub, fmt, number, what in writes:
-            self._sdo(drive, partial(drive.sdo.download, obj, sub, struct.pack(fmt, number)),
-                      f'write {what} 0x{obj:04X}:{sub} = {number}')
-        position = struct.unpack('<i', self._sdo(
-            drive, partial(drive.sdo.upload, ObjectIndex.POSITION_ACTUAL_VALUE, 0),
-            'read position actual 0x6064')[:4])[0]
-        statusword = struct.unpack('<H', self._sdo(
-            drive, partial(drive.sdo.upload, ObjectIndex.STATUSWORD, 0),
-            'read statusword 0x6041')[:2])[0]
+        cfg = drive.config
+        position, statusword = configure_drive(cfg, drive.sdo, self.config)
         with self._lock:
             drive.obs.position_counts = position
             drive.obs.statusword = statusword
@@ -733,13 +412,6 @@ class DriveMaster:
             self._hold_limiter(drive)
         logger.info('%s (node %d) configured: position %d counts, statusword 0x%04X',
                     cfg.name, cfg.node_id, position, statusword)
-
-    def _sdo(self, drive: _Drive, transfer: Callable[[], Any], what: str) -> Any:
-        try:
-            return transfer()
-        except (SdoError, can.CanError, struct.error) as exc:
-            raise MasterError(f'{drive.config.name} (node {drive.config.node_id}): SDO {what} '
-                              f'failed: {exc}') from exc
 
     # ------------------------------------------------------------------ the cycle
     def start_cycle(self) -> None:
@@ -1158,19 +830,6 @@ def _booted(drive: _Drive) -> bool:
 
 def _operational(drive: _Drive) -> bool:
     return drive.obs.nmt_state is NmtState.OPERATIONAL
-
-
-def interpolation_period(period: float) -> tuple[int, int]:
-    """0x60C2 value (u8) and index (i8) with ``value · 10**index`` = ``period`` (s).
-
-    >>> interpolation_period(0.004), interpolation_period(0.001), interpolation_period(0.0025)
-    ((4, -3), (1, -3), (25, -4))
-    """
-    for index in range(-3, -7, -1):
-        value = period / 10.0**index
-        if abs(value - round(value)) < 1e-6 and 1 <= round(value) <= 255:
-            return round(value), index
-    raise ValueError(f'cycle period {period} s has no 0x60C2 encoding')
 
 
 #: A cycle that starts more than this fraction of a period late moves the next one to a

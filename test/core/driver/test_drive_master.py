@@ -21,17 +21,11 @@ from master_harness import Harness, platform_params
 from spheroplat_ros.core.can.canopen_ids import NmtState
 from spheroplat_ros.core.can.cia402 import Cia402State, ObjectIndex
 from spheroplat_ros.core.can.pdo import encode_nmt
-from spheroplat_ros.core.driver.drive_master import (
-    LATE_FRACTION,
-    CycleRunner,
-    DriveMaster,
-    MasterConfig,
-    MasterError,
-    MasterPhase,
-    SetpointError,
-    interpolation_period,
-    parse_setpoint,
-)
+from spheroplat_ros.core.driver.config import MasterConfig
+from spheroplat_ros.core.driver.drive_master import LATE_FRACTION, CycleRunner, DriveMaster
+from spheroplat_ros.core.driver.sdo_configuration import interpolation_period
+from spheroplat_ros.core.driver.setpoints import SetpointError, parse_setpoint
+from spheroplat_ros.core.driver.status import MasterError, MasterPhase
 from spheroplat_ros.core.driver.supervision import (
     CAN_ERR_CRTL,
     CAN_ERR_CRTL_TX_PASSIVE,

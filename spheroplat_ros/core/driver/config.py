@@ -1,0 +1,175 @@
+"""The master's configuration: the drives and the times, from ``config/platform.yaml``.
+
+:class:`MasterConfig` holds everything :class:`~.drive_master.DriveMaster` needs, one
+:class:`DriveConfig` per driven joint (node id, :class:`~.joint_scaling.JointScaling`,
+:class:`~.limits.JointLimits`), times in s; :meth:`MasterConfig.from_parameters` builds it
+from the flat parameters, with the defaults of :data:`DRIVER_PARAMETERS` for ``driver.*``.
+
+>>> from spheroplat_ros.core.config import load_parameters
+>>> config = MasterConfig.from_parameters(load_parameters())
+>>> [(d.name, d.node_id) for d in config.drives]
+[('yaw', 1), ('crank', 2)]
+>>> config.use_bcm_sync, config.cycle_period, config.tick_period  # s: SYNC 4 ms, tick 25 ms
+(True, 0.004, 0.025)
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from spheroplat_ros.core.can.cia402 import QuickStopOption
+from spheroplat_ros.core.driver.supervision import MIN_SYNC_TIMEOUT
+from spheroplat_ros.core.motion.joint_scaling import JointScaling
+from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
+from spheroplat_ros.core.motion.limits import JointLimits, platform_limits
+from spheroplat_ros.core.realtime import check_priority
+
+#: The joints with a drive, in the order of every per-drive tuple.
+DRIVEN_JOINTS = ('yaw', 'crank')
+#: A drive's heartbeat is lost after this many of its periods (issue 4: 3x); the drives
+#: consume the master's heartbeat (0x1016) with the same factor.
+HEARTBEAT_TIMEOUT_FACTOR = 3
+#: :meth:`DriveMaster.tick` runs at least this many times per master heartbeat period.
+TICKS_PER_HEARTBEAT = 4
+
+#: ``driver.*`` parameters: name -> (default, description). The node declares them.
+DRIVER_PARAMETERS: dict[str, tuple[Any, str]] = {
+    'driver.setpoint_timeout': (0.1, 's without a setpoint before the joints ramp to neutral'),
+    'driver.use_bcm_sync': (True, 'SYNC from the kernel broadcast manager, not from Python'),
+    'driver.startup_timeout': (5.0, 's allowed for boot-up, SDO configuration and enabling'),
+    'driver.sdo_timeout': (0.3, 's the SDO client waits for each response (start-up only)'),
+    'driver.quick_stop_option': (6, '0x605A written to the drives; 6: quick-stop ramp, stay'),
+    'driver.autostart': (False, 'configure and activate at start, without a lifecycle manager'),
+    'driver.diagnostics_period': (0.5, 's between diagnostics messages'),
+}
+
+
+@dataclass(frozen=True)
+class DriveConfig:
+    """One drive: its joint, node id, scaling and limits."""
+
+    name: str
+    node_id: int
+    scaling: JointScaling
+    limits: JointLimits
+    following_error_window_counts: int  #: 0x6065, counts
+
+    @property
+    def counts_range(self) -> tuple[int, int] | None:
+        """(lowest, highest) drive position (counts) of the joint range; None: continuous."""
+        rng = self.limits.range
+        if rng.continuous:
+            return None
+        ends = sorted((self.scaling.to_counts(rng.lower), self.scaling.to_counts(rng.upper)))
+        return ends[0], ends[1]
+
+    def clamp_counts(self, counts: int) -> int:
+        """Clamp a target (counts) into :attr:`counts_range`."""
+        span = self.counts_range
+        return counts if span is None else min(max(counts, span[0]), span[1])
+
+
+@dataclass(frozen=True)
+class MasterConfig:
+    """Everything the master needs, times in s."""
+
+    drives: tuple[DriveConfig, ...]
+    cycle_period: float = 0.004
+    master_node_id: int = 127
+    master_heartbeat_period: float = 0.1
+    drive_heartbeat_period: float = 0.1
+    tpdo_missing_cycles: int = 3
+    setpoint_timeout: float = 0.1
+    use_bcm_sync: bool = False
+    startup_timeout: float = 5.0
+    sdo_timeout: float = 0.3
+    quick_stop_option: int = QuickStopOption.QUICK_STOP_RAMP_STAY
+    #: SCHED_FIFO priority of the receive and cycle threads (``rt.priority``; 0: normal)
+    realtime_priority: int = 0
+
+    def __post_init__(self) -> None:
+        positive = ('cycle_period', 'master_heartbeat_period', 'drive_heartbeat_period',
+                    'setpoint_timeout', 'startup_timeout', 'sdo_timeout')
+        for name in positive:
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0.0):
+                raise ValueError(f'{name} must be a positive time in s, got {value!r}')
+        if not 0.0005 <= self.cycle_period <= 0.1:
+            raise ValueError(f'cycle_period must be in [0.5 ms, 100 ms], got {self.cycle_period}')
+        if self.tpdo_missing_cycles < 1:
+            raise ValueError('tpdo_missing_cycles must be at least 1')
+        QuickStopOption(self.quick_stop_option)  # raises ValueError for an unknown code
+        check_priority(self.realtime_priority)
+        ids = [d.node_id for d in self.drives] + [self.master_node_id]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f'node ids must differ: drives and master use {ids}')
+
+    @property
+    def heartbeat_timeout(self) -> float:
+        """Time (s) without a drive's heartbeat before it counts as lost."""
+        return HEARTBEAT_TIMEOUT_FACTOR * self.drive_heartbeat_period
+
+    @property
+    def tick_period(self) -> float:
+        """Period (s) of :meth:`DriveMaster.tick` (and, with Python SYNC, of the cycle).
+
+        With the kernel's SYNC the cycle runs on each SYNC seen; the tick only sends the
+        heartbeat and supervises times of hundreds of ms, so it need not run every cycle
+        (and every wake-up of a Python executor costs CPU the cycle may need).
+        """
+        if not self.use_bcm_sync:
+            return self.cycle_period
+        return max(self.cycle_period, self.master_heartbeat_period / TICKS_PER_HEARTBEAT)
+
+    @property
+    def sync_timeout(self) -> float:
+        """Time (s) without the kernel's SYNC before it counts as missing."""
+        return max(self.tpdo_missing_cycles * self.cycle_period, MIN_SYNC_TIMEOUT)
+
+    def drive(self, name: str) -> DriveConfig:
+        """Return the drive of joint ``name``."""
+        for drive in self.drives:
+            if drive.name == name:
+                return drive
+        raise KeyError(name)
+
+    @classmethod
+    def from_parameters(cls, params: Mapping[str, Any]) -> MasterConfig:
+        """Build from the flat parameters of ``config/platform.yaml`` (``can.*``, ...)."""
+        kinematics = PlatformKinematics(LinkageGeometry.from_parameters(params))
+        limits = platform_limits(params, kinematics)
+
+        def get(name: str) -> Any:
+            if name in params:
+                return params[name]
+            if name in DRIVER_PARAMETERS:
+                return DRIVER_PARAMETERS[name][0]
+            raise ValueError(f'missing parameter {name}')
+
+        drives = tuple(
+            DriveConfig(
+                name=joint,
+                node_id=int(get(f'drives.{joint}.node_id')),
+                scaling=JointScaling.from_parameters(params, joint),
+                limits=limits[joint],
+                following_error_window_counts=int(get(f'drives.{joint}.following_error_window')),
+            )
+            for joint in DRIVEN_JOINTS
+        )
+        return cls(
+            drives=drives,
+            cycle_period=float(get('can.cycle_period')),
+            master_node_id=int(get('can.master_node_id')),
+            master_heartbeat_period=float(get('can.master_heartbeat_period')),
+            drive_heartbeat_period=float(get('can.drive_heartbeat_period')),
+            tpdo_missing_cycles=int(get('can.tpdo_missing_cycles')),
+            setpoint_timeout=float(get('driver.setpoint_timeout')),
+            use_bcm_sync=bool(get('driver.use_bcm_sync')),
+            startup_timeout=float(get('driver.startup_timeout')),
+            sdo_timeout=float(get('driver.sdo_timeout')),
+            quick_stop_option=int(get('driver.quick_stop_option')),
+            realtime_priority=int(params.get('rt.priority', 0)),
+        )
