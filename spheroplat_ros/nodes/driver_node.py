@@ -16,7 +16,13 @@ A lifecycle node (rclpy.lifecycle) around
   (:mod:`spheroplat_ros.core.realtime`, docs/realtime.md).
 * **activate** starts the SYNC/RPDO cycle and enables both drives (0x06, 0x07, 0x0F).
 * **deactivate** brakes the joints to rest within their limits and disables the drives.
-* **cleanup** / **shutdown** release the bus and everything on it.
+* **cleanup** / **shutdown** release the bus and everything on it (shutdown from active
+  brakes and disables first).
+
+What each transition and service does to the drives, in which order and within which
+times, is a sequence of the master (``DriveMaster.activate``, ``deactivate``,
+``shut_down``, ``restart_drives``, ``halt``, ``recover``); the node calls it and logs or
+answers the outcome.
 
 Without a lifecycle manager, ``driver.autostart:=true`` configures and activates at start.
 
@@ -38,7 +44,6 @@ TPDO1s itself), so the driver publishes none.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import replace
 from typing import Any
 
@@ -278,13 +283,9 @@ class DriverNode(LifecycleNode):
         master = self.master
         assert master is not None
         try:
-            master.start_cycle()
-            master.enable()
+            master.activate()
         except MasterError as exc:
             self.get_logger().error(f'activate: {exc}; quick stop, cycle stopped')
-            master.halt()
-            time.sleep(5 * master.config.tick_period)  # let the quick stop go out
-            master.stop_cycle()  # inactive: nothing may enable the drives now
             return TransitionCallbackReturn.FAILURE
         self.get_logger().info('active: both drives in operation enabled, following '
                                'platform/setpoint')
@@ -295,11 +296,9 @@ class DriverNode(LifecycleNode):
         master = self.master
         assert master is not None
         try:
-            master.disable()
+            master.deactivate()
         except MasterError as exc:
             self.get_logger().error(f'deactivate: {exc}; quick stop')
-            master.halt()
-        master.stop_cycle()
         return super().on_deactivate(state)
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -320,30 +319,17 @@ class DriverNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def _release(self, graceful: bool = False) -> None:
+        """Stop the master and its threads (graceful: the drives brought to rest first)."""
         master, self.master = self.master, None
         cycle, self._cycle = self._cycle, None
         if master is not None:
-            if graceful and master.cycling:
-                self._stop_gracefully(master, cycle)
-            if cycle is not None:
-                cycle.stop()
-            master.close()
+            try:
+                master.shut_down(cycle, graceful=graceful)
+            except MasterError as exc:
+                self.get_logger().error(f'shutdown: {exc}; quick stop')
         bus, self._bus = self._bus, None
         if bus is not None and bus is not self._injected_bus:
             bus.shutdown()
-
-    def _stop_gracefully(self, master: DriveMaster, cycle: CycleRunner | None) -> None:
-        """Brake and disable while the cycle thread runs (the executor may be gone)."""
-        runner = cycle if cycle is not None else CycleRunner(master).start()
-        try:
-            master.disable()
-        except MasterError as exc:
-            self.get_logger().error(f'shutdown: {exc}; quick stop')
-            master.halt()
-            time.sleep(0.2)  # a few cycles of quick stop commands
-        finally:
-            if runner is not cycle:
-                runner.stop()
 
     def _run_autostart(self) -> None:
         if self._autostart is not None:
@@ -381,15 +367,10 @@ class DriverNode(LifecycleNode):
         elif master.phase is MasterPhase.ENABLED:
             response.success, response.message = True, 'already initialised: operation enabled'
         else:
-            cycling = master.cycling
             try:
-                master.stop_cycle()
-                master.start_up()
-                if cycling:
-                    master.start_cycle()
-                    master.enable()
+                enabled = master.restart_drives()
                 response.success = True
-                response.message = 'drives started up' + (' and enabled' if cycling else '')
+                response.message = 'drives started up' + (' and enabled' if enabled else '')
             except MasterError as exc:
                 response.message = str(exc)
         return response

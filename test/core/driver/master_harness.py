@@ -12,6 +12,7 @@ from __future__ import annotations
 import itertools
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
@@ -34,6 +35,18 @@ def platform_params(**overrides: Any) -> dict[str, Any]:
     return params
 
 
+def relaxed_params() -> dict[str, Any]:
+    """Timing a loaded 2-core host can keep with Python SYNC and in-process drives.
+
+    The threaded tests check the real threads' plumbing; the rules' timing is checked
+    deterministically (with :class:`Harness`).
+    """
+    return platform_params(can__tpdo_missing_cycles=25, can__master_heartbeat_period=0.3,
+                           can__drive_heartbeat_period=0.3,
+                           drives__yaw__following_error_window=200000,
+                           drives__crank__following_error_window=400000)
+
+
 class Harness:
     def __init__(self, params: dict[str, Any] | None = None, **config_changes: Any) -> None:
         self.params = platform_params() if params is None else params
@@ -54,8 +67,13 @@ class Harness:
     def dt(self) -> float:
         return self.config.cycle_period
 
-    def _pump(self, stop: threading.Event, cycles: bool) -> None:
+    def _pump(self, stop: threading.Event, cycles: bool,
+              once: Callable[[], bool] | None) -> None:
         while not stop.is_set():
+            if once is not None and not once():
+                time.sleep(0.0002)  # the call has not made its first request yet
+                continue
+            once = None
             if cycles:
                 self.step()
             else:
@@ -66,10 +84,15 @@ class Harness:
                 self._record()
             time.sleep(0.0002)
 
-    def blocking(self, call: Any, *args: Any, cycles: bool = True) -> Any:
-        """Run a blocking master call while a thread advances time and moves the frames."""
+    def blocking(self, call: Any, *args: Any, cycles: bool = True,
+                 once: Callable[[], bool] | None = None) -> Any:
+        """Run a blocking master call while a thread advances time and moves the frames.
+
+        With ``once``, time stands still until ``once()`` holds (the call's first request
+        made), so that the call starts at a known cycle however late its thread runs.
+        """
         stop = threading.Event()
-        pump = threading.Thread(target=self._pump, args=(stop, cycles), daemon=True)
+        pump = threading.Thread(target=self._pump, args=(stop, cycles, once), daemon=True)
         pump.start()
         try:
             return call(*args)

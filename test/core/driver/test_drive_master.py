@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from master_harness import Harness, platform_params
+from master_harness import Harness, platform_params, relaxed_params
 
 from spheroplat_ros.core.can.canopen_ids import NmtState
 from spheroplat_ros.core.can.cia402 import Cia402State, ObjectIndex
@@ -433,18 +433,6 @@ def test_disable_brakes_then_switches_off(enabled):
 
 
 # ---------------------------------------------------------------------------- real threads
-def relaxed_params():
-    """Timing a loaded 2-core host can keep with Python SYNC and in-process drives.
-
-    The threaded tests check the real threads' plumbing; the rules' timing is checked
-    deterministically above.
-    """
-    return platform_params(can__tpdo_missing_cycles=25, can__master_heartbeat_period=0.3,
-                           can__drive_heartbeat_period=0.3,
-                           drives__yaw__following_error_window=200000,
-                           drives__crank__following_error_window=400000)
-
-
 def threaded(params, **changes):
     channel = f'threaded-{time.monotonic_ns()}'
     sim_bus = can.Bus(interface='virtual', channel=channel)
