@@ -63,11 +63,9 @@ from spheroplat_ros.core.config import load_parameters, use_loopback_dds  # noqa
 from spheroplat_ros.core.driver.config import MasterConfig  # noqa: E402
 from spheroplat_ros.core.driver.drive_master import CycleRunner, DriveMaster  # noqa: E402
 from spheroplat_ros.core.driver.setpoints import parse_setpoint  # noqa: E402
-from spheroplat_ros.core.sim.sim_drive import (  # noqa: E402
-    SimDriveConfig,
-    SimulatedDrives,
-    drive_object_dictionary,
-)
+from spheroplat_ros.core.sim.drive import SimDriveConfig  # noqa: E402
+from spheroplat_ros.core.sim.drives import SimulatedDrives  # noqa: E402
+from spheroplat_ros.core.sim.objects import drive_object_dictionary  # noqa: E402
 from spheroplat_ros.nodes.driver_node import DriverNode  # noqa: E402
 from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor  # noqa: E402
 

@@ -21,7 +21,7 @@ import can
 from spheroplat_ros.core.can import pdo
 from spheroplat_ros.core.can.canopen_ids import NmtCommand
 from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.sim.sim_drive import SimulatedDrives
+from spheroplat_ros.core.sim.drives import SimulatedDrives
 
 
 def main() -> None:

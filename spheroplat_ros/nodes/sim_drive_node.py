@@ -9,11 +9,11 @@ Puts one simulated drive per joint of ``sim.joints`` (default yaw and crank) on 
 ``can.interface`` / ``can.channel`` names (vcan0 by default; ``virtual`` works for
 in-process demos and tests), with the node ids, scaling and motor limits of the
 ``drives.*`` parameters and the model constants of ``sim.*``. The drives themselves
-(:mod:`spheroplat_ros.core.sim.sim_drive`) run in their own thread on the real clock; this
+(:mod:`spheroplat_ros.core.sim.drives`) run in their own thread on the real clock; this
 node only builds them from the parameters and offers fault injection:
 
 * services (std_srvs/Trigger) ``~/<joint>/inject_<kind>`` for every kind of
-  :class:`~spheroplat_ros.core.sim.sim_drive.FaultKind` (``emcy``, ``following_error``,
+  :class:`~spheroplat_ros.core.sim.drive.FaultKind` (``emcy``, ``following_error``,
   ``jam``, ``heartbeat_silence``, ``tpdo_silence``) and ``~/<joint>/clear_faults``,
   e.g. ``ros2 service call /sim_drive/yaw/inject_emcy std_srvs/srv/Trigger``;
 * or the parameter ``sim.<joint>.inject_fault``: set it to a kind (or ``clear``), e.g.
@@ -50,7 +50,8 @@ from spheroplat_ros.core.realtime import (
     PRIORITY_RANGE_OR_OFF,
     RT_PRIORITY_DESCRIPTION,
 )
-from spheroplat_ros.core.sim.sim_drive import FaultKind, SimulatedDrives
+from spheroplat_ros.core.sim.drive import FaultKind
+from spheroplat_ros.core.sim.drives import SimulatedDrives
 from spheroplat_ros.nodes.realtime_log import claim_process_priority, log_grant
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
 

@@ -21,7 +21,8 @@ from spheroplat_ros.core.can.pdo import decode_rpdo1
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.driver.status import MasterPhase
 from spheroplat_ros.core.driver.supervision import FaultCause
-from spheroplat_ros.core.sim.sim_drive import FaultKind, SimulatedDrives
+from spheroplat_ros.core.sim.drive import FaultKind
+from spheroplat_ros.core.sim.drives import SimulatedDrives
 from spheroplat_ros.nodes.driver_node import PARAMETERS, DriverNode
 from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor
 

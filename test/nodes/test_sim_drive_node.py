@@ -15,7 +15,7 @@ from std_srvs.srv import Trigger
 
 from spheroplat_ros.core.can import pdo
 from spheroplat_ros.core.can.canopen_ids import CobFunction, split_cob_id
-from spheroplat_ros.core.sim.sim_drive import FaultKind
+from spheroplat_ros.core.sim.drive import FaultKind
 from spheroplat_ros.nodes.sim_drive_node import SimDriveNode
 
 _channels = itertools.count()

@@ -21,7 +21,8 @@ from spheroplat_ros.core.can import pdo
 from spheroplat_ros.core.can.canopen_ids import CobFunction, NmtCommand, NmtState, split_cob_id
 from spheroplat_ros.core.can.cia402 import Cia402State, decode_state
 from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.sim.sim_drive import SimDriveConfig, drive_object_dictionary
+from spheroplat_ros.core.sim.drive import SimDriveConfig
+from spheroplat_ros.core.sim.objects import drive_object_dictionary
 
 from conftest import PLATFORM_YAML, REPO_ROOT, stop_process
 

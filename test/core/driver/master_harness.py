@@ -23,7 +23,7 @@ from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.driver.config import MasterConfig
 from spheroplat_ros.core.driver.drive_master import DriveMaster
 from spheroplat_ros.core.driver.status import MasterPhase
-from spheroplat_ros.core.sim.sim_drive import ManualClock, SimulatedDrives
+from spheroplat_ros.core.sim.drives import ManualClock, SimulatedDrives
 
 _channels = itertools.count()
 

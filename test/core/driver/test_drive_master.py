@@ -31,7 +31,8 @@ from spheroplat_ros.core.driver.supervision import (
     CAN_ERR_CRTL_TX_PASSIVE,
     FaultCause,
 )
-from spheroplat_ros.core.sim.sim_drive import FaultKind, SimulatedDrives
+from spheroplat_ros.core.sim.drive import FaultKind
+from spheroplat_ros.core.sim.drives import SimulatedDrives
 
 QUICK_STOP = 0x02
 YAW, CRANK = 1, 2

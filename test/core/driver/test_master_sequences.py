@@ -22,7 +22,7 @@ from spheroplat_ros.core.driver.drive_master import CycleRunner, DriveMaster
 from spheroplat_ros.core.driver.setpoints import parse_setpoint
 from spheroplat_ros.core.driver.status import MasterError, MasterPhase
 from spheroplat_ros.core.driver.supervision import FaultCause
-from spheroplat_ros.core.sim.sim_drive import SimulatedDrives
+from spheroplat_ros.core.sim.drives import SimulatedDrives
 
 YAW, CRANK = 1, 2
 NODES = (('yaw', YAW), ('crank', CRANK))

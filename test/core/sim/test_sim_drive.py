@@ -1,7 +1,8 @@
 """The simulated CiA 402 drives, seen only from the bus as a master sees them.
 
 A ManualClock and the virtual bus make every test deterministic: the master sends a
-frame, the test steps the drives to a chosen time, and reads what came back.
+frame, the test steps the drives to a chosen time, and reads what came back. The motor's
+physics alone, without the bus, is tested in test_motor.py.
 """
 
 import itertools
@@ -23,13 +24,9 @@ from spheroplat_ros.core.can.cia402 import (
     decode_state,
 )
 from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.sim.sim_drive import (
-    FaultKind,
-    ManualClock,
-    MotorModel,
-    SimDriveConfig,
-    SimulatedDrives,
-)
+from spheroplat_ros.core.sim.drive import FaultKind, SimDriveConfig
+from spheroplat_ros.core.sim.drives import ManualClock, SimulatedDrives
+from spheroplat_ros.core.sim.motor import MotorModel
 
 from conftest import EXTDATA
 

@@ -18,12 +18,10 @@ from hypothesis import strategies as st
 
 from spheroplat_ros.core.can.cia402 import Cia402State, decode_state
 from spheroplat_ros.core.can.sdo_server import Access, DataType, ObjectEntry, SdoServer
-from spheroplat_ros.core.sim.sim_drive import (
-    MotorModel,
-    SimDriveConfig,
-    SimulatedDrives,
-    drive_object_dictionary,
-)
+from spheroplat_ros.core.sim.drive import SimDriveConfig
+from spheroplat_ros.core.sim.drives import SimulatedDrives
+from spheroplat_ros.core.sim.motor import MotorModel
+from spheroplat_ros.core.sim.objects import drive_object_dictionary
 
 _channels = itertools.count()
 CONFIG = SimDriveConfig('crank', 2, MotorModel(1e6, 4e6), boot_delay=0.02)

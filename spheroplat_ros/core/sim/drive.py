@@ -1,4 +1,4 @@
-"""Simulated CiA 402 servo drives on a CAN bus, real enough to test the driver against.
+"""One simulated CiA 402 servo drive: the CANopen slave, real enough to test the driver on.
 
 Each :class:`SimulatedDrive` is a CANopen slave in cyclic synchronous position mode:
 
@@ -6,16 +6,17 @@ Each :class:`SimulatedDrive` is a CANopen slave in cyclic synchronous position m
   NMT reset node / reset communication, pre-operational, operational, stopped; PDOs only
   when operational, SDO in pre-operational and operational, nothing but NMT and the
   heartbeat when stopped.
-* **SDO server** for the objects of :func:`drive_object_table` (expedited and segmented,
-  :mod:`spheroplat_ros.core.can.sdo_server`); ``canopen`` clients use it through
-  :func:`drive_object_dictionary`.
+* **SDO server** for the objects of :func:`.objects.drive_object_table` (expedited and
+  segmented, :mod:`spheroplat_ros.core.can.sdo_server`); ``canopen`` clients use it
+  through :func:`.objects.drive_object_dictionary`.
 * **Power state machine** from :mod:`spheroplat_ros.core.can.cia402` (the same table the master
   uses); fault reset on the rising edge of controlword bit 7.
 * **CSP** (0x6060 = 8): RPDO1 (controlword, target) is latched on SYNC (synchronous RPDO);
-  the target is interpolated linearly over 0x60C2 and followed by a position loop with
-  velocity feed-forward, a first-order velocity loop, a velocity limit and a torque
-  (acceleration) limit: so there is a real, finite following error, and a step the
-  motor cannot follow trips the following-error monitor (0x6065 window, 0x6066 time).
+  the target is interpolated linearly over 0x60C2 and followed by the motor model of
+  :mod:`.motor` (a position loop with velocity feed-forward, a first-order velocity
+  loop, a velocity limit and a torque (acceleration) limit): so there is a real, finite
+  following error, and a step the motor cannot follow trips the following-error monitor
+  (0x6065 window, 0x6066 time).
   Targets are clamped to the software position limits 0x607D (statusword bit 11).
 * **TPDO1** (statusword, position actual) is sampled and sent on every SYNC.
 * **Heartbeat** produced every 0x1017 ms; the master's consumed per 0x1016 (armed by its
@@ -42,10 +43,12 @@ What a master must know, as with a real drive:
   heartbeat says 0x7F; a restart needs fault reset and NMT start again.
 
 Time comes from an injectable clock: host tests step it by hand and call
-:meth:`SimulatedDrives.step`; :meth:`SimulatedDrives.start` runs a thread for real use.
-Positions are motor counts (i32 of 0x6064), velocities counts/s, accelerations counts/s².
+:meth:`.drives.SimulatedDrives.step`; :meth:`.drives.SimulatedDrives.start` runs a thread
+for real use. Positions are motor counts (i32 of 0x6064), velocities counts/s,
+accelerations counts/s².
 
 >>> import can
+>>> from spheroplat_ros.core.sim.drives import ManualClock, SimulatedDrives
 >>> bus = can.Bus(interface='virtual', channel='doc', receive_own_messages=False)
 >>> master = can.Bus(interface='virtual', channel='doc', receive_own_messages=False)
 >>> clock = ManualClock()
@@ -61,15 +64,13 @@ from __future__ import annotations
 
 import logging
 import math
-import threading
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
 import can
-import canopen.objectdictionary as cod
 
 from spheroplat_ros.core.can import pdo
 from spheroplat_ros.core.can.canopen_ids import (
@@ -92,55 +93,32 @@ from spheroplat_ros.core.can.cia402 import (
     apply_controlword,
     next_state,
 )
-from spheroplat_ros.core.can.frame_time import arrival_time
 from spheroplat_ros.core.can.pdo import ErrorRegister
 from spheroplat_ros.core.can.sdo_server import (
     Access,
-    DataType,
-    ObjectEntry,
     ObjectKey,
     SdoAbort,
     SdoAbortCode,
     SdoServer,
     Value,
-    to_canopen_od,
 )
 from spheroplat_ros.core.motion.joint_scaling import JointScaling
-from spheroplat_ros.core.realtime import RealtimeGrant, RealtimeThread
+from spheroplat_ros.core.sim.motor import DemandSegment, Motor, MotorModel
+from spheroplat_ros.core.sim.objects import (
+    ABORT_DISABLE_VOLTAGE,
+    ABORT_FAULT,
+    ABORT_QUICK_STOP,
+    FAULT_REACTION_DISABLE,
+    FAULT_REACTION_QUICK_STOP,
+    FAULT_REACTION_SLOW_DOWN,
+    I32_MAX,
+    I32_MIN,
+    ON_ERROR_PRE_OPERATIONAL,
+    ON_ERROR_STOPPED,
+    drive_object_table,
+)
 
 logger = logging.getLogger(__name__)
-
-I32_MIN = -(2**31)
-I32_MAX = 2**31 - 1
-#: Device type 0x1000 of a CiA 402 servo drive: profile 402 (0x192), type servo (0x0002).
-DEVICE_TYPE_CIA402_SERVO = 0x00020192
-#: 0x6502 supported drive modes: bit 7 = cyclic synchronous position (CiA 402-2 §7.4.6).
-SUPPORTED_MODES_CSP = 0x00000080
-#: 0x6007 abort connection option codes (CiA 402-2 §8.4.1).
-ABORT_NO_ACTION, ABORT_FAULT, ABORT_DISABLE_VOLTAGE, ABORT_QUICK_STOP = 0, 1, 2, 3
-#: 0x1029:1 communication error behaviour (CiA 301 §7.5.2.42).
-ON_ERROR_PRE_OPERATIONAL, ON_ERROR_NO_CHANGE, ON_ERROR_STOPPED = 0, 1, 2
-#: 0x605E fault reaction option codes (CiA 402-2 §7.4.2).
-FAULT_REACTION_DISABLE, FAULT_REACTION_SLOW_DOWN, FAULT_REACTION_QUICK_STOP = 0, 1, 2
-#: Below these the motor counts as standing still (counts/s) and on target (counts).
-_REST_VELOCITY = 1e-3
-_REST_POSITION = 1e-3
-
-
-class ManualClock:
-    """A clock for tests: ``clock()`` returns the time (s) set with :meth:`advance`."""
-
-    def __init__(self, start: float = 0.0) -> None:
-        self.now = start
-
-    def __call__(self) -> float:
-        """Return the time (s)."""
-        return self.now
-
-    def advance(self, seconds: float) -> float:
-        """Move time on by ``seconds`` (s); return the new time."""
-        self.now += seconds
-        return self.now
 
 
 class FaultKind(StrEnum):
@@ -163,36 +141,6 @@ FAULT_CODES: dict[str, tuple[int, int]] = {
     'heartbeat': (0x8130, ErrorRegister.GENERIC | ErrorRegister.COMMUNICATION),
     'error_reset': (0x0000, 0),
 }
-
-
-@dataclass(frozen=True)
-class MotorModel:
-    """Motor, load and position loop of a simulated drive, in motor counts.
-
-    ``max_velocity`` (counts/s) and ``max_acceleration`` (counts/s², the torque limit)
-    bound the motor; the loop is ``v_cmd = feedforward·v_demand + position_gain·e``, the
-    velocity follows ``v_cmd`` with ``velocity_time_constant`` (s). At a constant demand
-    velocity v the steady following error is ``(1 - feedforward)·v / position_gain``.
-    """
-
-    max_velocity: float
-    max_acceleration: float
-    position_gain: float = 100.0  #: 1/s
-    velocity_time_constant: float = 0.005  #: s
-    velocity_feedforward: float = 0.9  #: 0..1
-    integration_step: float = 0.0005  #: s
-
-    def __post_init__(self) -> None:
-        positive = ('max_velocity', 'max_acceleration', 'position_gain',
-                    'velocity_time_constant', 'integration_step')
-        for name in positive:
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f'MotorModel.{name} must be positive, got {value!r}')
-        if not 0.0 <= self.velocity_feedforward <= 1.0:
-            raise ValueError('MotorModel.velocity_feedforward must be in [0, 1]')
-        if self.integration_step > self.velocity_time_constant:
-            raise ValueError('MotorModel.integration_step must not exceed the time constant')
 
 
 @dataclass(frozen=True)
@@ -239,128 +187,10 @@ class SimDriveConfig:
         )
 
 
-# --------------------------------------------------------------------------- objects
-def drive_object_table(config: SimDriveConfig) -> dict[ObjectKey, ObjectEntry]:
-    """Return the drive's object dictionary: (index, sub) -> entry, with power-on defaults.
-
-    Names follow the CiA 301/402 object names, so a canopen node built from
-    :func:`drive_object_dictionary` can write ``node.sdo['Modes of operation'].raw = 8``.
-    The PDO mapping (RPDO1 0x6040 + 0x607A, TPDO1 0x6041 + 0x6064, synchronous) is fixed.
-    """
-    nid = config.node_id
-    motor = config.motor
-    u8, u16, u32 = DataType.UNSIGNED8, DataType.UNSIGNED16, DataType.UNSIGNED32
-    i8, i16, i32 = DataType.INTEGER8, DataType.INTEGER16, DataType.INTEGER32
-    ro, rw, const = Access.RO, Access.RW, Access.CONST
-    o = ObjectIndex
-
-    def record(index: int, name: str,
-               members: Sequence[ObjectEntry]) -> dict[ObjectKey, ObjectEntry]:
-        entries = {(index, 0): ObjectEntry('Highest sub-index supported', u8, const,
-                                           len(members), record=name)}
-        for sub, member in enumerate(members, start=1):
-            entries[index, sub] = replace(member, record=name)
-        return entries
-
-    decel = min(int(motor.max_acceleration), I32_MAX)
-    return {
-        (o.DEVICE_TYPE, 0): ObjectEntry('Device type', u32, const, DEVICE_TYPE_CIA402_SERVO),
-        (o.ERROR_REGISTER, 0): ObjectEntry('Error register', u8, ro, 0),
-        (o.MANUFACTURER_DEVICE_NAME, 0): ObjectEntry(
-            'Manufacturer device name', DataType.VISIBLE_STRING, const,
-            f'spheroplat simulated CiA 402 drive ({config.name})'),
-        (o.MANUFACTURER_SOFTWARE_VERSION, 0): ObjectEntry(
-            'Manufacturer software version', DataType.VISIBLE_STRING, const,
-            'spheroplat_ros sim_drive 0.1.0'),
-        **record(o.CONSUMER_HEARTBEAT_TIME, 'Consumer heartbeat time', [
-            ObjectEntry('Consumer heartbeat time 1', u32, rw, 0, 0, 0x00FFFFFF)]),
-        (o.PRODUCER_HEARTBEAT_TIME, 0): ObjectEntry('Producer heartbeat time', u16, rw, 0),
-        **record(o.IDENTITY, 'Identity object', [
-            ObjectEntry('Vendor-ID', u32, const, 0),
-            ObjectEntry('Product code', u32, const, 0x5350_4431),  # 'SPD1'
-            ObjectEntry('Revision number', u32, const, 0x0001_0000),
-            ObjectEntry('Serial number', u32, const, config.serial_number)]),
-        **record(o.ERROR_BEHAVIOUR, 'Error behavior object', [
-            ObjectEntry('Communication error', u8, rw, ON_ERROR_PRE_OPERATIONAL, 0, 2)]),
-        **record(o.RPDO1_COMMUNICATION, 'RPDO1 communication parameter', [
-            ObjectEntry('COB-ID used by RPDO', u32, ro, cob_id(CobFunction.RPDO1, nid)),
-            ObjectEntry('Transmission type', u8, ro, 1)]),
-        **record(o.RPDO1_MAPPING, 'RPDO1 mapping parameter', [
-            ObjectEntry('Application object 1', u32, ro, 0x60400010),
-            ObjectEntry('Application object 2', u32, ro, 0x607A0020)]),
-        **record(o.TPDO1_COMMUNICATION, 'TPDO1 communication parameter', [
-            ObjectEntry('COB-ID used by TPDO', u32, ro, cob_id(CobFunction.TPDO1, nid)),
-            ObjectEntry('Transmission type', u8, ro, 1)]),
-        **record(o.TPDO1_MAPPING, 'TPDO1 mapping parameter', [
-            ObjectEntry('Application object 1', u32, ro, 0x60410010),
-            ObjectEntry('Application object 2', u32, ro, 0x60640020)]),
-        (o.ABORT_CONNECTION_OPTION_CODE, 0): ObjectEntry(
-            'Abort connection option code', i16, rw, ABORT_FAULT, 0, 3),
-        (o.ERROR_CODE, 0): ObjectEntry('Error code', u16, ro, 0),
-        (o.CONTROLWORD, 0): ObjectEntry('Controlword', u16, rw, 0),
-        (o.STATUSWORD, 0): ObjectEntry('Statusword', u16, ro, 0),
-        (o.QUICK_STOP_OPTION_CODE, 0): ObjectEntry(
-            'Quick stop option code', i16, rw, QuickStopOption.QUICK_STOP_RAMP, 0, 8),
-        (o.FAULT_REACTION_OPTION_CODE, 0): ObjectEntry(
-            'Fault reaction option code', i16, rw, FAULT_REACTION_QUICK_STOP, 0, 2),
-        (o.MODES_OF_OPERATION, 0): ObjectEntry('Modes of operation', i8, rw, 0),
-        (o.MODES_OF_OPERATION_DISPLAY, 0): ObjectEntry('Modes of operation display', i8, ro, 0),
-        (o.POSITION_DEMAND_VALUE, 0): ObjectEntry('Position demand value', i32, ro, 0),
-        (o.POSITION_ACTUAL_VALUE, 0): ObjectEntry('Position actual value', i32, ro, 0),
-        (o.FOLLOWING_ERROR_WINDOW, 0): ObjectEntry(
-            'Following error window', u32, rw, FOLLOWING_ERROR_WINDOW_OFF),
-        (o.FOLLOWING_ERROR_TIME_OUT, 0): ObjectEntry('Following error time out', u16, rw, 0),
-        (o.VELOCITY_ACTUAL_VALUE, 0): ObjectEntry('Velocity actual value', i32, ro, 0),
-        (o.TARGET_POSITION, 0): ObjectEntry('Target position', i32, rw, 0),
-        **record(o.SOFTWARE_POSITION_LIMIT, 'Software position limit', [
-            ObjectEntry('Min position limit', i32, rw, I32_MIN),
-            ObjectEntry('Max position limit', i32, rw, I32_MAX)]),
-        (o.PROFILE_DECELERATION, 0): ObjectEntry('Profile deceleration', u32, rw, decel // 2, 1),
-        (o.QUICK_STOP_DECELERATION, 0): ObjectEntry('Quick stop deceleration', u32, rw, decel, 1),
-        **record(o.INTERPOLATION_TIME_PERIOD, 'Interpolation time period', [
-            ObjectEntry('Interpolation time period value', u8, rw, 1),
-            ObjectEntry('Interpolation time index', i8, rw, -3, -6, 0)]),
-        (o.FOLLOWING_ERROR_ACTUAL_VALUE, 0): ObjectEntry(
-            'Following error actual value', i32, ro, 0),
-        (o.SUPPORTED_DRIVE_MODES, 0): ObjectEntry(
-            'Supported drive modes', u32, const, SUPPORTED_MODES_CSP),
-    }
-
-
-def drive_object_dictionary(config: SimDriveConfig) -> cod.ObjectDictionary:
-    """Return the drive's objects as a ``canopen.ObjectDictionary`` (for RemoteNode)."""
-    return to_canopen_od(drive_object_table(config))
-
-
 #: Communication profile area reset by NMT reset communication (CiA 301 §7.3.2.2.3).
 _COMMUNICATION_AREA = range(0x1000, 0x2000)
 #: Modes the simulation supports in 0x6060.
 _SUPPORTED_MODES = frozenset({OperationMode.NO_MODE, OperationMode.CYCLIC_SYNCHRONOUS_POSITION})
-
-
-@dataclass
-class _Segment:
-    """The demand's linear interpolation from ``start`` to ``end`` (counts) over ``period`` s."""
-
-    t0: float
-    start: float
-    end: float
-    period: float
-
-    def at(self, t: float) -> tuple[float, float]:
-        """Demand position (counts) and velocity (counts/s) at time ``t``."""
-        if self.period <= 0.0 or t >= self.t0 + self.period:
-            return self.end, 0.0
-        fraction = max(0.0, (t - self.t0) / self.period)
-        velocity = (self.end - self.start) / self.period
-        return self.start + (self.end - self.start) * fraction, velocity
-
-
-@dataclass
-class _Motor:
-    position: float  #: counts
-    velocity: float = 0.0  #: counts/s
-    hold: float = 0.0  #: counts, where a stopped, enabled motor holds
 
 
 @dataclass
@@ -381,7 +211,7 @@ class DriveSnapshot:
 class SimulatedDrive:
     """One CiA 402 slave on ``bus``, run by :meth:`handle` (frames) and :meth:`advance` (time).
 
-    Not thread-safe by itself: :class:`SimulatedDrives` serialises access.
+    Not thread-safe by itself: :class:`~.drives.SimulatedDrives` serialises access.
     """
 
     def __init__(self, bus: can.BusABC, config: SimDriveConfig,
@@ -411,8 +241,8 @@ class SimulatedDrive:
         self._consumer_deadline: float | None = None
         self._controlword = 0
         self._pending_rpdo: pdo.Rpdo1 | None = None
-        self._motor = _Motor(float(config.initial_position_counts))
-        self._segment = _Segment(self._t, self._motor.position, self._motor.position, 0.0)
+        self._motor = Motor(config.motor, float(config.initial_position_counts))
+        self._segment = DemandSegment(self._t, self._motor.position, self._motor.position, 0.0)
         self._limit_active = False
         self._over_window_since: float | None = None
         self._following_error_flag = False
@@ -604,7 +434,7 @@ class SimulatedDrive:
         if state is not Cia402State.OPERATION_ENABLED:
             self._limit_active = False
         if state is Cia402State.OPERATION_ENABLED:
-            self._segment = _Segment(self._t, motor.position, motor.position, 0.0)
+            self._segment = DemandSegment(self._t, motor.position, motor.position, 0.0)
             self._over_window_since = None
             self._following_error_flag = False
         elif state is Cia402State.QUICK_STOP_ACTIVE \
@@ -722,7 +552,8 @@ class SimulatedDrive:
         self._limit_active = limited != target
         value = self._od_int(ObjectIndex.INTERPOLATION_TIME_PERIOD, 1)
         index = self._od_int(ObjectIndex.INTERPOLATION_TIME_PERIOD, 2)
-        self._segment = _Segment(now, self._demand(now)[0], float(limited), value * 10.0**index)
+        self._segment = DemandSegment(now, self._demand(now)[0], float(limited),
+                                      value * 10.0**index)
 
     def _send(self, arbitration_id: int, data: bytes) -> None:
         msg = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
@@ -792,10 +623,7 @@ class SimulatedDrive:
 
     def _at_rest(self) -> bool:
         """Return True if integrating changes nothing: motor still, on a constant demand."""
-        motor = self._motor
-        demand, demand_velocity = self._demand(self._t)
-        return (motor.velocity == 0.0 and demand_velocity == 0.0
-                and abs(demand - motor.position) <= _REST_POSITION)
+        return self._motor.at_rest(*self._demand(self._t))
 
     def _integrate(self, until: float) -> None:
         span = until - self._t
@@ -804,9 +632,7 @@ class SimulatedDrive:
         if self._at_rest():
             self._t = until
             return
-        step = self.config.motor.integration_step
-        count = max(1, math.ceil(span / step - 1e-9))
-        dt = span / count
+        count, dt = self.config.motor.steps(span)
         for _ in range(count):
             self._motor_step(dt)  # explicit in the demand: it uses the step's start time
             self._t += dt
@@ -829,35 +655,19 @@ class SimulatedDrive:
         return min(float(self._od_int(ramp)), motor.max_acceleration)
 
     def _motor_step(self, dt: float) -> None:
-        motor, model, state = self._motor, self.config.motor, self.state
+        """One integration step of ``dt`` s: the power state says what the motor does."""
+        motor, state = self._motor, self.state
         if FaultKind.JAM in self.injected:
             motor.velocity = 0.0
         elif state in (Cia402State.QUICK_STOP_ACTIVE, Cia402State.FAULT_REACTION_ACTIVE) \
                 and motor.velocity != 0.0:
-            self._brake(self._ramp_deceleration(), dt)
+            motor.brake(self._ramp_deceleration(), dt)
             motor.hold = motor.position
         elif state.power_enabled:
             demand, demand_velocity = self._demand(self._t)
-            error = demand - motor.position
-            commanded = model.velocity_feedforward * demand_velocity \
-                + model.position_gain * error
-            commanded = max(-model.max_velocity, min(model.max_velocity, commanded))
-            accel = (commanded - motor.velocity) / model.velocity_time_constant
-            accel = max(-model.max_acceleration, min(model.max_acceleration, accel))
-            motor.velocity += accel * dt
-            motor.position += motor.velocity * dt
-            if demand_velocity == 0.0 and abs(error) <= _REST_POSITION \
-                    and abs(motor.velocity) <= _REST_VELOCITY:
-                motor.position, motor.velocity = demand, 0.0
+            motor.follow(demand, demand_velocity, dt)
         else:  # not powered: the holding brake stops the motor at the torque limit
-            self._brake(model.max_acceleration, dt)
-
-    def _brake(self, deceleration: float, dt: float) -> None:
-        motor = self._motor
-        change = min(abs(motor.velocity), deceleration * dt)
-        velocity = motor.velocity - math.copysign(change, motor.velocity)
-        motor.position += 0.5 * (motor.velocity + velocity) * dt
-        motor.velocity = velocity
+            motor.brake(motor.model.max_acceleration, dt)
 
     def _after_step(self) -> None:
         state = self.state
@@ -888,151 +698,3 @@ class SimulatedDrive:
 
 def _to_i32(value: float) -> int:
     return max(I32_MIN, min(I32_MAX, round(value)))
-
-
-# --------------------------------------------------------------------------- both drives
-#: s, the shortest the drives' thread waits for a frame between two model steps.
-MIN_LOOP_WAIT_S = 0.0002
-
-
-class SimulatedDrives:
-    """Several simulated drives on one bus, stepped together (host tests) or by a thread.
-
-    >>> import can
-    >>> bus = can.Bus(interface='virtual', channel='doc2', receive_own_messages=False)
-    >>> from spheroplat_ros.core.config import load_parameters
-    >>> drives = SimulatedDrives.from_parameters(bus, load_parameters(), clock=ManualClock())
-    >>> {name: drive.node_id for name, drive in drives.drives.items()}
-    {'yaw': 1, 'crank': 2}
-    >>> drives.close(); bus.shutdown()
-    """
-
-    def __init__(self, bus: can.BusABC, configs: Iterable[SimDriveConfig],
-                 clock: Callable[[], float] = time.monotonic,
-                 wall_clock: Callable[[], float] = time.time) -> None:
-        self.bus = bus
-        self.clock = clock
-        #: The time base of the frames' timestamps (python-can: Unix time, s).
-        self.wall_clock = wall_clock
-        self._handled_at = -math.inf  # clock time of the last frame handled
-        self.drives: dict[str, SimulatedDrive] = {}
-        for config in configs:
-            if any(d.node_id == config.node_id for d in self.drives.values()):
-                raise ValueError(f'two drives with node id {config.node_id}')
-            self.drives[config.name] = SimulatedDrive(bus, config, clock)
-        self.lock = threading.RLock()
-        self._thread: RealtimeThread | None = None
-        self._stop = threading.Event()
-
-    @classmethod
-    def from_parameters(cls, bus: can.BusABC, params: Mapping[str, Any],
-                        joints: Sequence[str] = ('yaw', 'crank'),
-                        clock: Callable[[], float] = time.monotonic) -> SimulatedDrives:
-        """Build drives for ``joints`` from flat parameters (see SimDriveConfig)."""
-        return cls(bus, [SimDriveConfig.from_parameters(params, j) for j in joints], clock)
-
-    def __getitem__(self, joint: str) -> SimulatedDrive:
-        return self.drives[joint]
-
-    def power_on(self) -> None:
-        """Power all drives on (each boots after its boot delay)."""
-        with self.lock:
-            now = self.clock()
-            for drive in self.drives.values():
-                drive.power_on(now)
-
-    def step(self, now: float | None = None) -> int:
-        """Process every frame waiting on the bus, then advance all drives to ``now``.
-
-        Returns the number of frames processed. For deterministic host tests with a
-        :class:`ManualClock` and the virtual bus (whose send delivers at once).
-        """
-        count = 0
-        with self.lock:
-            now = self.clock() if now is None else now
-            for drive in self.drives.values():
-                drive.advance(now)
-            while (msg := self.bus.recv(timeout=0.0)) is not None:
-                count += 1
-                for drive in self.drives.values():
-                    drive.handle(msg, now)
-        return count
-
-    def inject_fault(self, joint: str, kind: FaultKind | str) -> None:
-        """Inject ``kind`` into the drive of ``joint``."""
-        with self.lock:
-            self.drives[joint].inject_fault(kind, self.clock())
-
-    def clear_injected_faults(self, joint: str) -> None:
-        """End the lasting injected faults of ``joint``'s drive."""
-        with self.lock:
-            self.drives[joint].clear_injected_faults()
-
-    def snapshot(self) -> dict[str, DriveSnapshot]:
-        """Every drive's :class:`DriveSnapshot`."""
-        with self.lock:
-            return {name: drive.snapshot() for name, drive in self.drives.items()}
-
-    # ------------------------------------------------------------------ real time
-    def _run(self) -> None:
-        max_wait = 0.05  # s: also bounds how late a stop request is seen
-        while not self._stop.is_set():
-            with self.lock:
-                deadlines = [d for d in (drive.next_deadline() for drive in self.drives.values())
-                             if d is not None]
-            # Never a zero wait: a real-time thread that cannot keep up with its model
-            # must still give the CPU back between steps (recv returns on a frame anyway).
-            wait = max_wait if not deadlines else min(max_wait, max(MIN_LOOP_WAIT_S, min(
-                deadlines) - self.clock()))
-            try:
-                msg = self.bus.recv(timeout=wait)
-            except can.CanError as exc:
-                logger.error('bus receive failed: %s', exc)
-                self._stop.wait(max_wait)
-                continue
-            if msg is None:
-                with self.lock:
-                    now = self.clock()
-                    for drive in self.drives.values():
-                        drive.advance(now)
-            else:
-                self.receive(msg)
-
-    def receive(self, msg: can.Message) -> None:
-        """Handle one frame from the bus at the time it arrived, not when this thread ran.
-
-        A real drive acts on a frame when it arrives; this thread may be starved of the
-        CPU (another process, the GIL) and then find several cycles' SYNCs and RPDOs
-        queued. Handled all at once, their targets would jump, a following error the
-        motor never had. So each frame is handled at its arrival time: its timestamp
-        taken back to this clock (:func:`.frame_time.arrival_time`), never before the
-        previous frame's.
-        """
-        with self.lock:
-            now = arrival_time(msg.timestamp, self.wall_clock(), self.clock(),
-                               self._handled_at)
-            self._handled_at = now
-            for drive in self.drives.values():
-                drive.handle(msg, now)
-
-    def start(self, power_on: bool = True, priority: int = 0) -> RealtimeGrant | None:
-        """Run the drives in a daemon thread on the real clock (``power_on`` first).
-
-        The thread asks for SCHED_FIFO ``priority`` (0: normal scheduling), as a real
-        drive's control loop has the CPU when it needs it; returns what it got.
-        """
-        if self._thread is not None:
-            raise RuntimeError('already running')
-        if power_on:
-            self.power_on()
-        self._stop.clear()
-        self._thread = RealtimeThread(self._run, 'sim_drives', priority)
-        self._thread.start()
-        return self._thread.wait_granted()
-
-    def close(self) -> None:
-        """Stop the thread (if any); the bus stays the caller's to shut down."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
