@@ -20,9 +20,8 @@ A lifecycle node (rclpy.lifecycle) around
   brakes and disables first).
 
 What each transition and service does to the drives, in which order and within which
-times, is a sequence of the master (``DriveMaster.activate``, ``deactivate``,
-``shut_down``, ``restart_drives``, ``halt``, ``recover``); the node calls it and logs or
-answers the outcome.
+times, is a sequence of the core (:mod:`spheroplat_ros.core.driver.lifecycle`); the node
+calls it and logs or answers the outcome.
 
 Without a lifecycle manager, ``driver.autostart:=true`` configures and activates at start.
 
@@ -70,6 +69,7 @@ from spheroplat_ros.core.can.cia402 import Cia402State
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.driver.config import DRIVEN_JOINTS, DRIVER_PARAMETERS, MasterConfig
 from spheroplat_ros.core.driver.drive_master import CycleRunner, DriveMaster
+from spheroplat_ros.core.driver.lifecycle import activate, deactivate, restart_drives, shut_down
 from spheroplat_ros.core.driver.setpoints import SetpointError, parse_setpoint
 from spheroplat_ros.core.driver.status import MasterError, MasterPhase, MasterStatus
 from spheroplat_ros.core.driver.supervision import Fault
@@ -283,7 +283,7 @@ class DriverNode(LifecycleNode):
         master = self.master
         assert master is not None
         try:
-            master.activate()
+            activate(master)
         except MasterError as exc:
             self.get_logger().error(f'activate: {exc}; quick stop, cycle stopped')
             return TransitionCallbackReturn.FAILURE
@@ -296,7 +296,7 @@ class DriverNode(LifecycleNode):
         master = self.master
         assert master is not None
         try:
-            master.deactivate()
+            deactivate(master)
         except MasterError as exc:
             self.get_logger().error(f'deactivate: {exc}; quick stop')
         return super().on_deactivate(state)
@@ -324,7 +324,7 @@ class DriverNode(LifecycleNode):
         cycle, self._cycle = self._cycle, None
         if master is not None:
             try:
-                master.shut_down(cycle, graceful=graceful)
+                shut_down(master, cycle, graceful=graceful)
             except MasterError as exc:
                 self.get_logger().error(f'shutdown: {exc}; quick stop')
         bus, self._bus = self._bus, None
@@ -368,7 +368,7 @@ class DriverNode(LifecycleNode):
             response.success, response.message = True, 'already initialised: operation enabled'
         else:
             try:
-                enabled = master.restart_drives()
+                enabled = restart_drives(master)
                 response.success = True
                 response.message = 'drives started up' + (' and enabled' if enabled else '')
             except MasterError as exc:

@@ -6,5 +6,6 @@
 * :mod:`.sdo_configuration`: what the start-up writes to each drive over SDO
 * :mod:`.drive_master`: the master: start-up, receive path, the cycle, the setpoint watchdog
   and phases, and :class:`~.drive_master.CycleRunner`, the cycle's thread
+* :mod:`.lifecycle`: what the driver's transitions and services do to the drives, in order
 * :mod:`.supervision`: each cause of a quick stop as one named rule
 """

@@ -130,12 +130,6 @@ logger = logging.getLogger(__name__)
 #: Cycles from an RPDO to the TPDO1 that shows its target reached: the RPDO sent after
 #: SYNC k is applied at SYNC k + 1 and its position is sampled at SYNC k + 2.
 DEMAND_LAG_CYCLES = 2
-#: Tick periods a failed :meth:`DriveMaster.activate` waits after the quick stop, before
-#: it stops the cycle: the cycle thread sends the quick stop in them.
-ACTIVATE_QUICK_STOP_TICKS = 5
-#: Time (s) a failed graceful stop (:meth:`DriveMaster.stop_gracefully`) sends the quick
-#: stop for, a few cycles, before the cycle stops.
-SHUTDOWN_QUICK_STOP_TIME = 0.2
 
 
 @dataclass
@@ -782,124 +776,6 @@ class DriveMaster:
                 raise MasterError(f'recover: still {self._faults[0]}')
         if was_cycling:
             self.enable(timeout)
-
-    # ------------------------------------------------------------------ sequences
-    # What the driver's lifecycle transitions and services do to the drives, in order.
-
-    def activate(self, timeout: float | None = None) -> None:
-        """Start the cycle and enable both drives (blocking); if that fails, quick-stop.
-
-        The driver's *activate*; needs the cycle thread (:class:`CycleRunner`) running.
-        In order:
-
-        1. start the SYNC/RPDO cycle (:meth:`start_cycle`; the drives stay disabled);
-        2. walk both drives to operation enabled (:meth:`enable`: controlwords 0x06, 0x07,
-           0x0F, each confirmed by a newer TPDO1), within ``timeout`` s (default
-           ``startup_timeout``, 5 s); a latched fault (a drive outside its range among
-           them) fails it at once.
-
-        If either fails: quick stop of both drives (:meth:`halt`, latched as
-        ``halt requested`` until :meth:`recover`), :data:`ACTIVATE_QUICK_STOP_TICKS` tick
-        periods for the cycle thread to send it, then the cycle stops, so that nothing
-        enables the drives before the next activation; then the :class:`MasterError`.
-        """
-        try:
-            self.start_cycle()
-            self.enable(timeout)
-        except MasterError:
-            self.halt()
-            time.sleep(ACTIVATE_QUICK_STOP_TICKS * self.config.tick_period)
-            self.stop_cycle()  # inactive: nothing may enable the drives now
-            raise
-
-    def deactivate(self, timeout: float | None = None) -> None:
-        """Brake both joints to rest, disable both drives, stop the cycle (blocking).
-
-        The driver's *deactivate*. In order:
-
-        1. brake: setpoints are no longer followed, each joint's limiter ramps its
-           velocity to zero from where it is, within its acceleration limit (phase
-           ``stopping``);
-        2. disable: controlwords towards switch on disabled, targets where the drives
-           stand (``disabling``), until both drives show it (``configured``); 1 and 2
-           within ``timeout`` s (default ``startup_timeout``, 5 s);
-        3. stop the SYNC/RPDO cycle (the kernel's SYNC too). The cycle thread's tick goes
-           on: the master's heartbeat and the communication supervision.
-
-        If 1 or 2 fails: quick stop of both (:meth:`halt`, latched), at once 3, then the
-        :class:`MasterError`. The quick stop reaches the drives only in a cycle that runs
-        between the two.
-        """
-        try:
-            self.disable(timeout)
-        except MasterError:
-            self.halt()
-            raise
-        finally:
-            self.stop_cycle()
-
-    def stop_gracefully(self, runner: CycleRunner | None = None) -> None:
-        """Brake both joints to rest and disable both drives, on a running cycle (blocking).
-
-        For the end of the driver, when the drives may be enabled and nothing else may run
-        the cycle any more: ``runner`` is the cycle thread if there is one; without it, a
-        temporary :class:`CycleRunner` runs the cycles of the stop and is stopped after.
-        Brakes and disables as :meth:`deactivate` does (within ``startup_timeout``, 5 s);
-        if that fails: quick stop of both (:meth:`halt`, latched) and
-        :data:`SHUTDOWN_QUICK_STOP_TIME` (0.2 s) of cycles to send it, then the
-        :class:`MasterError`. The cycle itself goes on (:meth:`shut_down` stops it).
-        """
-        temporary = CycleRunner(self).start() if runner is None else None
-        try:
-            self.disable()
-        except MasterError:
-            self.halt()
-            time.sleep(SHUTDOWN_QUICK_STOP_TIME)  # a few cycles of quick stop commands
-            raise
-        finally:
-            if temporary is not None:
-                temporary.stop()
-
-    def shut_down(self, runner: CycleRunner | None = None, graceful: bool = False) -> None:
-        """Leave the drives safe and stop every thread of the master (blocking).
-
-        The driver's *cleanup*, *shutdown*, error handling and destruction. In order:
-
-        1. only if ``graceful`` and the cycle runs (the drives may be enabled):
-           :meth:`stop_gracefully` on ``runner`` (brake, disable; quick stop if that fails);
-        2. stop ``runner``, the cycle thread: no SYNC, RPDO or heartbeat from it any more;
-        3. :meth:`close`: the cycle (the kernel's SYNC too) and the receive thread stop.
-
-        Without 1, drives that were cycling hold their last target until their heartbeat
-        consumer (0x1016, 3 x ``master_heartbeat_period``) stops them. 2 and 3 happen
-        whatever 1 raised; its :class:`MasterError` is raised after them. The bus stays the
-        caller's to shut down.
-        """
-        try:
-            if graceful and self.cycling:
-                self.stop_gracefully(runner)
-        finally:
-            if runner is not None:
-                runner.stop()
-            self.close()
-
-    def restart_drives(self, timeout: float | None = None) -> bool:
-        """Run the start-up again, and re-enable the drives if the cycle ran (blocking).
-
-        The driver's *init* service, for drives that are not enabled (an NMT reset of a
-        powered drive faults it, 0x6007). In order: stop the cycle; :meth:`start_up`
-        (NMT reset communication, boot-up, SDO configuration, NMT start, within
-        ``startup_timeout``); only if the cycle ran before (an active driver), start it
-        again and :meth:`enable` (within ``timeout`` s). Returns whether it enabled;
-        raises the :class:`MasterError` of the step that failed.
-        """
-        cycling = self.cycling
-        self.stop_cycle()
-        self.start_up()
-        if cycling:
-            self.start_cycle()
-            self.enable(timeout)
-        return cycling
 
     # ------------------------------------------------------------------ status
     @property

@@ -1,5 +1,5 @@
-"""The driver's lifecycle sequences in the core (DriveMaster.activate, deactivate,
-stop_gracefully, shut_down, restart_drives), against the simulated drives.
+"""The driver's lifecycle sequences in the core (core/driver/lifecycle.py: activate,
+deactivate, stop_gracefully, shut_down, restart_drives), against the simulated drives.
 
 Deterministic where the sequence allows it (master_harness: a manual clock, the cycles
 stepped by the harness while the sequence blocks); the stop on a cycle thread of its own
@@ -19,6 +19,7 @@ from spheroplat_ros.core.can.cia402 import Cia402State
 from spheroplat_ros.core.can.pdo import decode_rpdo1, decode_tpdo1, encode_nmt
 from spheroplat_ros.core.driver.config import MasterConfig
 from spheroplat_ros.core.driver.drive_master import CycleRunner, DriveMaster
+from spheroplat_ros.core.driver.lifecycle import activate, deactivate, restart_drives, shut_down
 from spheroplat_ros.core.driver.setpoints import parse_setpoint
 from spheroplat_ros.core.driver.status import MasterError, MasterPhase
 from spheroplat_ros.core.driver.supervision import FaultCause
@@ -118,7 +119,7 @@ def test_activate_starts_the_cycle_and_enables_both_drives(harness):
     h = harness
     h.start_up()
     start = len(h.frames)
-    h.blocking(h.master.activate)
+    h.blocking(activate, h.master)
     assert h.master.phase is MasterPhase.ENABLED and h.master.cycling
     for joint, node in NODES:
         assert h.drives[joint].state is Cia402State.OPERATION_ENABLED
@@ -134,7 +135,7 @@ def test_a_failed_activate_quick_stops_both_then_stops_the_cycle():
         h.start_up()
         start = len(h.frames)
         with pytest.raises(MasterError, match='position out of range'):
-            h.blocking(h.master.activate)
+            h.blocking(activate, h.master)
         causes = [f.cause for f in h.master.faults]
         assert causes == [FaultCause.POSITION_OUT_OF_RANGE, FaultCause.HALT_REQUESTED]
         assert not h.master.cycling
@@ -160,7 +161,7 @@ def test_an_activate_that_times_out_sends_the_quick_stop_before_stopping_the_cyc
         h.start_up()
         start = len(h.frames)
         with pytest.raises(MasterError, match=r'cannot enable the drives within 0\.0 s'):
-            h.blocking(h.master.activate, 0.0)
+            h.blocking(activate, h.master, 0.0)
         assert [f.cause for f in h.master.faults] == [FaultCause.HALT_REQUESTED]
         assert not h.master.cycling
         for joint, node in NODES:
@@ -174,7 +175,7 @@ def test_an_activate_that_times_out_sends_the_quick_stop_before_stopping_the_cyc
 def test_deactivate_brakes_to_rest_disables_then_stops_the_cycle(moving):
     h = moving
     start = len(h.frames)
-    h.blocking(h.master.deactivate, once=stopping(h))
+    h.blocking(deactivate, h.master, once=stopping(h))
     assert h.master.phase is MasterPhase.CONFIGURED and not h.master.cycling
     assert h.master.faults == ()
     assert_braked_then_disabled(h, start)
@@ -187,7 +188,7 @@ def test_deactivate_brakes_to_rest_disables_then_stops_the_cycle(moving):
 def test_a_failed_deactivate_quick_stops_and_stops_the_cycle(moving):
     h = moving
     with pytest.raises(MasterError, match=r'cannot disable the drives within 0\.0 s'):
-        h.master.deactivate(timeout=0.0)  # no time to brake: it must fail
+        deactivate(h.master, timeout=0.0)  # no time to brake: it must fail
     assert [f.cause for f in h.master.faults] == [FaultCause.HALT_REQUESTED]
     assert not h.master.cycling
     assert h.master.phase is MasterPhase.DISABLING  # quick stop latched, never enabled again
@@ -198,7 +199,7 @@ def test_graceful_shut_down_brakes_disables_then_stops_the_threads(moving):
     h = moving
     runner = StubRunner(h)
     start = len(h.frames)
-    h.blocking(h.master.shut_down, runner, True, once=stopping(h))
+    h.blocking(shut_down, h.master, runner, True, once=stopping(h))
     # The cycle thread is stopped only once both drives are disabled.
     assert runner.stopped_with == (MasterPhase.CONFIGURED, True,
                                    (Cia402State.SWITCH_ON_DISABLED,) * 2)
@@ -214,7 +215,7 @@ def test_shut_down_without_graceful_stops_at_once(moving):
     h = moving
     runner = StubRunner(h)
     start = len(h.frames)
-    h.master.shut_down(runner)
+    shut_down(h.master, runner)
     assert runner.stopped_with[:2] == (MasterPhase.ENABLED, True)  # nothing braked
     assert h.master.phase is MasterPhase.CLOSED and not h.master.cycling
     h.step(10)
@@ -226,7 +227,7 @@ def test_shut_down_of_a_master_that_does_not_cycle_only_closes(harness):
     h.start_up()
     runner = StubRunner(h)
     start = len(h.frames)
-    h.master.shut_down(runner, graceful=True)
+    shut_down(h.master, runner, graceful=True)
     assert runner.stopped_with[:2] == (MasterPhase.CONFIGURED, False)
     assert h.master.phase is MasterPhase.CLOSED
     h.step(10)
@@ -239,7 +240,7 @@ def test_a_failed_graceful_stop_quick_stops_and_still_closes(moving):
     runner = StubRunner(h)
     start = len(h.frames)
     with pytest.raises(MasterError, match='cannot disable the drives'):
-        h.blocking(h.master.shut_down, runner, True)
+        h.blocking(shut_down, h.master, runner, True)
     assert runner.stopped_with is not None and h.master.phase is MasterPhase.CLOSED
     assert FaultCause.HALT_REQUESTED in [f.cause for f in h.master.faults]
     for _joint, node in NODES:  # the quick stop went out while the cycle still ran
@@ -262,10 +263,10 @@ def test_a_graceful_stop_without_a_cycle_thread_runs_one_of_its_own():
         master.open()
         runner.start()
         master.start_up()
-        master.activate(timeout=3.0)
+        activate(master, timeout=3.0)
         runner.stop()  # the cycle thread gone; the master still cycling
         assert master.cycling
-        master.shut_down(None, graceful=True)
+        shut_down(master, None, graceful=True)
         assert master.phase is MasterPhase.CLOSED
         for joint, _node in NODES:
             assert drives[joint].state is Cia402State.SWITCH_ON_DISABLED, joint
@@ -283,7 +284,7 @@ def test_restart_drives_of_an_inactive_driver_starts_up_again_without_enabling(h
     h = harness
     h.start_up()
     start = len(h.frames)
-    assert h.blocking(h.master.restart_drives, cycles=False) is False
+    assert h.blocking(restart_drives, h.master, cycles=False) is False
     assert h.master.phase is MasterPhase.CONFIGURED and not h.master.cycling
     nmt = [bytes(m.data) for m in h.frames[start:] if m.arbitration_id == 0]
     assert nmt == [encode_nmt(0x82, YAW), encode_nmt(0x82, CRANK),
@@ -296,7 +297,7 @@ def test_restart_drives_of_a_cycling_driver_enables_again(harness):
     h.master.start_cycle()  # active, the drives not enabled (a failed enable, recovered)
     h.step(5)
     start = len(h.frames)
-    assert h.blocking(h.master.restart_drives) is True
+    assert h.blocking(restart_drives, h.master) is True
     assert h.master.phase is MasterPhase.ENABLED and h.master.cycling
     assert [bytes(m.data) for m in h.frames[start:] if m.arbitration_id == 0][:2] == \
         [encode_nmt(0x82, YAW), encode_nmt(0x82, CRANK)]
