@@ -14,14 +14,14 @@ from spheroplat_ros.chain import DEMO_PARAMETERS
 from spheroplat_ros.core.can.can_bus import CAN_BUS_PARAMETERS, CAN_CYCLE_PARAMETERS
 from spheroplat_ros.core.can.canopen_ids import DRIVE_NODE_ID_PARAMETERS
 from spheroplat_ros.core.cueing.washout import CUEING_PARAMETERS
-from spheroplat_ros.core.driver.drive_master import DRIVEN_JOINTS, DRIVER_PARAMETERS
+from spheroplat_ros.core.driver.config import DRIVEN_JOINTS, DRIVER_PARAMETERS
 from spheroplat_ros.core.driver.supervision import FOLLOWING_ERROR_PARAMETERS
 from spheroplat_ros.core.motion.joint_scaling import SCALING_PARAMETERS
 from spheroplat_ros.core.motion.kinematics import GEOMETRY_PARAMETERS
 from spheroplat_ros.core.motion.limits import LIMIT_PARAMETERS
 from spheroplat_ros.core.parameters import ParameterSpec, by_name, expand, markdown
 from spheroplat_ros.core.realtime import RT_PARAMETERS
-from spheroplat_ros.core.sim.sim_drive import (
+from spheroplat_ros.core.sim.drive import (
     MOTOR_LIMIT_PARAMETERS,
     SIM_JOINT_PARAMETERS,
     SIM_JOINTS,

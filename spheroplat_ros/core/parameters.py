@@ -2,7 +2,7 @@
 
 Every parameter in ``config/platform.yaml`` is described once, by the part of the core
 that reads it, beside the code that reads it (``GEOMETRY_PARAMETERS`` in
-:mod:`.motion.kinematics`, ``DRIVER_PARAMETERS`` in :mod:`.driver.drive_master`, ...). A
+:mod:`.motion.kinematics`, ``DRIVER_PARAMETERS`` in :mod:`.driver.config`, ...). A
 spec says what a value must be: its type, unit, meaning, bounds or choices, and whether
 a node lets it change at run time. It holds no value: the values, defaults included,
 are those of ``config/platform.yaml`` alone (a test holds the file and the specs to

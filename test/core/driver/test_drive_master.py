@@ -16,28 +16,23 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from master_harness import Harness, platform_params
+from master_harness import Harness, platform_params, relaxed_params
 
 from spheroplat_ros.core.can.canopen_ids import NmtState
 from spheroplat_ros.core.can.cia402 import Cia402State, ObjectIndex
 from spheroplat_ros.core.can.pdo import encode_nmt
-from spheroplat_ros.core.driver.drive_master import (
-    LATE_FRACTION,
-    CycleRunner,
-    DriveMaster,
-    MasterConfig,
-    MasterError,
-    MasterPhase,
-    SetpointError,
-    interpolation_period,
-    parse_setpoint,
-)
+from spheroplat_ros.core.driver.config import MasterConfig
+from spheroplat_ros.core.driver.drive_master import LATE_FRACTION, CycleRunner, DriveMaster
+from spheroplat_ros.core.driver.sdo_configuration import interpolation_period
+from spheroplat_ros.core.driver.setpoints import SetpointError, parse_setpoint
+from spheroplat_ros.core.driver.status import MasterError, MasterPhase
 from spheroplat_ros.core.driver.supervision import (
     CAN_ERR_CRTL,
     CAN_ERR_CRTL_TX_PASSIVE,
     FaultCause,
 )
-from spheroplat_ros.core.sim.sim_drive import FaultKind, SimulatedDrives
+from spheroplat_ros.core.sim.drive import FaultKind
+from spheroplat_ros.core.sim.drives import SimulatedDrives
 
 QUICK_STOP = 0x02
 YAW, CRANK = 1, 2
@@ -439,18 +434,6 @@ def test_disable_brakes_then_switches_off(enabled):
 
 
 # ---------------------------------------------------------------------------- real threads
-def relaxed_params():
-    """Timing a loaded 2-core host can keep with Python SYNC and in-process drives.
-
-    The threaded tests check the real threads' plumbing; the rules' timing is checked
-    deterministically above.
-    """
-    return platform_params(can__tpdo_missing_cycles=25, can__master_heartbeat_period=0.3,
-                           can__drive_heartbeat_period=0.3,
-                           drives__yaw__following_error_window=200000,
-                           drives__crank__following_error_window=400000)
-
-
 def threaded(params, **changes):
     channel = f'threaded-{time.monotonic_ns()}'
     sim_bus = can.Bus(interface='virtual', channel=channel)
