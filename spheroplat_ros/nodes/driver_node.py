@@ -241,17 +241,21 @@ class DriverNode(LifecycleNode):
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Quick-stop, release everything and go back to unconfigured."""
         if self.master is not None:
-            self.master.halt()
-        self._release()
+            self.master.halt()  # at once, whatever the release then manages
+        self._release(quick_stop_first=True)
         return TransitionCallbackReturn.SUCCESS
 
-    def _release(self, graceful: bool = False) -> None:
-        """Stop the master and its threads (graceful: the drives brought to rest first)."""
+    def _release(self, graceful: bool = False, quick_stop_first: bool = False) -> None:
+        """Stop the master and its threads.
+
+        ``graceful``: the drives brought to rest and disabled first; ``quick_stop_first``:
+        a few cycles of quick stop first (:func:`~.lifecycle.shut_down`).
+        """
         master, self.master = self.master, None
         cycle, self._cycle = self._cycle, None
         if master is not None:
             try:
-                shut_down(master, cycle, graceful=graceful)
+                shut_down(master, cycle, graceful=graceful, quick_stop_first=quick_stop_first)
             except MasterError as exc:
                 self.get_logger().error(f'shutdown: {exc}; quick stop')
         bus, self._bus = self._bus, None

@@ -7,11 +7,13 @@ blocking, for the driver node to call (and to test without rclpy):
 node                sequence
 ==================  ================================================================
 activate            :func:`activate`: start the cycle, enable; on failure quick stop,
-                    :data:`ACTIVATE_QUICK_STOP_TICKS` tick periods, stop the cycle
+                    :data:`QUICK_STOP_TICKS` tick periods, stop the cycle
 deactivate          :func:`deactivate`: brake to rest, disable, stop the cycle; on
-                    failure quick stop, stop the cycle
-cleanup, error      :func:`shut_down`: stop the cycle thread, close the master (on
-                    error after ``halt``)
+                    failure quick stop, :data:`QUICK_STOP_TICKS` tick periods, stop
+                    the cycle
+cleanup             :func:`shut_down`: stop the cycle thread, close the master
+error               :func:`shut_down` with ``quick_stop``: first the quick stop for
+                    :data:`QUICK_STOP_TICKS` tick periods
 shutdown, destroy   :func:`shut_down` with ``graceful``: first :func:`stop_gracefully`
                     (brake, disable; on failure quick stop for
                     :data:`SHUTDOWN_QUICK_STOP_TIME`)
@@ -31,12 +33,24 @@ import time
 from spheroplat_ros.core.driver.drive_master import CycleRunner, DriveMaster
 from spheroplat_ros.core.driver.status import MasterError
 
-#: Tick periods a failed :func:`activate` waits after the quick stop, before it stops the
-#: cycle: the cycle thread sends the quick stop in them.
-ACTIVATE_QUICK_STOP_TICKS = 5
+#: Tick periods a sequence that quick-stops the drives waits before it stops the cycle:
+#: the cycle thread sends the quick stop in them. Without them a drive that was moving
+#: would stop dead on its last target (seen: the yaw drive faulted with a following
+#: error, 0x8611) instead of ramping down, and one that was holding stays powered.
+QUICK_STOP_TICKS = 5
 #: Time (s) a failed graceful stop (:func:`stop_gracefully`) sends the quick stop for, a
 #: few cycles, before the cycle stops.
 SHUTDOWN_QUICK_STOP_TIME = 0.2
+
+
+def quick_stop(master: DriveMaster) -> None:
+    """Quick stop of both drives, then :data:`QUICK_STOP_TICKS` tick periods to send it.
+
+    ``halt`` (latched as ``halt requested`` until ``recover``); the caller stops the
+    cycle afterwards. Needs the cycle thread running.
+    """
+    master.halt()
+    time.sleep(QUICK_STOP_TICKS * master.config.tick_period)
 
 
 def activate(master: DriveMaster, timeout: float | None = None) -> None:
@@ -51,17 +65,16 @@ def activate(master: DriveMaster, timeout: float | None = None) -> None:
        ``startup_timeout``, 5 s); a latched fault (a drive outside its range among them)
        fails it at once.
 
-    If either fails: quick stop of both drives (``halt``, latched as ``halt requested``
-    until ``recover``), :data:`ACTIVATE_QUICK_STOP_TICKS` tick periods for the cycle
-    thread to send it, then the cycle stops, so that nothing enables the drives before
-    the next activation; then the :class:`~.status.MasterError`.
+    If either fails: :func:`quick_stop` (latched as ``halt requested`` until ``recover``,
+    :data:`QUICK_STOP_TICKS` tick periods for the cycle thread to send it), then the
+    cycle stops, so that nothing enables the drives before the next activation; then the
+    :class:`~.status.MasterError`.
     """
     try:
         master.start_cycle()
         master.enable(timeout)
     except MasterError:
-        master.halt()
-        time.sleep(ACTIVATE_QUICK_STOP_TICKS * master.config.tick_period)
+        quick_stop(master)
         master.stop_cycle()  # inactive: nothing may enable the drives now
         raise
 
@@ -79,14 +92,13 @@ def deactivate(master: DriveMaster, timeout: float | None = None) -> None:
     3. stop the SYNC/RPDO cycle (the kernel's SYNC too). The cycle thread's tick goes
        on: the master's heartbeat and the communication supervision.
 
-    If 1 or 2 fails: quick stop of both (``halt``, latched), at once 3, then the
-    :class:`~.status.MasterError`. The quick stop reaches the drives only in a cycle that
-    runs between the two.
+    If 1 or 2 fails: :func:`quick_stop` (latched; :data:`QUICK_STOP_TICKS` tick periods
+    of cycles send it), then 3, then the :class:`~.status.MasterError`.
     """
     try:
         master.disable(timeout)
     except MasterError:
-        master.halt()
+        quick_stop(master)
         raise
     finally:
         master.stop_cycle()
@@ -116,13 +128,14 @@ def stop_gracefully(master: DriveMaster, runner: CycleRunner | None = None) -> N
 
 
 def shut_down(master: DriveMaster, runner: CycleRunner | None = None,
-              graceful: bool = False) -> None:
+              graceful: bool = False, quick_stop_first: bool = False) -> None:
     """Leave the drives safe and stop every thread of the master.
 
     The driver's *cleanup*, *shutdown*, error handling and destruction. In order:
 
-    1. only if ``graceful`` and the cycle runs (the drives may be enabled):
+    1. only if the cycle runs (the drives may be enabled): with ``graceful``,
        :func:`stop_gracefully` on ``runner`` (brake, disable; quick stop if that fails);
+       with ``quick_stop_first`` (the lifecycle's *error*), :func:`quick_stop`;
     2. stop ``runner``, the cycle thread: no SYNC, RPDO or heartbeat from it any more;
     3. ``close``: the cycle (the kernel's SYNC too) and the receive thread stop.
 
@@ -134,6 +147,8 @@ def shut_down(master: DriveMaster, runner: CycleRunner | None = None,
     try:
         if graceful and master.cycling:
             stop_gracefully(master, runner)
+        elif quick_stop_first and master.cycling:
+            quick_stop(master)
     finally:
         if runner is not None:
             runner.stop()

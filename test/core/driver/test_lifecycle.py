@@ -185,13 +185,54 @@ def test_deactivate_brakes_to_rest_disables_then_stops_the_cycle(moving):
     assert {m.arbitration_id for m in master_frames_since(h, start)} == {0x700 + 127}
 
 
-def test_a_failed_deactivate_quick_stops_and_stops_the_cycle(moving):
-    h = moving
-    with pytest.raises(MasterError, match=r'cannot disable the drives within 0\.0 s'):
-        deactivate(h.master, timeout=0.0)  # no time to brake: it must fail
-    assert [f.cause for f in h.master.faults] == [FaultCause.HALT_REQUESTED]
-    assert not h.master.cycling
-    assert h.master.phase is MasterPhase.DISABLING  # quick stop latched, never enabled again
+def moving_at(cycle_period: float) -> Harness:
+    """As the ``moving`` fixture, at ``cycle_period``: both joints at speed."""
+    h = Harness(cycle_period=cycle_period)
+    h.start_up()
+    h.enable()
+    for _ in range(15):
+        h.master.set_setpoint(parse_setpoint(['yaw', 'crank'], [1.5, 0.3], [], h.clock()))
+        h.step()
+    return h
+
+
+def test_a_failed_deactivate_sends_the_quick_stop_before_it_stops_the_cycle():
+    # A 20 ms cycle: the wait after the halt (5 tick periods) is 100 ms of real time for
+    # the harness's thread to run a cycle in, even on a loaded host (as for activate).
+    h = moving_at(0.02)
+    try:
+        start = len(h.frames)
+        with pytest.raises(MasterError, match=r'cannot disable the drives within 0\.0 s'):
+            h.blocking(deactivate, h.master, 0.0)  # no time to brake: it must fail
+        assert [f.cause for f in h.master.faults] == [FaultCause.HALT_REQUESTED]
+        assert not h.master.cycling
+        # quick stop latched: on its way to (or at) switch on disabled, never enabled again
+        assert h.master.phase in (MasterPhase.DISABLING, MasterPhase.CONFIGURED)
+        assert_quick_stop_sent(h, start)
+    finally:
+        h.close()
+
+
+def assert_quick_stop_sent(h: Harness, start: int) -> None:
+    """Each drive got the quick stop after ``start``, and no enabling command after it."""
+    for joint, node in NODES:
+        words = [cw for cw, _ in h.rpdos(node, start)]
+        assert QUICK_STOP in words, (joint, words)
+        after = words[words.index(QUICK_STOP):]
+        assert set(after) <= {QUICK_STOP, DISABLE_VOLTAGE}, (joint, after)
+
+
+def test_a_shut_down_after_an_error_sends_the_quick_stop_before_it_stops_the_threads():
+    h = moving_at(0.02)
+    try:
+        runner = StubRunner(h)
+        start = len(h.frames)
+        h.blocking(shut_down, h.master, runner, False, True)
+        assert [f.cause for f in h.master.faults] == [FaultCause.HALT_REQUESTED]
+        assert h.master.phase is MasterPhase.CLOSED and not h.master.cycling
+        assert_quick_stop_sent(h, start)
+    finally:
+        h.close()
 
 
 # ---------------------------------------------------------------------------- shut down
