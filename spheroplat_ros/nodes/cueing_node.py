@@ -66,6 +66,7 @@ from spheroplat_ros.core.cueing.washout import (
 )
 from spheroplat_ros.core.motion.kinematics import GEOMETRY_PARAMETERS
 from spheroplat_ros.core.motion.limits import LIMIT_PARAMETERS
+from spheroplat_ros.nodes import logging_bridge
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
 
 #: Input topics in priority order.
@@ -113,6 +114,7 @@ class CueingNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('cueing', **kwargs)
+        logging_bridge.install(self, 'spheroplat_ros.core.cueing')
         shipped = load_parameters()
         for name, text in _PLATFORM_PARAMETERS.items():
             self.declare_parameter(name, shipped[name], ParameterDescriptor(
@@ -288,6 +290,11 @@ class CueingNode(Node):
     def washout(self) -> ClassicalWashout:
         """The cueing core (tests read its state)."""
         return self._washout
+
+    def destroy_node(self) -> None:
+        """Stop forwarding the core's log records here, then destroy the node."""
+        logging_bridge.remove(self)
+        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> None:

@@ -75,12 +75,12 @@ from spheroplat_ros.core.driver.drive_master import (
     SetpointError,
     parse_setpoint,
 )
-from spheroplat_ros.core.driver.supervision import Fault
 from spheroplat_ros.core.realtime import (
     CONTROL_EXECUTOR_PRIORITY,
     PRIORITY_RANGE_OR_OFF,
     RT_PRIORITY_DESCRIPTION,
 )
+from spheroplat_ros.nodes import logging_bridge
 from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor
 from spheroplat_ros.nodes.realtime_log import claim_process_priority, log_grant
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
@@ -167,6 +167,7 @@ class DriverNode(LifecycleNode):
 
     def __init__(self, bus: can.BusABC | None = None, **kwargs: Any) -> None:
         super().__init__('driver', **kwargs)
+        logging_bridge.install(self, 'spheroplat_ros.core.driver')
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         defaults = load_parameters()
@@ -265,7 +266,8 @@ class DriverNode(LifecycleNode):
             self.get_logger().error(f"configure: cannot open {interface}:{params['can.channel']}:"
                                     f' {exc}')
             return TransitionCallbackReturn.FAILURE
-        self.master = DriveMaster(self._bus, config, on_fault=self._on_fault)
+        # The master says each fault once (FAULT ...), through the logging bridge.
+        self.master = DriveMaster(self._bus, config)
         log_grant(self.get_logger(), self.master.open(), 'the receive thread')
         self._cycle = CycleRunner(self.master).start()
         log_grant(self.get_logger(), self._cycle.grant, 'the cycle thread')
@@ -375,10 +377,6 @@ class DriverNode(LifecycleNode):
             return
         master.set_setpoint(setpoint)
 
-    def _on_fault(self, fault: Fault) -> None:
-        self.get_logger().error(f'FAULT {fault}: both drives quick-stopped; '
-                                'driver/recover clears it')
-
     def _on_init(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         master = self.master
         response.success, response.message = False, ''
@@ -442,6 +440,7 @@ class DriverNode(LifecycleNode):
     def destroy_node(self) -> None:
         """Bring the drives to rest and release the bus, then destroy the node."""
         self._release(graceful=True)
+        logging_bridge.remove(self)
         super().destroy_node()
 
 

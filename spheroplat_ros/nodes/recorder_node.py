@@ -34,6 +34,7 @@ from spheroplat_ros.core.runs.run_folder import (
     RunFolder,
     TableWriter,
 )
+from spheroplat_ros.nodes import logging_bridge
 
 #: Deep queues: the recorder must not drop rows while the executor is busy elsewhere
 #: (80 s of a 250 Hz topic; the one-process demo's executor runs seconds behind).
@@ -68,6 +69,7 @@ class RecorderNode(Node):
         **kwargs: Any,
     ) -> None:
         super().__init__('recorder', **kwargs)
+        logging_bridge.install(self, 'spheroplat_ros.core.can.can_log')
         self.folder = folder
         self.start_time_unix_s = start_time_unix_s
         self._neutral = tuple(float(v) for v in neutral_head_m)
@@ -135,4 +137,5 @@ class RecorderNode(Node):
     def destroy_node(self) -> None:
         """Close the files, then the node."""
         self.close()
+        logging_bridge.remove(self)
         super().destroy_node()

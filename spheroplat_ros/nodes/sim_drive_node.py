@@ -51,6 +51,7 @@ from spheroplat_ros.core.realtime import (
     RT_PRIORITY_DESCRIPTION,
 )
 from spheroplat_ros.core.sim.sim_drive import FaultKind, SimulatedDrives
+from spheroplat_ros.nodes import logging_bridge
 from spheroplat_ros.nodes.realtime_log import claim_process_priority, log_grant
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
 
@@ -115,6 +116,7 @@ class SimDriveNode(Node):
 
     def __init__(self, bus: can.BusABC | None = None, **kwargs: Any) -> None:
         super().__init__('sim_drive', **kwargs)
+        logging_bridge.install(self, 'spheroplat_ros.core.sim')
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         defaults = load_parameters()
@@ -222,6 +224,7 @@ class SimDriveNode(Node):
             drives.close()
         if getattr(self, '_owns_bus', False):
             self._bus.shutdown()
+        logging_bridge.remove(self)
         super().destroy_node()
 
 

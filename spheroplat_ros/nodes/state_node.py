@@ -94,6 +94,7 @@ from spheroplat_ros.core.state.platform_state import (
     PlatformState,
     PlatformStateTracker,
 )
+from spheroplat_ros.nodes import logging_bridge
 from spheroplat_ros.nodes.realtime_log import claim_process_priority, log_grant
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
 
@@ -169,6 +170,7 @@ class StateNode(Node):
 
     def __init__(self, bus: can.BusABC | None = None, **kwargs: Any) -> None:
         super().__init__('state', **kwargs)
+        logging_bridge.install(self, 'spheroplat_ros.core.state')
         self.add_on_set_parameters_callback(self._validate_parameters)
         defaults = load_parameters()
         for name in _PARAMETERS:
@@ -452,6 +454,7 @@ class StateNode(Node):
             receiver.stop()
         if getattr(self, '_owns_bus', False):
             self._bus.shutdown()
+        logging_bridge.remove(self)
         super().destroy_node()
 
 

@@ -978,7 +978,8 @@ class DriveMaster:
         first = not self._faults
         self._faults.append(fault)
         self._pending_faults.append(fault)
-        logger.error('FAULT %s%s', fault, ': quick stop of both drives' if first else '')
+        logger.error('FAULT %s%s', fault,
+                     ': quick stop of both drives; recover clears it' if first else '')
         if self.phase in (MasterPhase.ENABLED, MasterPhase.STOPPING):
             # Motion is over: the motion rules would only report the quick stop itself.
             if self.phase is MasterPhase.ENABLED:

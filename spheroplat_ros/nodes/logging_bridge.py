@@ -1,0 +1,134 @@
+"""The core's ``logging`` records, forwarded to a node's rclpy logger (console and /rosout).
+
+The core logs through module-level ``logging.getLogger(__name__)`` loggers under
+``spheroplat_ros`` and knows nothing of ROS. A node calls :func:`install` once it exists
+and :func:`remove` in ``destroy_node()``; while any node is installed, one handler on the
+``spheroplat_ros`` logger hands each record to a node's logger at the matching severity
+(DEBUG, INFO, WARNING, ERROR, CRITICAL as FATAL), so the core's lines reach the node's
+console output and /rosout like the node's own, once:
+
+* One handler per process, however many nodes install it, and each record goes to one
+  node. A node may claim loggers (``spheroplat_ros.core.driver``: that logger and those
+  below it); a record goes to the live node with the longest claim on its logger, else
+  to the first installed node still alive. A node process has one node; the one-process
+  demo (``spheroplat demo --bus virtual``) has all of them, and a driver fault is then
+  said once, by the driver.
+* The ``spheroplat_ros`` logger stops propagating while the handler is on, so a root
+  handler (``logging.basicConfig``, a library's) does not print the records again, and
+  Python's last-resort handler (WARNING and up on stderr when no handler is found) stays
+  silent.
+* Its level is the most verbose of the nodes' loggers' effective levels when they were
+  installed (INFO unless ``--ros-args --log-level``), so the core does not even build
+  the records that rclpy would drop.
+
+Removing the last node restores the logger's level and propagation.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import weakref
+from typing import Any
+
+#: The logger hierarchy of the package; every core module's logger is below it.
+PACKAGE_LOGGER = 'spheroplat_ros'
+
+_lock = threading.Lock()
+
+
+class _NodeLogHandler(logging.Handler):
+    """Hands each record to one installed node's logger."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.NOTSET)
+        #: (node, the logger names it claims), in the order installed.
+        self.nodes: list[tuple[weakref.ref[Any], tuple[str, ...]]] = []
+        #: The package logger's level and propagation before the handler went on.
+        self.saved: tuple[int, bool] = (logging.NOTSET, True)
+
+    def live(self) -> list[tuple[Any, tuple[str, ...]]]:
+        """Return the installed nodes still alive, with their claims, in install order."""
+        return [(node, claims) for node, claims in ((r(), c) for r, c in self.nodes)
+                if node is not None]
+
+    def target(self, name: str = '') -> Any | None:
+        """Return the logger of the node that gets logger ``name``'s records, or None."""
+        best, best_length = None, -1
+        for node, claims in self.live():
+            length = max((len(c) for c in claims if name == c or name.startswith(c + '.')),
+                         default=-1)
+            if best is None or length > best_length:
+                best, best_length = node, length
+        return None if best is None else best.get_logger()
+
+    def emit(self, record: logging.LogRecord) -> None:
+        logger = self.target(record.name)
+        if logger is None:  # every node gone without remove(): as if there were no handler
+            if logging.lastResort is not None and record.levelno >= logging.lastResort.level:
+                logging.lastResort.handle(record)
+            return
+        try:
+            message = self.format(record)
+            # One call site per severity: rclpy keys its per-caller state on the calling
+            # line and refuses a severity that changes between calls of one line.
+            if record.levelno >= logging.CRITICAL:
+                logger.fatal(message)
+            elif record.levelno >= logging.ERROR:
+                logger.error(message)
+            elif record.levelno >= logging.WARNING:
+                logger.warning(message)
+            elif record.levelno >= logging.INFO:
+                logger.info(message)
+            else:
+                logger.debug(message)
+        except Exception:
+            self.handleError(record)
+
+
+#: The one handler of the process.
+_HANDLER = _NodeLogHandler()
+
+
+def _sync_level(handler: _NodeLogHandler) -> None:
+    # The most verbose of the nodes' levels; rclpy's severities are Python's numbers
+    # (DEBUG 10 ... FATAL 50), and each node's logger drops what is below its own.
+    levels = [int(node.get_logger().get_effective_level()) for node, _ in handler.live()]
+    if levels:
+        logging.getLogger(PACKAGE_LOGGER).setLevel(min(levels))
+
+
+def install(node: Any, *claims: str) -> None:
+    """Forward the core's records to ``node``'s logger: those of ``claims``, or any.
+
+    ``claims`` are logger names (``'spheroplat_ros.core.driver'``) whose records, and
+    those of the loggers below them, go to this node rather than to the first installed.
+    """
+    with _lock:
+        package = logging.getLogger(PACKAGE_LOGGER)
+        if _HANDLER not in package.handlers:
+            _HANDLER.saved = (package.level, package.propagate)
+            package.addHandler(_HANDLER)
+            package.propagate = False
+        _HANDLER.nodes = [(r, c) for r, c in _HANDLER.nodes if r() is not None]
+        _HANDLER.nodes.append((weakref.ref(node), tuple(claims)))
+        _sync_level(_HANDLER)
+
+
+def remove(node: Any) -> None:
+    """Stop forwarding to ``node``; the last node's removal takes the handler off."""
+    with _lock:
+        _HANDLER.nodes = [(r, c) for r, c in _HANDLER.nodes if r() not in (None, node)]
+        package = logging.getLogger(PACKAGE_LOGGER)
+        if _HANDLER.nodes or _HANDLER not in package.handlers:
+            _sync_level(_HANDLER)
+            return
+        package.removeHandler(_HANDLER)
+        package.setLevel(_HANDLER.saved[0])
+        package.propagate = _HANDLER.saved[1]
+
+
+def installed_nodes() -> list[Any]:
+    """Return the live nodes the handler serves, in the order they were installed."""
+    with _lock:
+        return [node for node, _ in _HANDLER.live()]
