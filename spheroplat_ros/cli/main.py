@@ -18,6 +18,7 @@ SUBCOMMANDS = {
     'record': 'record the CAN bus and the ROS side of a run into a run folder',
     'replay': 'put a recorded CAN log back on a bus',
     'animate': 'render a recorded run as a 3D animation (MP4 and GIF)',
+    'urdf': "write the platform's URDF for a parameters file",
 }
 
 

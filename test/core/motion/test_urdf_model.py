@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 import yourdfpy
 
+from spheroplat_ros.cli.main import main
 from spheroplat_ros.core.can.pdo import encode_tpdo1
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.motion.joint_scaling import JointScaling
 from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
-from spheroplat_ros.core.motion.urdf_model import LINKS, build_urdf, main
+from spheroplat_ros.core.motion.urdf_model import LINKS, build_urdf
 from spheroplat_ros.core.state.platform_state import JOINT_NAMES, PlatformStateTracker
 
 from conftest import PLATFORM_YAML, REPO_ROOT
@@ -24,14 +25,20 @@ TOL = 1e-6  # m, and rad for orientations
 
 def test_shipped_urdf_is_what_the_generator_makes_from_the_shipped_config():
     assert SHIPPED_URDF.read_text() == build_urdf(PARAMS), (
-        'urdf/spheroplat.urdf is stale: run '
-        'python -m spheroplat_ros.core.motion.urdf_model -o urdf/spheroplat.urdf')
+        'urdf/spheroplat.urdf is stale: run spheroplat urdf -o urdf/spheroplat.urdf')
 
 
-def test_cli_writes_the_same_text(tmp_path):
+def test_spheroplat_urdf_writes_the_same_text(tmp_path, capsys):
     out = tmp_path / 'x.urdf'
-    assert main(['--params', str(PLATFORM_YAML), '--output', str(out)]) == 0
+    assert main(['urdf', '--params-file', str(PLATFORM_YAML), '-o', str(out)]) == 0
     assert out.read_text() == build_urdf(PARAMS)
+    assert main(['urdf']) == 0  # the shipped parameters, to stdout
+    assert capsys.readouterr().out == SHIPPED_URDF.read_text()
+
+
+def test_spheroplat_urdf_says_why_it_cannot_read_the_parameters(tmp_path, capsys):
+    assert main(['urdf', '--params-file', str(tmp_path / 'missing.yaml')]) == 2
+    assert 'missing.yaml' in capsys.readouterr().err
 
 
 def _published_joints(params, yaw: float, crank: float) -> dict[str, float]:
