@@ -142,27 +142,33 @@ def test_each_record_goes_to_one_node_the_one_that_claims_it(context):
 
 
 def test_a_driver_fault_is_logged_once(context, capfd):
+    # What rclpy's logger prints (its console output: rclpy writes the line and publishes
+    # it on /rosout in one call), not /rosout itself: in a process that ran other driver
+    # tests, a /rosout publisher of an earlier node named driver may still hold the name.
     h = Harness(context)
+    printed = ''
     try:
-        rosout = Rosout(context, h.client)
         activate(h)
         h.drives.inject_fault('crank', FaultKind.EMCY)
         h.wait(lambda: h.node.master.faults, 'the EMCY fault')
         faults = h.node.master.faults
-        h.wait(lambda: len(rosout.of('driver', 'FAULT')) >= len(faults), 'the FAULT lines')
+
+        def fault_lines():
+            nonlocal printed
+            captured = capfd.readouterr()
+            printed += captured.out + captured.err
+            return [ln for ln in printed.splitlines() if 'FAULT' in ln]
+
+        h.wait(lambda: len(fault_lines()) >= len(faults), 'the FAULT lines')
         time.sleep(SETTLE)
-        # The core's line (it knows which fault stopped the drives), once per fault.
-        lines = rosout.of('driver', 'FAULT')
-        assert [text for _, text in lines].count(
-            f'FAULT {faults[0]}: quick stop of both drives; recover clears it') == 1, lines
-        for fault in faults:
-            assert sum(f'FAULT {fault}' in text for _, text in lines) == 1, (fault, lines)
-        assert all(level == Log.ERROR for level, _ in lines)
-        assert rosout.of('driver', 'EMCY 0x2310')  # the core's other lines come through
     finally:
         h.close()
-    # On the console too, once: rclpy's line, not also Python's last-resort handler.
-    printed = capfd.readouterr()
-    console = [ln for ln in (printed.out + printed.err).splitlines() if 'FAULT' in ln]
-    assert len(console) == len(faults), console
-    assert all('[ERROR]' in ln and '[driver]' in ln for ln in console), console
+    lines = fault_lines()
+    # Once per fault, the core's line (it knows which fault stopped the drives), said by
+    # the driver's logger at ERROR; not also by Python's last-resort handler on stderr.
+    assert len(lines) == len(faults), lines
+    for fault in faults:
+        assert sum(f'FAULT {fault}' in ln for ln in lines) == 1, (fault, lines)
+    assert all('[ERROR]' in ln and '[driver]: FAULT' in ln for ln in lines), lines
+    assert lines[0].endswith(f'FAULT {faults[0]}: quick stop of both drives; recover clears it')
+    assert 'EMCY 0x2310' in printed  # the core's other lines come through too
