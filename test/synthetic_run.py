@@ -12,9 +12,8 @@ import numpy as np
 
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
+from spheroplat_ros.core.physics import STANDARD_GRAVITY
 from spheroplat_ros.core.runs.run_folder import BusInfo, RunFolder, RunManifest
-
-GRAVITY_MPS2 = 9.80665
 
 
 def write_synthetic_run(path, duration_s: float = 2.0, rate_hz: float = 50.0,
@@ -34,8 +33,8 @@ def write_synthetic_run(path, duration_s: float = 2.0, rate_hz: float = 50.0,
     folder = RunFolder(path)
     folder.write_parameters(params)
     folder.write_table('vehicle', np.column_stack([
-        time_s, -GRAVITY_MPS2 * np.sin(tilt), 2.0 * np.cos(phase),
-        GRAVITY_MPS2 * np.cos(tilt), np.zeros_like(time_s), np.zeros_like(time_s), yaw_rate,
+        time_s, -STANDARD_GRAVITY * np.sin(tilt), 2.0 * np.cos(phase),
+        STANDARD_GRAVITY * np.cos(tilt), np.zeros_like(time_s), np.zeros_like(time_s), yaw_rate,
     ]).tolist())
     folder.write_table('setpoint', np.column_stack([
         time_s, np.roll(yaw, -lead), np.roll(crank, -lead),

@@ -14,7 +14,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu, JointState
 
-from spheroplat_ros.core.cueing.input_conventions import STANDARD_GRAVITY
+from spheroplat_ros.core.physics import STANDARD_GRAVITY
 from spheroplat_ros.nodes.cueing_node import SETPOINT_READERS, CueingNode
 
 from conftest import private_context

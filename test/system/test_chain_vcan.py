@@ -36,8 +36,8 @@ from std_msgs.msg import Float64
 from spheroplat_ros.chain import CHAIN, ChainProcesses, bus_parameters, node_command
 from spheroplat_ros.core.can.canopen_ids import CobFunction, cob_id
 from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.cueing.input_conventions import STANDARD_GRAVITY
 from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
+from spheroplat_ros.core.physics import STANDARD_GRAVITY
 
 from conftest import (
     PLATFORM_YAML,

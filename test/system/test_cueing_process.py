@@ -18,8 +18,8 @@ from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import Imu, JointState
 
 from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.cueing.input_conventions import STANDARD_GRAVITY
 from spheroplat_ros.core.cueing.washout import ClassicalWashout
+from spheroplat_ros.core.physics import STANDARD_GRAVITY
 
 from conftest import PLATFORM_YAML, REPO_ROOT
 

@@ -28,10 +28,9 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-logger = logging.getLogger(__name__)
+from spheroplat_ros.core.physics import STANDARD_GRAVITY
 
-#: Standard gravity (m/s²), ISO 80000-3 / CGPM 1901.
-STANDARD_GRAVITY = 9.80665
+logger = logging.getLogger(__name__)
 
 Frame = Literal['flu', 'frd']
 Vector = tuple[float, float, float]

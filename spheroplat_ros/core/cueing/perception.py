@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from spheroplat_ros.core.cueing.filters import TransferFunction
-from spheroplat_ros.core.cueing.input_conventions import STANDARD_GRAVITY as GRAVITY
+from spheroplat_ros.core.physics import STANDARD_GRAVITY
 
 logger = logging.getLogger(__name__)
 
@@ -83,9 +83,10 @@ THRESHOLDS: dict[str, float] = {
 }
 
 
-def perceived_specific_force(f: ArrayLike, dt: float,
-                              adapted_to: tuple[float, float, float] = (0.0, 0.0, GRAVITY),
-                              ) -> NDArray[np.float64]:
+def perceived_specific_force(
+    f: ArrayLike, dt: float,
+    adapted_to: tuple[float, float, float] = (0.0, 0.0, STANDARD_GRAVITY),
+) -> NDArray[np.float64]:
     """Perceived specific force (m/s²) of a series ``f`` (N, 3) sampled every ``dt`` s.
 
     The otoliths start adapted to ``adapted_to`` (default: sitting still, 1 g up), as if

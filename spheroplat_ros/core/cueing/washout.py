@@ -68,7 +68,7 @@ from spheroplat_ros.core.cueing.filters import (
     FilterSpec,
     FilterStepper,
 )
-from spheroplat_ros.core.cueing.input_conventions import PRESETS, STANDARD_GRAVITY
+from spheroplat_ros.core.cueing.input_conventions import PRESETS
 from spheroplat_ros.core.motion.kinematics import (
     LinkageError,
     LinkageGeometry,
@@ -83,14 +83,13 @@ from spheroplat_ros.core.motion.limits import (
     platform_limits,
     soft_saturate,
 )
+from spheroplat_ros.core.physics import STANDARD_GRAVITY
 
 logger = logging.getLogger(__name__)
 
 Mode = Literal['heading', 'spherical']
 Interpolation = Literal['hold', 'linear']
 Vector = tuple[float, float, float]
-
-GRAVITY = STANDARD_GRAVITY  #: m/s²
 
 
 class CueingError(ValueError):
@@ -735,10 +734,10 @@ class ClassicalWashout:
     # ------------------------------------------------------------------ the step
     def _tilt_for_force(self, force: float, force_rate: float) -> tuple[float, float]:
         """Tilt (rad) and its rate whose gravity component renders ``force`` (m/s²)."""
-        limit = GRAVITY * math.sin(self.tilt_limit)
+        limit = STANDARD_GRAVITY * math.sin(self.tilt_limit)
         f, slope = soft_saturate_with_slope(force, limit, self.config.saturation_knee)
-        s = f / GRAVITY
-        return -math.asin(s), -(force_rate * slope / GRAVITY) / math.sqrt(1.0 - s * s)
+        s = f / STANDARD_GRAVITY
+        return -math.asin(s), -(force_rate * slope / STANDARD_GRAVITY) / math.sqrt(1.0 - s * s)
 
     def step(self, now: float) -> CueingOutput:
         """Advance one output period ending at ``now`` (s); return the setpoints."""

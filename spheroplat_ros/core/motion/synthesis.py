@@ -53,13 +53,11 @@ from spheroplat_ros.core.motion.kinematics import (
     LinkageGeometry,
     PlatformKinematics,
 )
+from spheroplat_ros.core.physics import STANDARD_GRAVITY
 
 logger = logging.getLogger(__name__)
 
 FloatArray = NDArray[np.float64]
-
-#: Standard gravity (m/s²).
-GRAVITY = 9.80665
 
 ASSEMBLIES: tuple[Assembly, ...] = ('above', 'below')
 
@@ -258,7 +256,7 @@ def crank_torque(kin: PlatformKinematics, crank: ArrayLike, payload_mass: float,
     # S = A + l1·e(φ1) + (l2/2)·e(φ2), φ2 = -θ: dS_y/dφ1 = l1 cos φ1 - (l2/2) cos φ2 · dθ/dφ1
     rod_rate_y = g.input_crank * np.cos(pose.phi1) - 0.5 * g.coupler * np.cos(pose.phi2) * gain
     com_rate_y = rod_rate_y - com_height * np.sin(pose.tilt) * gain
-    return payload_mass * GRAVITY * com_rate_y
+    return payload_mass * STANDARD_GRAVITY * com_rate_y
 
 
 def _max_deviation(kin: PlatformKinematics, lo: float, hi: float, samples: int) -> float:

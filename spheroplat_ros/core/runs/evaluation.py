@@ -45,8 +45,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import signal
 
-from spheroplat_ros.core.cueing.washout import GRAVITY, ClassicalWashout, CueingConfig
+from spheroplat_ros.core.cueing.washout import ClassicalWashout, CueingConfig
 from spheroplat_ros.core.motion.limits import JointRange
+from spheroplat_ros.core.physics import STANDARD_GRAVITY
 from spheroplat_ros.core.runs.manoeuvres import VehicleMotion
 from spheroplat_ros.core.cueing.perception import (
     THRESHOLDS,
@@ -151,7 +152,7 @@ def head_motion(washout: ClassicalWashout, run: CueingRun, mode: str) -> HeadMot
     tilt_rate = np.asarray(gain) * run.crank_rate
     head = kin.head_position(run.yaw, run.crank)
     accel = np.gradient(np.gradient(head, dt, axis=0), dt, axis=0)
-    world = accel + np.array([0.0, 0.0, GRAVITY])
+    world = accel + np.array([0.0, 0.0, STANDARD_GRAVITY])
     psi, psi_rate = run.yaw, run.yaw_rate
     frame = _rz(psi) @ _ry(tilt)
     if mode == 'spherical':

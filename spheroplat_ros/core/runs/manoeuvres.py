@@ -39,10 +39,10 @@ from numpy.typing import NDArray
 from spheroplat_ros.core.cueing.washout import VehicleSample
 from spheroplat_ros.core.cueing.filters import TransferFunction
 from spheroplat_ros.core.cueing.input_conventions import (
-    STANDARD_GRAVITY,
     InputConvention,
     convention,
 )
+from spheroplat_ros.core.physics import STANDARD_GRAVITY
 
 logger = logging.getLogger(__name__)
 

@@ -11,17 +11,18 @@ from hypothesis import strategies as st
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.cueing.washout import (
     CUEING_PARAMETERS,
-    GRAVITY,
     ClassicalWashout,
     CueingConfig,
     CueingError,
     TiltToCrank,
     VehicleSample,
 )
+from spheroplat_ros.core.physics import STANDARD_GRAVITY
 
+G = STANDARD_GRAVITY  # m/s²
 PARAMS = load_parameters()
 DEFAULTS = CueingConfig.from_parameters(PARAMS)
-AT_REST = (0.0, 0.0, GRAVITY)
+AT_REST = (0.0, 0.0, G)
 STILL = (0.0, 0.0, 0.0)
 
 
@@ -64,8 +65,8 @@ def test_table_defaults_are_the_shipped_yaml():
 def test_sustained_forward_force_tilts_back_at_the_rate_limit_and_returns(rate):
     w = washout(output_rate=rate)
     gain = w.config.tilt.gain
-    target = -math.asin(gain * 2.0 / GRAVITY)  # back: a forward force, θ < 0
-    times, out = drive(w, lambda t: ((2.0, 0.0, GRAVITY), STILL) if t < 10.0 else None, 16.0)
+    target = -math.asin(gain * 2.0 / G)  # back: a forward force, θ < 0
+    times, out = drive(w, lambda t: ((2.0, 0.0, G), STILL) if t < 10.0 else None, 16.0)
     theta = tilts(w, out)
     dt = w.config.dt
     rate_limit = w.config.tilt_rate_limit
@@ -89,7 +90,7 @@ def test_stale_returns_to_neutral_smoothly_and_resumes_smoothly():
     def source(t):
         if gap[0] <= t < gap[1]:
             return None
-        return (2.0, 0.0, GRAVITY), (0.0, 0.0, 0.15)
+        return (2.0, 0.0, G), (0.0, 0.0, 0.15)
 
     times, out = drive(w, source, 30.0)
     theta = tilts(w, out)
@@ -123,7 +124,7 @@ def test_a_left_turn_turns_the_turntable_left_then_washes_out():
 
 def test_braking_tilts_forward_and_lateral_force_is_not_rendered_in_heading_mode():
     w = washout()
-    _, out = drive(w, lambda t: ((-3.0, 2.5, GRAVITY), STILL) if t >= 1.0 else (AT_REST, STILL),
+    _, out = drive(w, lambda t: ((-3.0, 2.5, G), STILL) if t >= 1.0 else (AT_REST, STILL),
                    12.0)
     assert tilts(w, out)[-1] > math.radians(5.0)  # nose down: gravity pulls forward
     assert max(abs(o.yaw.position) for o in out) == 0.0  # no yaw from a lateral force
@@ -133,16 +134,16 @@ def test_refused_samples_never_reach_a_setpoint():
     good = washout()
     spoiled = washout()
     bad_values = [
-        ((math.nan, 0.0, GRAVITY), STILL),
-        ((math.inf, 0.0, GRAVITY), STILL),
-        ((60.0, 0.0, GRAVITY), STILL),
+        ((math.nan, 0.0, G), STILL),
+        ((math.inf, 0.0, G), STILL),
+        ((60.0, 0.0, G), STILL),
         (AT_REST, (0.0, 0.0, 25.0)),
         (AT_REST, (math.nan, 0.0, 0.0)),
     ]
     reasons = []
     for k in range(1500):
         t = k * 0.004
-        sample = VehicleSample(t, (1.5 * math.sin(t), 0.0, GRAVITY), (0.0, 0.0, 0.2 * math.cos(t)))
+        sample = VehicleSample(t, (1.5 * math.sin(t), 0.0, G), (0.0, 0.0, 0.2 * math.cos(t)))
         if k % 5 == 0:
             good.submit(sample)
             spoiled.submit(sample)
@@ -170,7 +171,7 @@ def test_inverse_kinematics_table_matches_the_closed_form():
 
 def test_spherical_mode_turns_the_plane_toward_a_lateral_force_below_the_yaw_threshold():
     w = washout(mode='spherical')
-    _, out = drive(w, lambda t: ((0.0, 2.0, GRAVITY), STILL) if t >= 1.0 else
+    _, out = drive(w, lambda t: ((0.0, 2.0, G), STILL) if t >= 1.0 else
                    (AT_REST, STILL), 90.0)
     yaw = np.array([o.yaw.position for o in out])
     theta = tilts(w, out)
@@ -178,20 +179,20 @@ def test_spherical_mode_turns_the_plane_toward_a_lateral_force_below_the_yaw_thr
     assert np.max(np.abs(np.diff(yaw))) / dt <= w.config.spherical_yaw_rate_limit * (1 + 1e-9)
     # the plane ends along ±y: tilting back toward +y (ψ = +90°) or forward at ψ = -90°
     assert abs(abs(yaw[-1]) - math.pi / 2) < 0.02
-    rendered = -GRAVITY * math.sin(theta[-1]) * np.array([math.cos(yaw[-1]), math.sin(yaw[-1])])
+    rendered = -G * math.sin(theta[-1]) * np.array([math.cos(yaw[-1]), math.sin(yaw[-1])])
     np.testing.assert_allclose(rendered, [0.0, w.config.tilt.gain * 2.0], atol=0.02)
     _assert_envelope(w, out)
 
 
 def test_reconfiguring_the_gain_at_run_time_moves_smoothly_to_the_new_tilt():
     w = washout()
-    _, out = drive(w, lambda t: ((2.0, 0.0, GRAVITY), STILL), 8.0)
+    _, out = drive(w, lambda t: ((2.0, 0.0, G), STILL), 8.0)
     before = out[-1]
     w.reconfigure(dataclasses.replace(w.config, tilt=dataclasses.replace(w.config.tilt,
                                                                          gain=0.3)))
-    _, after = drive(w, lambda t: ((2.0, 0.0, GRAVITY), STILL), 8.0, start=8.0)
+    _, after = drive(w, lambda t: ((2.0, 0.0, G), STILL), 8.0, start=8.0)
     _assert_envelope(w, [before, *after])
-    assert tilts(w, after)[-1] == pytest.approx(-math.asin(0.3 * 2.0 / GRAVITY), abs=1e-4)
+    assert tilts(w, after)[-1] == pytest.approx(-math.asin(0.3 * 2.0 / G), abs=1e-4)
     with pytest.raises(CueingError):
         w.reconfigure(dataclasses.replace(w.config, mode='spherical'))
 

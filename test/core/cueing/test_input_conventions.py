@@ -9,10 +9,10 @@ from hypothesis import strategies as st
 
 from spheroplat_ros.core.cueing.input_conventions import (
     PRESETS,
-    STANDARD_GRAVITY,
     ConventionError,
     convention,
 )
+from spheroplat_ros.core.physics import STANDARD_GRAVITY
 
 from conftest import REPO_ROOT
 

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from spheroplat_ros.core.cueing.input_conventions import STANDARD_GRAVITY
 from spheroplat_ros.core.cueing.perception import (
     CANAL,
     OTOLITH,
@@ -14,6 +13,7 @@ from spheroplat_ros.core.cueing.perception import (
     perceived_angular_velocity,
     perceived_specific_force,
 )
+from spheroplat_ros.core.physics import STANDARD_GRAVITY
 
 DT = 0.01
 

@@ -23,7 +23,6 @@ from spheroplat_ros.core.motion.kinematics import (
     PlatformKinematics,
 )
 from spheroplat_ros.core.motion.synthesis import (
-    GRAVITY,
     Requirements,
     _batch,
     _batch_scores,
@@ -35,6 +34,7 @@ from spheroplat_ros.core.motion.synthesis import (
     synthesise,
     variables_from_geometry,
 )
+from spheroplat_ros.core.physics import STANDARD_GRAVITY
 
 from conftest import REPO_ROOT
 
@@ -88,7 +88,7 @@ def test_crank_torque_is_the_derivative_of_the_potential_energy():
 
     def potential(c):
         pose = kin.forward(c)
-        return mass * GRAVITY * (pose.rod_centre[..., 1] + com * np.cos(pose.tilt))
+        return mass * STANDARD_GRAVITY * (pose.rod_centre[..., 1] + com * np.cos(pose.tilt))
 
     step = 1e-6
     numeric = (potential(crank + step) - potential(crank - step)) / (2 * step)
@@ -119,7 +119,7 @@ def test_evaluate_matches_dense_brute_force():
     t = np.arange(-REQ.tilt_limit, REQ.tilt_limit, REQ.tilt_rate * dt) / REQ.tilt_rate
     moving = kin.forward(kin.crank_from_tilt(REQ.tilt_rate * t))
     y_com = moving.rod_centre[:, 1] + REQ.com_height * np.cos(moving.tilt)
-    power = REQ.payload_mass * GRAVITY * np.gradient(y_com, dt)
+    power = REQ.payload_mass * STANDARD_GRAVITY * np.gradient(y_com, dt)
     assert design.motor_power == pytest.approx(float(np.max(np.abs(power[1:-1]))), rel=1e-3)
 
 

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.cueing.washout import GRAVITY, ClassicalWashout, CueingConfig
+from spheroplat_ros.core.cueing.washout import ClassicalWashout, CueingConfig
+from spheroplat_ros.core.physics import STANDARD_GRAVITY
 from spheroplat_ros.core.runs.evaluation import (
     CHANNELS,
     CueingRun,
@@ -42,12 +43,12 @@ def test_a_chair_held_tilted_back_feels_a_forward_force_of_g_sin_theta():
     crank = float(washout.kinematics.crank_from_tilt(theta))
     head = head_motion(washout, _run([crank] * 50, [0.3] * 50), 'heading')
     np.testing.assert_allclose(head.specific_force[10:-10],
-                               np.tile([GRAVITY * math.sin(-theta), 0.0,
-                                        GRAVITY * math.cos(theta)], (30, 1)), atol=1e-9)
+                               np.tile([STANDARD_GRAVITY * math.sin(-theta), 0.0,
+                                        STANDARD_GRAVITY * math.cos(theta)], (30, 1)), atol=1e-9)
     # spherical: the same tilt with the plane turned to ψ is felt toward ψ
     head = head_motion(washout, _run([crank] * 50, [math.pi / 2] * 50), 'spherical')
     np.testing.assert_allclose(head.specific_force[25, :2],
-                               [0.0, GRAVITY * math.sin(-theta)], atol=1e-9)
+                               [0.0, STANDARD_GRAVITY * math.sin(-theta)], atol=1e-9)
 
 
 def test_turning_and_tilting_give_the_chair_frame_rates():
@@ -91,7 +92,7 @@ def test_scores_of_a_perfect_a_delayed_and_a_wrong_way_platform():
 
 def test_evaluating_a_vehicle_at_rest_finds_nothing_to_render(tmp_path):
     t = np.arange(0.0, 5.0, 0.01)
-    still = VehicleMotion('still', 'standing', t, np.tile([0.0, 0.0, GRAVITY], (t.size, 1)),
+    still = VehicleMotion('still', 'standing', t, np.tile([0.0, 0.0, STANDARD_GRAVITY], (t.size, 1)),
                           np.zeros((t.size, 3)))
     s = evaluate(PARAMS, still).summary
     assert s['within_workspace'] and s['false_cues'] == 0

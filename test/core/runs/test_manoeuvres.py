@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.signal import savgol_filter
 
-from spheroplat_ros.core.cueing.input_conventions import STANDARD_GRAVITY
+from spheroplat_ros.core.physics import STANDARD_GRAVITY
 from spheroplat_ros.core.runs.manoeuvres import (
     MANOEUVRES,
     DriveFormatError,
