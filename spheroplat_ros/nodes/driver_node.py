@@ -62,6 +62,7 @@ from std_srvs.srv import Trigger
 from spheroplat_ros.core.can.can_bus import open_bus
 from spheroplat_ros.core.can.canopen_ids import NmtState
 from spheroplat_ros.core.can.cia402 import Cia402State
+from spheroplat_ros.core.can.pdo import I32_MAX, I32_MIN
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.driver.drive_master import (
     DRIVEN_JOINTS,
@@ -85,7 +86,6 @@ from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor
 from spheroplat_ros.nodes.realtime_log import claim_process_priority, log_grant
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
 
-_I32 = (-(2**31), 2**31 - 1)
 #: Warnings about refused setpoints at most this often (s).
 SETPOINT_WARNING_PERIOD = 1.0
 
@@ -103,13 +103,14 @@ def _drive_parameters(joint: str) -> dict[str, tuple[str, dict[str, Any], bool]]
     return {
         p + 'node_id': (f'CANopen node id of the {joint} drive', _ints(1, 127), True),
         p + 'counts_per_rev': ('motor encoder counts per motor revolution',
-                               _ints(1, _I32[1]), True),
+                               _ints(1, I32_MAX), True),
         p + 'gear_ratio': ('motor revolutions per joint revolution', _floats(1e-6, 1e6), True),
         p + 'direction': ('+1 or -1: sign of the motor count for a positive joint angle',
                           _ints(-1, 1), True),
-        p + 'zero_offset': ('drive position (counts) at joint angle 0', _ints(*_I32), True),
+        p + 'zero_offset': ('drive position (counts) at joint angle 0',
+                            _ints(I32_MIN, I32_MAX), True),
         p + 'following_error_window': ('counts (0x6065); beyond it the driver quick-stops',
-                                       _ints(0, _I32[1]), True),
+                                       _ints(0, I32_MAX), True),
     }
 
 

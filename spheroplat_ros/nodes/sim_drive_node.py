@@ -44,6 +44,7 @@ from std_srvs.srv import Trigger
 
 from spheroplat_ros.core.can.can_bus import open_bus
 from spheroplat_ros.core.can.cia402 import Cia402State
+from spheroplat_ros.core.can.pdo import I32_MAX, I32_MIN
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.realtime import (
     CONTROL_EXECUTOR_PRIORITY,
@@ -58,7 +59,6 @@ from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
 #: The value of ``sim.<joint>.inject_fault`` that ends the lasting injected faults.
 CLEAR = 'clear'
 _KNOWN_JOINTS = ('yaw', 'crank')
-_I32 = (-(2**31), 2**31 - 1)
 
 
 def _range(low: float, high: float, integer: bool = False) -> dict[str, Any]:
@@ -73,12 +73,13 @@ def _joint_parameters(joint: str) -> dict[str, tuple[str, dict[str, Any], bool]]
     return {
         f'drives.{joint}.node_id': ('CANopen node id', _range(1, 127, True), True),
         f'drives.{joint}.counts_per_rev': ('motor encoder counts per motor revolution',
-                                           _range(1, _I32[1], True), True),
+                                           _range(1, I32_MAX, True), True),
         f'drives.{joint}.gear_ratio': ('motor revolutions per joint revolution',
                                        _range(1e-6, 1e6), True),
         f'drives.{joint}.direction': ('+1 or -1: sign of the motor count for a positive angle',
                                       _range(-1, 1, True), True),
-        f'drives.{joint}.zero_offset': ('counts at joint angle 0', _range(*_I32, True), True),
+        f'drives.{joint}.zero_offset': ('counts at joint angle 0',
+                                        _range(I32_MIN, I32_MAX, True), True),
         f'drives.{joint}.max_velocity': ('rad/s at the joint: the motor velocity limit',
                                          _range(1e-6, 1e3), True),
         f'drives.{joint}.max_acceleration': ('rad/s² at the joint: the torque limit',

@@ -72,6 +72,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from spheroplat_ros.core.can.can_bus import open_bus
 from spheroplat_ros.core.can.frame_time import arrival_time
+from spheroplat_ros.core.can.pdo import I32_MAX, I32_MIN
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.motion.joint_scaling import SCALING_PARAMETERS
 from spheroplat_ros.core.motion.kinematics import GEOMETRY_PARAMETERS, LinkageError
@@ -98,15 +99,14 @@ from spheroplat_ros.nodes import logging_bridge
 from spheroplat_ros.nodes.realtime_log import claim_process_priority, log_grant
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
 
-_I32 = (-(2**31), 2**31 - 1)
 #: History depth of the per-cycle topics (0.4 s of cycles at 4 ms).
 _CYCLE_DEPTH = 100
 #: Ranges of the drives' scaling parameters (``direction`` is further checked to be ±1).
 _SCALING_BOUNDS: dict[str, tuple[float, float] | None] = {
-    'counts_per_rev': (1, _I32[1]),
+    'counts_per_rev': (1, I32_MAX),
     'gear_ratio': (1e-6, 1e6),
     'direction': (-1, 1),
-    'zero_offset': _I32,
+    'zero_offset': (I32_MIN, I32_MAX),
 }
 
 #: Parameters the node reads: name -> (description, (low, high) or None, read_only).

@@ -36,6 +36,7 @@ SYNC_COUNTER_MAX = 240
 
 U16_MAX = 0xFFFF
 U8_MAX = 0xFF
+#: Bounds of a CANopen INTEGER32 (positions and targets in counts: 0x6064, 0x607A).
 I32_MIN = -(2**31)
 I32_MAX = 2**31 - 1
 

@@ -24,8 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-I32_MIN = -(2**31)
-I32_MAX = 2**31 - 1
+from spheroplat_ros.core.can.pdo import I32_MAX, I32_MIN
 
 #: Per-joint parameters under ``drives.<joint>.``, see :meth:`JointScaling.from_parameters`.
 SCALING_PARAMETERS = {

@@ -93,7 +93,7 @@ from spheroplat_ros.core.can.cia402 import (
     next_state,
 )
 from spheroplat_ros.core.can.frame_time import arrival_time
-from spheroplat_ros.core.can.pdo import ErrorRegister
+from spheroplat_ros.core.can.pdo import I32_MAX, I32_MIN, ErrorRegister
 from spheroplat_ros.core.can.sdo_server import (
     Access,
     DataType,
@@ -110,8 +110,6 @@ from spheroplat_ros.core.realtime import RealtimeGrant, RealtimeThread
 
 logger = logging.getLogger(__name__)
 
-I32_MIN = -(2**31)
-I32_MAX = 2**31 - 1
 #: Device type 0x1000 of a CiA 402 servo drive: profile 402 (0x192), type servo (0x0002).
 DEVICE_TYPE_CIA402_SERVO = 0x00020192
 #: 0x6502 supported drive modes: bit 7 = cyclic synchronous position (CiA 402-2 §7.4.6).

@@ -7,8 +7,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from spheroplat_ros.core.can.pdo import I32_MAX, I32_MIN
 from spheroplat_ros.core.config import load_parameters
-from spheroplat_ros.core.motion.joint_scaling import I32_MAX, I32_MIN, JointScaling, ScalingError
+from spheroplat_ros.core.motion.joint_scaling import JointScaling, ScalingError
 
 scalings = st.builds(
     JointScaling,
