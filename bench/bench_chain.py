@@ -80,10 +80,10 @@ sys.path.insert(0, str(REPO))
 
 from spheroplat_ros.core.can.can_log import read_can_log  # noqa: E402
 from spheroplat_ros.core.config import use_loopback_dds  # noqa: E402
+from spheroplat_ros.core.motion.kinematics import ACTIVE_JOINTS  # noqa: E402
 from spheroplat_ros.core.runs.run_folder import RunFolder  # noqa: E402
 
 SYNC_ID = 0x080
-JOINTS = ('yaw', 'crank')
 CHANNEL = 'specific_force_x'
 HOLE_TOLERANCE = 0.01  # of a period: a stamp step further off one period is a hole
 GAP_CYCLES = 3  # cycles without a frame in can.log: a silence (see log_silences)
@@ -97,7 +97,7 @@ TARGETS: tuple[tuple[str, Any], ...] = (
     ('zero missed TPDOs', lambda r: r['tpdo_missed']['total'] == 0),
     ('tracking RMS <= 0.1 deg, both joints',
      lambda r: all(r['tracking'][j]['rms_deg'] is not None
-                   and r['tracking'][j]['rms_deg'] <= 0.1 for j in JOINTS)),
+                   and r['tracking'][j]['rms_deg'] <= 0.1 for j in ACTIVE_JOINTS)),
     ('f_x correlation within 0.02 of simulated',
      lambda r: r['fx_correlation']['difference'] is not None
      and abs(r['fx_correlation']['difference']) <= 0.02),
@@ -276,7 +276,7 @@ def analyse_run(path: str | Path) -> dict[str, Any]:
     extra = manifest.extra
     period_s = float(params['can.cycle_period'])
     setpoint_period_s = 1.0 / float(params['cueing.output_rate'])
-    node_ids = {joint: int(params[f'drives.{joint}.node_id']) for joint in JOINTS}
+    node_ids = {joint: int(params[f'drives.{joint}.node_id']) for joint in ACTIVE_JOINTS}
     tpdo_ids = {joint: 0x180 + node_id for joint, node_id in node_ids.items()}
     rpdo_ids = {0x200 + node_id for node_id in node_ids.values()}
 
@@ -317,7 +317,7 @@ def analyse_run(path: str | Path) -> dict[str, Any]:
         'tpdo_missed': cycles['tpdo_missed'],
         'tracking': {j: {'rms_deg': (tracking.get(j) or {}).get('rms_deg'),
                          'max_deg': (tracking.get(j) or {}).get('max_abs_deg')}
-                     for j in JOINTS},
+                     for j in ACTIVE_JOINTS},
         'sync_abs_jitter_ms': cycles['sync_abs_jitter_ms'],
         'sync_mean_period_ms': cycles['sync_mean_period_ms'],
         'latency_ms': rpdo_latency_ms(base + in_drive, rpdo_times, lost),
@@ -389,7 +389,7 @@ def table(rows: list[dict[str, Any]]) -> str:
             f"{s['published']:>5}/{s['due']:<5} {s['holes']:>5} "
             f"{r['cycles_dropped']['total']:>7} {r['tpdo_missed']['total']:>9} "
             + ' '.join(f"{_f(t[k]['rms_deg'], '.3f'):>6}/{_f(t[k]['max_deg'], '.3f'):<6}"
-                       for k in JOINTS)
+                       for k in ACTIVE_JOINTS)
             + f" {_f(j['p50'], '.3f'):>7}/{_f(j['p99'], '.3f'):<7} "
             f"{_f(lat['p50'], '.2f'):>5}/{_f(lat['p99'], '.2f'):<5} "
             f"{_f(fx['measured'], '.3f'):>6}/{_f(fx['simulated'], '.3f'):<7} "

@@ -64,7 +64,7 @@ from spheroplat_ros.core.cueing.washout import (
     ParameterSpec,
     VehicleSample,
 )
-from spheroplat_ros.core.motion.kinematics import GEOMETRY_PARAMETERS
+from spheroplat_ros.core.motion.kinematics import ACTIVE_JOINTS, GEOMETRY_PARAMETERS
 from spheroplat_ros.core.motion.limits import LIMIT_PARAMETERS
 from spheroplat_ros.nodes import logging_bridge
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
@@ -73,7 +73,6 @@ from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
 SOURCES = ('imu', 'accel', 'odom')
 #: Longest lag (s) one timer callback catches up with; past it the grid restarts at now.
 MAX_CATCH_UP = 1.0
-JOINT_NAMES = ['yaw', 'crank']
 #: Shared platform parameters the cueing reads (read-only here): name -> description.
 _PLATFORM_PARAMETERS = {
     **{f'geometry.{name}': f'm, {text}' for name, text in GEOMETRY_PARAMETERS.items()},
@@ -258,7 +257,7 @@ class CueingNode(Node):
             out = self._washout.step(t * 1e-9)
             message = JointState()
             message.header.stamp = Time(nanoseconds=t).to_msg()
-            message.name = JOINT_NAMES
+            message.name = list(ACTIVE_JOINTS)
             message.position = [out.yaw.position, out.crank.position]
             message.velocity = [out.yaw.velocity, out.crank.velocity]
             self._publisher.publish(message)

@@ -65,7 +65,6 @@ from spheroplat_ros.core.can.cia402 import Cia402State
 from spheroplat_ros.core.can.pdo import I32_MAX, I32_MIN
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.driver.drive_master import (
-    DRIVEN_JOINTS,
     DRIVER_PARAMETERS,
     CycleRunner,
     DriveMaster,
@@ -76,6 +75,7 @@ from spheroplat_ros.core.driver.drive_master import (
     SetpointError,
     parse_setpoint,
 )
+from spheroplat_ros.core.motion.kinematics import ACTIVE_JOINTS
 from spheroplat_ros.core.realtime import (
     CONTROL_EXECUTOR_PRIORITY,
     PRIORITY_RANGE_OR_OFF,
@@ -146,7 +146,7 @@ PARAMETERS: dict[str, tuple[str, dict[str, Any], bool]] = {
                                    _floats(0.01, 10.0), True),
     'can.tpdo_missing_cycles': ('SYNC cycles without TPDO1 before a quick stop',
                                 _ints(1, 1000), True),
-    **{name: spec for joint in DRIVEN_JOINTS for name, spec in _drive_parameters(joint).items()},
+    **{name: spec for joint in ACTIVE_JOINTS for name, spec in _drive_parameters(joint).items()},
     'driver.setpoint_timeout': (DRIVER_PARAMETERS['driver.setpoint_timeout'][1],
                                 _floats(0.001, 10.0), False),
     'driver.use_bcm_sync': (DRIVER_PARAMETERS['driver.use_bcm_sync'][1], {}, True),

@@ -28,12 +28,8 @@ from rclpy.qos import QoSProfile
 from sensor_msgs.msg import Imu, JointState
 
 from spheroplat_ros.core.can.can_log import CanLogRecorder
-from spheroplat_ros.core.runs.run_folder import (
-    MEASURED_JOINTS,
-    SETPOINT_JOINTS,
-    RunFolder,
-    TableWriter,
-)
+from spheroplat_ros.core.motion.kinematics import ACTIVE_JOINTS, JOINT_NAMES
+from spheroplat_ros.core.runs.run_folder import RunFolder, TableWriter
 from spheroplat_ros.nodes import logging_bridge
 
 #: Deep queues: the recorder must not drop rows while the executor is busy elsewhere
@@ -98,11 +94,11 @@ class RecorderNode(Node):
 
     def _on_setpoint(self, message: JointState) -> None:
         self._writers['setpoint'].write_row(
-            [self._time_s(message.header.stamp), *_joint_values(message, SETPOINT_JOINTS)])
+            [self._time_s(message.header.stamp), *_joint_values(message, ACTIVE_JOINTS)])
 
     def _on_joint_states(self, message: JointState) -> None:
-        values = _joint_values(message, MEASURED_JOINTS)
-        self._last_joints = dict(zip(MEASURED_JOINTS, values, strict=False))
+        values = _joint_values(message, JOINT_NAMES)
+        self._last_joints = dict(zip(JOINT_NAMES, values, strict=False))
         self._writers['joint_states'].write_row([self._time_s(message.header.stamp), *values])
 
     def last_joint_position(self, joint: str) -> float:

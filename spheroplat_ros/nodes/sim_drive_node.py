@@ -46,6 +46,7 @@ from spheroplat_ros.core.can.can_bus import open_bus
 from spheroplat_ros.core.can.cia402 import Cia402State
 from spheroplat_ros.core.can.pdo import I32_MAX, I32_MIN
 from spheroplat_ros.core.config import load_parameters
+from spheroplat_ros.core.motion.kinematics import ACTIVE_JOINTS
 from spheroplat_ros.core.realtime import (
     CONTROL_EXECUTOR_PRIORITY,
     PRIORITY_RANGE_OR_OFF,
@@ -58,7 +59,6 @@ from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
 
 #: The value of ``sim.<joint>.inject_fault`` that ends the lasting injected faults.
 CLEAR = 'clear'
-_KNOWN_JOINTS = ('yaw', 'crank')
 
 
 def _range(low: float, high: float, integer: bool = False) -> dict[str, Any]:
@@ -108,7 +108,7 @@ _PARAMETERS: dict[str, tuple[str, dict[str, Any], bool]] = {
     'sim.integration_step': ('s, motor model time step', _range(1e-5, 0.01), True),
     'sim.diagnostic_period': ('s, period of /diagnostics', _range(0.05, 60.0), True),
     'rt.priority': (RT_PRIORITY_DESCRIPTION, _range(*PRIORITY_RANGE_OR_OFF, True), True),
-    **{name: spec for joint in _KNOWN_JOINTS for name, spec in _joint_parameters(joint).items()},
+    **{name: spec for joint in ACTIVE_JOINTS for name, spec in _joint_parameters(joint).items()},
 }
 
 
@@ -161,9 +161,9 @@ class SimDriveNode(Node):
                 return SetParametersResult(successful=False, reason=f'{name} must be finite')
             if name in ('can.interface', 'can.channel') and not str(value):
                 return SetParametersResult(successful=False, reason=f'{name} must not be empty')
-            if name == 'sim.joints' and (not value or not set(value) <= set(_KNOWN_JOINTS)):
+            if name == 'sim.joints' and (not value or not set(value) <= set(ACTIVE_JOINTS)):
                 return SetParametersResult(
-                    successful=False, reason=f"sim.joints: some of {', '.join(_KNOWN_JOINTS)}")
+                    successful=False, reason=f"sim.joints: some of {', '.join(ACTIVE_JOINTS)}")
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, parameters: list[Parameter]) -> None:

@@ -75,7 +75,11 @@ from spheroplat_ros.core.can.frame_time import arrival_time
 from spheroplat_ros.core.can.pdo import I32_MAX, I32_MIN
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.motion.joint_scaling import SCALING_PARAMETERS
-from spheroplat_ros.core.motion.kinematics import GEOMETRY_PARAMETERS, LinkageError
+from spheroplat_ros.core.motion.kinematics import (
+    ACTIVE_JOINTS,
+    GEOMETRY_PARAMETERS,
+    LinkageError,
+)
 from spheroplat_ros.core.motion.platform_markers import (
     BodyDimensions,
     HeadTrail,
@@ -90,7 +94,6 @@ from spheroplat_ros.core.realtime import (
     ReceiveThread,
 )
 from spheroplat_ros.core.state.platform_state import (
-    ACTIVE_JOINTS,
     CycleSample,
     PlatformState,
     PlatformStateTracker,

@@ -22,8 +22,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from spheroplat_ros.core.can.pdo import encode_tpdo1
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.motion.joint_scaling import JointScaling
-from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
-from spheroplat_ros.core.state.platform_state import JOINT_NAMES
+from spheroplat_ros.core.motion.kinematics import JOINT_NAMES, LinkageGeometry, PlatformKinematics
 from spheroplat_ros.nodes.state_node import StateNode
 
 from conftest import private_context

@@ -126,7 +126,11 @@ from spheroplat_ros.core.driver.supervision import (
     evaluate,
 )
 from spheroplat_ros.core.motion.joint_scaling import JointScaling
-from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
+from spheroplat_ros.core.motion.kinematics import (
+    ACTIVE_JOINTS,
+    LinkageGeometry,
+    PlatformKinematics,
+)
 from spheroplat_ros.core.motion.limits import (
     JointLimits,
     LimitsError,
@@ -142,8 +146,6 @@ from spheroplat_ros.core.realtime import (
 
 logger = logging.getLogger(__name__)
 
-#: The joints with a drive, in the order of every per-drive tuple.
-DRIVEN_JOINTS = ('yaw', 'crank')
 #: A drive's heartbeat is lost after this many of its periods (issue 4: 3x); the drives
 #: consume the master's heartbeat (0x1016) with the same factor.
 HEARTBEAT_TIMEOUT_FACTOR = 3
@@ -296,7 +298,7 @@ class MasterConfig:
                 limits=limits[joint],
                 following_error_window_counts=int(get(f'drives.{joint}.following_error_window')),
             )
-            for joint in DRIVEN_JOINTS
+            for joint in ACTIVE_JOINTS
         )
         return cls(
             drives=drives,
@@ -328,7 +330,7 @@ def parse_setpoint(
     positions: Sequence[float],
     velocities: Sequence[float],
     received: float,
-    joints: Iterable[str] = DRIVEN_JOINTS,
+    joints: Iterable[str] = ACTIVE_JOINTS,
 ) -> Setpoint:
     """Check a JointState-like setpoint and pick the driven joints by name.
 

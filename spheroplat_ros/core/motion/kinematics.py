@@ -45,6 +45,15 @@ logger = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 Assembly = Literal['above', 'below']
 
+#: The joints a motor drives, ``yaw`` and ``crank`` (conventions above), in the order
+#: of platform/setpoint, of the drives and of every per-drive tuple.
+ACTIVE_JOINTS = ('yaw', 'crank')
+#: The joints of the closed chain that follow from the crank
+#: (:meth:`PlatformKinematics.passive_joints`).
+PASSIVE_JOINTS = ('coupler', 'output_crank')
+#: Every joint of ``joint_states`` and of the URDF, in this order.
+JOINT_NAMES = ACTIVE_JOINTS + PASSIVE_JOINTS
+
 #: Names of the geometry parameters in ``config/platform.yaml`` (metres).
 GEOMETRY_PARAMETERS = {
     'ground_link': 'l0, distance between the ground pivots A and D',

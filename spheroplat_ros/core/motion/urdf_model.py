@@ -57,9 +57,6 @@ LINKS = {
     'output_crank': 'output_crank_link',
 }
 
-#: The joints that the state node publishes, in the order of ``joint_states``.
-JOINT_NAMES = ('yaw', 'crank', 'coupler', 'output_crank')
-
 #: Axis of the linkage joints in their link frames: the turntable's -y, so that a plane
 #: angle (CCW from forward toward up) is a positive joint rotation.
 PLANE_AXIS = (0.0, -1.0, 0.0)

@@ -36,6 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from spheroplat_ros.core.can.canopen_ids import CobFunction, cob_id
 from spheroplat_ros.core.motion.joint_scaling import JointScaling
+from spheroplat_ros.core.motion.kinematics import ACTIVE_JOINTS
 from spheroplat_ros.core.can.pdo import FrameError, decode_tpdo1
 from spheroplat_ros.core.runs.run_folder import Table
 
@@ -107,7 +108,7 @@ def log_positions(messages: Sequence[can.Message],
     right id and the wrong length are skipped, as the state node refuses them.
     """
     positions: dict[str, list[float]] = {}
-    for joint in ('yaw', 'crank'):
+    for joint in ACTIVE_JOINTS:
         scaling = JointScaling.from_parameters(params, joint)
         wanted = cob_id(CobFunction.TPDO1, int(params[f'drives.{joint}.node_id']))
         values = positions.setdefault(f'{joint}_rad', [])

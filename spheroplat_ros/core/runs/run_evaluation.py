@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
+from spheroplat_ros.core.motion.kinematics import ACTIVE_JOINTS, LinkageGeometry, PlatformKinematics
 from spheroplat_ros.core.runs.run_folder import RunFolder, Table
 
 logger = logging.getLogger(__name__)
@@ -108,7 +108,7 @@ def evaluate_run(folder: RunFolder) -> dict[str, Any]:
     scores['tracking'] = {
         joint: tracking_error(setpoint.time_s, setpoint[f'{joint}_rad'], joints.time_s,
                               joints[f'{joint}_rad'])
-        for joint in ('yaw', 'crank')
+        for joint in ACTIVE_JOINTS
     }
     scores['measured'] = measured_extremes(params, joints, head)
     return scores

@@ -80,11 +80,6 @@ TABLE_COLUMNS: dict[str, tuple[str, ...]] = {
     ),
 }
 
-#: Joint names of sensor_msgs/JointState in joint_states.csv, in column order.
-MEASURED_JOINTS = ('yaw', 'crank', 'coupler', 'output_crank')
-#: Joint names of platform/setpoint.
-SETPOINT_JOINTS = ('yaw', 'crank')
-
 #: Distributions whose versions run.json records (absent ones are skipped).
 VERSIONED_DISTRIBUTIONS = (
     'spheroplat_ros', 'numpy', 'scipy', 'python-can', 'canopen', 'rclpy', 'matplotlib',

@@ -106,6 +106,7 @@ from spheroplat_ros.core.can.sdo_server import (
     to_canopen_od,
 )
 from spheroplat_ros.core.motion.joint_scaling import JointScaling
+from spheroplat_ros.core.motion.kinematics import ACTIVE_JOINTS
 from spheroplat_ros.core.realtime import RealtimeGrant, RealtimeThread
 
 logger = logging.getLogger(__name__)
@@ -924,7 +925,7 @@ class SimulatedDrives:
 
     @classmethod
     def from_parameters(cls, bus: can.BusABC, params: Mapping[str, Any],
-                        joints: Sequence[str] = ('yaw', 'crank'),
+                        joints: Sequence[str] = ACTIVE_JOINTS,
                         clock: Callable[[], float] = time.monotonic) -> SimulatedDrives:
         """Build drives for ``joints`` from flat parameters (see SimDriveConfig)."""
         return cls(bus, [SimDriveConfig.from_parameters(params, j) for j in joints], clock)

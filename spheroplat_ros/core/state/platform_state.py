@@ -85,16 +85,14 @@ from spheroplat_ros.core.can.pdo import (
     decode_tpdo1,
 )
 from spheroplat_ros.core.motion.joint_scaling import JointScaling
-from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
+from spheroplat_ros.core.motion.kinematics import (
+    ACTIVE_JOINTS,
+    JOINT_NAMES,
+    LinkageGeometry,
+    PlatformKinematics,
+)
 
 logger = logging.getLogger(__name__)
-
-#: Joints driven by a motor, each with its drive on the bus.
-ACTIVE_JOINTS = ('yaw', 'crank')
-#: Joints of the closed chain that follow from the crank (kinematics.passive_joints).
-PASSIVE_JOINTS = ('coupler', 'output_crank')
-#: The joints of ``joint_states``, in this order.
-JOINT_NAMES = ACTIVE_JOINTS + PASSIVE_JOINTS
 
 #: Defaults of the tracker's own parameters (``state.*`` in platform.yaml).
 DEFAULT_VELOCITY_SAMPLES = 4

@@ -12,9 +12,9 @@ from spheroplat_ros.cli.main import main
 from spheroplat_ros.core.can.pdo import encode_tpdo1
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.motion.joint_scaling import JointScaling
-from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
+from spheroplat_ros.core.motion.kinematics import JOINT_NAMES, LinkageGeometry, PlatformKinematics
 from spheroplat_ros.core.motion.urdf_model import LINKS, build_urdf
-from spheroplat_ros.core.state.platform_state import JOINT_NAMES, PlatformStateTracker
+from spheroplat_ros.core.state.platform_state import PlatformStateTracker
 
 from conftest import PLATFORM_YAML, REPO_ROOT
 

@@ -17,12 +17,12 @@ from spheroplat_ros.core.can.pdo import encode_emcy, encode_heartbeat, encode_tp
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.motion.joint_scaling import JointScaling
 from spheroplat_ros.core.motion.kinematics import (
+    JOINT_NAMES,
     LinkageGeometry,
     PlatformKinematics,
     UnreachableError,
 )
 from spheroplat_ros.core.state.platform_state import (
-    JOINT_NAMES,
     FrameKind,
     PlatformStateTracker,
     VelocityEstimator,
