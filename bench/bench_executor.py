@@ -104,7 +104,7 @@ def row(context: Context, name: str, cycle_s: float, seconds: float,
         node = DriverNode(bus=bus, context=context, parameter_overrides=[
             Parameter(k, value=v) for k, v in overrides.items()])
         monitor = rclpy.create_node('bench_monitor', context=context)
-        monitor.create_subscription(DiagnosticArray, 'diagnostics', lambda _msg: None, 10)
+        monitor.create_subscription(DiagnosticArray, '/diagnostics', lambda _msg: None, 10)
         publisher = monitor.create_publisher(JointState, 'platform/setpoint', 10)
         executor = EXECUTORS[name](num_threads=4, context=context)
         executor.add_node(node)

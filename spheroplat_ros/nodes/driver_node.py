@@ -28,7 +28,7 @@ Topics and services:
   motion limiter; no setpoint for ``driver.setpoint_timeout`` s ramps to neutral.
 * ``driver/init``, ``driver/halt`` (quick stop, latched), ``driver/recover`` (fault reset,
   re-enable): std_srvs/Trigger, named as ros2_canopen names them.
-* ``diagnostics`` (diagnostic_msgs/DiagnosticArray, out): each drive's NMT state, CiA 402
+* ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, out): each drive's NMT state, CiA 402
   state, statusword, position, following error and faults, and the bus state.
 
 The drives' measured joint states are published by the state node (it decodes the
@@ -204,7 +204,7 @@ class DriverNode(LifecycleNode):
         for name, handler in (('driver/init', self._on_init), ('driver/halt', self._on_halt),
                               ('driver/recover', self._on_recover)):
             self.create_service(Trigger, name, handler, callback_group=self._service_group)
-        self._diagnostics = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
+        self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_timer(float(self._param('driver.diagnostics_period')),
                           self._publish_diagnostics, callback_group=self._service_group)
         self._autostart: Timer | None = None

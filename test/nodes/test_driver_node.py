@@ -64,7 +64,7 @@ class Harness:
             Parameter(k, value=v) for k, v in overrides.items()])
         self.client = rclpy.create_node('driver_test_client', context=context)
         self.diagnostics: list[DiagnosticArray] = []
-        self.client.create_subscription(DiagnosticArray, 'diagnostics',
+        self.client.create_subscription(DiagnosticArray, '/diagnostics',
                                         self.diagnostics.append, 10)
         self.setpoints = self.client.create_publisher(JointState, 'platform/setpoint', 10)
         self.executor = QueueOnceMultiThreadedExecutor(num_threads=4, context=context)
