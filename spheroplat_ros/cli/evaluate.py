@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     from spheroplat_ros.core.config import ConfigError, load_parameters
     from spheroplat_ros.core.cueing.input_conventions import ConventionError
     from spheroplat_ros.core.cueing.washout import CueingConfig, CueingError
-    from spheroplat_ros.core.runs.evaluation import evaluate, plot
+    from spheroplat_ros.core.runs.evaluation import evaluate
     from spheroplat_ros.core.runs.manoeuvres import (
         MANOEUVRES,
         DriveFormatError,
@@ -120,10 +120,12 @@ def run(args: argparse.Namespace) -> int:
         s = evaluation.summary
         summaries.append(s)
         if args.plot:
+            from spheroplat_ros.viz.evaluation_plot import plot_evaluation
+
             target = Path(args.plot)
             if len(motions) > 1:
                 target = target.with_name(f'{target.stem}_{motion.name}{target.suffix or ".png"}')
-            plot(evaluation, target)
+            plot_evaluation(evaluation, target)
             s['plot'] = str(target)
         if args.json != '-' and not args.table:
             fx = s['channels']['specific_force_x']

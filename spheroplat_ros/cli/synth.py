@@ -25,12 +25,6 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from spheroplat_ros.core.motion.synthesis import Design, Requirements, SynthesisResult
 
-ASSEMBLY_TEXT = {
-    'above': 'coupler above the ground pivots',
-    'below': 'coupler hanging below the ground pivots',
-}
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``spheroplat synth``."""
     parser.add_argument('--params', type=Path, default=None, metavar='YAML',
@@ -140,6 +134,8 @@ def to_json(result: SynthesisResult, rows: int) -> dict[str, Any]:
 
 def report(result: SynthesisResult) -> str:
     """Return the readable report of ``spheroplat synth``."""
+    from spheroplat_ros.core.motion.synthesis import ASSEMBLY_TEXT
+
     design, req = result.design, result.requirements
     g = design.geometry
     alpha = math.degrees(req.tilt_limit)
@@ -183,6 +179,8 @@ def _yaml_lines(indent: int, entries: list[tuple[str, Any, str]]) -> list[str]:
 
 def params_yaml(result: SynthesisResult) -> str:
     """Return the design as a ROS 2 parameters file in the ``config/platform.yaml`` layout."""
+    from spheroplat_ros.core.motion.synthesis import ASSEMBLY_TEXT
+
     design, req = result.design, result.requirements
     g = design.geometry
     return '\n'.join([
@@ -217,116 +215,6 @@ def params_yaml(result: SynthesisResult) -> str:
     ])
 
 
-def _linkage_lines(kin: Any, crank: float) -> list[tuple[Any, Any]]:
-    pose = kin.forward(crank)
-    return [(kin.pivot_a, pose.joint_b), (pose.joint_b, pose.joint_c),
-            (kin.pivot_d, pose.joint_c), (kin.pivot_a, kin.pivot_d),
-            (pose.rod_centre, pose.head)]
-
-
-def plot(result: SynthesisResult, path: Path) -> None:
-    """Draw the design like the seed's Fig. 3, a zoom on the head, and the Pareto front."""
-    import matplotlib
-
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    from spheroplat_ros.core.motion.kinematics import PlatformKinematics
-
-    design, req = result.design, result.requirements
-    kin = PlatformKinematics(design.geometry)
-    h, r, alpha = req.head_height, req.head_radius, req.tilt_limit
-    tilt = np.linspace(-alpha, alpha, 401)
-    pose = kin.forward(kin.crank_from_tilt(tilt))
-    fig, (ax_link, ax_head, ax_front) = plt.subplots(
-        1, 3, figsize=(17, 6.5), gridspec_kw={'width_ratios': [1.25, 1.0, 1.15]})
-
-    styles = [(-alpha, '#1f77b4', f'-{math.degrees(alpha):.0f}°', '--'),
-              (0.0, 'black', 'neutral', '-'),
-              (alpha, '#d62728', f'+{math.degrees(alpha):.0f}°', '--')]
-    for angle, colour, label, dash in styles:
-        crank = float(kin.crank_from_tilt(angle))
-        for k, (p, q) in enumerate(_linkage_lines(kin, crank)):
-            ax_link.plot([p[0], q[0]], [p[1], q[1]], dash, color=colour,
-                         lw=1.0 if k == 4 else 2.2, alpha=0.8 if k == 4 else 1.0,
-                         label=label if k == 0 else None)
-        joints = kin.forward(crank)
-        ax_link.plot(*np.stack([joints.joint_b, joints.joint_c]).T, 'o', color=colour, ms=5)
-    ax_link.plot(*np.stack([kin.pivot_a, kin.pivot_d]).T, 's', color='black', ms=8,
-                 label='ground pivots A, D')
-    ax_link.plot(pose.rod_centre[:, 0], pose.rod_centre[:, 1], color='#2ca02c', lw=2.5,
-                 label='rod centre S trajectory')
-    ax_link.plot(pose.head[:, 0], pose.head[:, 1], color='#9467bd', lw=2.5,
-                 label='head centre H trajectory (zoom: middle)')
-    ax_link.add_patch(plt.Circle((0.0, h), r, fill=False, color='#ff7f0e', lw=1.5))
-    cranks = kin.crank_from_tilt(tilt)
-    swept = kin.forward(cranks)
-    corners = np.concatenate([swept.joint_b, swept.joint_c, kin.pivot_a[None],
-                              kin.pivot_d[None]])
-    low, high = corners.min(axis=0), corners.max(axis=0)
-    ax_link.add_patch(plt.Rectangle(
-        tuple(low), *(high - low), fill=False, ls=':', color='grey', lw=1.2,
-        label=f'envelope {design.envelope_width:.3f} x {design.envelope_height:.3f} m'))
-    ax_link.set_aspect('equal')
-    ax_link.grid(alpha=0.3)
-    ax_link.set_xlabel('x, m (forward)')
-    ax_link.set_ylabel('y, m (up); origin: rod centre at neutral')
-    ax_link.set_title(f'{design.geometry.assembly} assembly: l0={kin.geometry.ground_link:.3f}, '
-                      f'l1=l3={kin.geometry.input_crank:.3f}, l2={kin.geometry.coupler:.3f} m')
-    ax_link.legend(loc='upper center', bbox_to_anchor=(0.5, -0.11), fontsize=8, ncol=3)
-    ax_link.set_ylim(float(low[1]) - 0.1, max(h, float(high[1])) + 0.1)
-
-    # zoom on the head: millimetres about its neutral point
-    offset_mm = (pose.head - np.array([0.0, h])) * 1e3
-    circle = np.linspace(0.0, 2.0 * math.pi, 361)
-    ax_head.plot(r * 1e3 * np.cos(circle), r * 1e3 * np.sin(circle), color='#ff7f0e', lw=1.5,
-                 label=f'r = {r * 1e3:.0f} mm sphere')
-    points = ax_head.scatter(offset_mm[:, 0], offset_mm[:, 1], c=np.degrees(tilt), s=6,
-                             cmap='coolwarm', zorder=3)
-    fig.colorbar(points, ax=ax_head, label='tilt θ, °', shrink=0.8)
-    worst = int(np.argmax(np.hypot(offset_mm[:, 0], offset_mm[:, 1])))
-    ax_head.plot(*offset_mm[worst], 'k*', ms=10,
-                 label=f'worst {design.head_deviation * 1e3:.3f} mm')
-    ax_head.plot(0.0, 0.0, 'k+', ms=12, label='neutral head centre')
-    ax_head.set_aspect('equal')
-    lim = 1.25 * r * 1e3
-    ax_head.set_xlim(-lim, lim)
-    ax_head.set_ylim(-lim, lim)
-    ax_head.grid(alpha=0.3)
-    ax_head.set_xlabel('head x offset, mm')
-    ax_head.set_ylabel('head y offset, mm')
-    ax_head.set_title(f'head centre over ±{math.degrees(alpha):.0f}° tilt')
-    ax_head.legend(loc='lower center', fontsize=8)
-
-    colours = {'above': '#8c564b', 'below': '#17becf'}
-    for assembly, front in result.pareto.items():
-        if not front:
-            continue
-        dev = np.array([d.head_deviation for d in front]) * 1e3
-        area = np.array([d.envelope_area for d in front])
-        ax_front.plot(dev, area, 'o-', color=colours.get(assembly, 'grey'),
-                      label=f'{assembly}: {ASSEMBLY_TEXT[assembly]}')
-    ax_front.axvline(r * 1e3, color='#ff7f0e', ls='--', label=f'r = {r * 1e3:.0f} mm')
-    ax_front.plot(design.head_deviation * 1e3, design.envelope_area, '*', color='black',
-                  ms=16, label='chosen design')
-    ax_front.annotate(
-        f'{design.head_deviation * 1e3:.3f} mm, {design.envelope_width:.2f} x '
-        f'{design.envelope_height:.2f} m\nholding torque {design.peak_torque:.0f} N·m',
-        (design.head_deviation * 1e3, design.envelope_area), textcoords='offset points',
-        xytext=(14, 8), fontsize=8)
-    ax_front.set_xscale('log')
-    ax_front.set_xlabel('worst head deviation over ±α, mm (log)')
-    ax_front.set_ylabel('envelope area (width x height), m²')
-    ax_front.set_title(f'Pareto front (links {req.min_link:.2f}..{req.max_link:.1f} m)')
-    ax_front.grid(alpha=0.3, which='both')
-    ax_front.legend(fontsize=8)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
 def run(args: argparse.Namespace) -> int:
     """Run the synthesis and print, plot and write what the options ask for."""
     from spheroplat_ros.core.motion.kinematics import LinkageError
@@ -341,7 +229,9 @@ def run(args: argparse.Namespace) -> int:
         print(f'spheroplat synth: {exc}', file=sys.stderr)
         return 1
     if args.plot is not None:
-        plot(result, args.plot)
+        from spheroplat_ros.viz.synthesis_plot import plot_synthesis
+
+        plot_synthesis(result, args.plot)
     if args.write_params is not None:
         args.write_params.parent.mkdir(parents=True, exist_ok=True)
         args.write_params.write_text(params_yaml(result))

@@ -60,6 +60,11 @@ logger = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 
 ASSEMBLIES: tuple[Assembly, ...] = ('above', 'below')
+#: What each assembly looks like, in words (reports and plots).
+ASSEMBLY_TEXT: dict[str, str] = {
+    'above': 'coupler above the ground pivots',
+    'below': 'coupler hanging below the ground pivots',
+}
 
 #: Head-deviation budgets ε (m) at which the Pareto front is sampled, besides r itself.
 PARETO_BUDGETS = (0.003, 0.005, 0.0075, 0.015, 0.02, 0.03, 0.05, 0.075, 0.1, 0.15, 0.2, 0.3)

@@ -16,7 +16,6 @@ from spheroplat_ros.core.runs.evaluation import (
     evaluate_measured,
     head_motion,
     measured_run,
-    plot,
     score_channel,
     simulate,
 )
@@ -101,13 +100,11 @@ def test_evaluating_a_vehicle_at_rest_finds_nothing_to_render(tmp_path):
         assert channel['rms_error'] < 1e-6
 
 
-def test_braking_evaluation_correlates_and_the_plot_renders(tmp_path):
+def test_braking_evaluation_correlates():
     e = evaluate(PARAMS, braking_stop())
     c = e.summary['channels']['specific_force_x']
     assert c['correlation'] > 0.4 and 0.5 < c['delay_s'] < 5.0  # the tilt rate's lag
     assert e.summary['within_workspace']
-    png = plot(e, tmp_path / 'braking.png')
-    assert png.stat().st_size > 20_000 and png.read_bytes()[:4] == b'\x89PNG'
     # a larger tilt rate limit renders the onset sooner: less delay, less error
     faster = dataclasses.replace(CueingConfig.from_parameters(PARAMS),
                                  tilt_rate_limit=math.radians(6.0))
