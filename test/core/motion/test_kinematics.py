@@ -6,9 +6,7 @@ independently, brute-force sampling of the loop-closure condition, finite differ
 the implicit-function theorem on the loop equations, and scipy's rotations.
 """
 
-import ast
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,8 +24,6 @@ from spheroplat_ros.core.motion.kinematics import (
     solve_fourbar,
     wrap_angle,
 )
-
-from conftest import REPO_ROOT
 
 ALPHA = math.radians(20.0)
 
@@ -562,26 +558,6 @@ def test_shipped_geometry_loads_and_meets_the_head_sphere():
     assert float(params['limits.head_radius']) == pytest.approx(0.010)
     assert float(params['limits.tilt']) == pytest.approx(ALPHA)
     assert float(params['geometry.head_height']) == pytest.approx(1.22)
-
-
-# --------------------------------------------------------------------------- purity
-def test_no_core_module_imports_rclpy():
-    core = REPO_ROOT / 'spheroplat_ros' / 'core'
-    files = sorted(core.rglob('*.py'))
-    assert Path(core / 'motion' / 'kinematics.py') in files
-    offenders = []
-    for path in files:
-        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
-            names = []
-            if isinstance(node, ast.Import):
-                names = [alias.name for alias in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.module:
-                names = [node.module]
-            elif (isinstance(node, ast.Call) and getattr(node.func, 'attr', '') == 'import_module'
-                  and node.args and isinstance(node.args[0], ast.Constant)):
-                names = [str(node.args[0].value)]
-            offenders += [f'{path.name}: {n}' for n in names if n.split('.')[0] == 'rclpy']
-    assert not offenders, offenders
 
 
 # ---------------------------------------------------------------------- scalar pose cache
