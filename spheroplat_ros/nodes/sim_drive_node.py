@@ -180,10 +180,10 @@ class SimDriveNode(Node):
         if kind is None:
             self.drives.clear_injected_faults(joint)
             message = f'{joint}: injected faults cleared'
+            self.get_logger().warning(message)
         else:
-            self.drives.inject_fault(joint, kind)
+            self.drives.inject_fault(joint, kind)  # which the core logs
             message = f'{joint}: injected {kind.value}'
-        self.get_logger().warning(message)
         return message
 
     def _injector(self, joint: str, kind: FaultKind | None) -> Any:

@@ -659,7 +659,7 @@ class SimulatedDrive:
         now = self._now(now)
         kind = FaultKind(kind)
         self.advance(now)
-        logger.warning('node %d: injected %s', self.node_id, kind.value)
+        logger.warning('node %d (%s): injected %s', self.node_id, self.config.name, kind.value)
         if kind is FaultKind.EMCY:
             self._fault('over_current', now)
         elif kind is FaultKind.FOLLOWING_ERROR:
