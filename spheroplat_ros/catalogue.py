@@ -14,17 +14,16 @@ from spheroplat_ros.chain import DEMO_PARAMETERS
 from spheroplat_ros.core.can.can_bus import CAN_BUS_PARAMETERS, CAN_CYCLE_PARAMETERS
 from spheroplat_ros.core.can.canopen_ids import DRIVE_NODE_ID_PARAMETERS
 from spheroplat_ros.core.cueing.washout import CUEING_PARAMETERS
-from spheroplat_ros.core.driver.config import DRIVEN_JOINTS, DRIVER_PARAMETERS
+from spheroplat_ros.core.driver.config import DRIVER_PARAMETERS
 from spheroplat_ros.core.driver.supervision import FOLLOWING_ERROR_PARAMETERS
 from spheroplat_ros.core.motion.joint_scaling import SCALING_PARAMETERS
-from spheroplat_ros.core.motion.kinematics import GEOMETRY_PARAMETERS
+from spheroplat_ros.core.motion.kinematics import ACTIVE_JOINTS, GEOMETRY_PARAMETERS
 from spheroplat_ros.core.motion.limits import LIMIT_PARAMETERS
 from spheroplat_ros.core.parameters import ParameterSpec, by_name, expand, markdown
 from spheroplat_ros.core.realtime import RT_PARAMETERS
 from spheroplat_ros.core.sim.drive import (
     MOTOR_LIMIT_PARAMETERS,
     SIM_JOINT_PARAMETERS,
-    SIM_JOINTS,
     SIM_PARAMETERS,
 )
 from spheroplat_ros.core.state.platform_state import STATE_PARAMETERS
@@ -36,12 +35,12 @@ CATALOGUE: tuple[ParameterSpec, ...] = (
     *CAN_BUS_PARAMETERS,
     *CAN_CYCLE_PARAMETERS,
     *expand((*DRIVE_NODE_ID_PARAMETERS, *SCALING_PARAMETERS, *FOLLOWING_ERROR_PARAMETERS,
-             *MOTOR_LIMIT_PARAMETERS), DRIVEN_JOINTS),
+             *MOTOR_LIMIT_PARAMETERS), ACTIVE_JOINTS),
     *RT_PARAMETERS,
     *DRIVER_PARAMETERS,
     *STATE_PARAMETERS,
     *SIM_PARAMETERS,
-    *expand(SIM_JOINT_PARAMETERS, SIM_JOINTS),
+    *expand(SIM_JOINT_PARAMETERS, ACTIVE_JOINTS),
     *CUEING_PARAMETERS,
     *DEMO_PARAMETERS,
 )

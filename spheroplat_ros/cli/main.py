@@ -19,6 +19,7 @@ SUBCOMMANDS = {
     'replay': 'put a recorded CAN log back on a bus',
     'animate': 'render a recorded run as a 3D animation (MP4 and GIF)',
     'params': 'print every parameter of config/platform.yaml as markdown (docs/parameters.md)',
+    'urdf': "write the platform's URDF for a parameters file",
 }
 
 

@@ -57,9 +57,10 @@ from spheroplat_ros.core.cueing.washout import (
     CueingError,
     VehicleSample,
 )
-from spheroplat_ros.core.motion.kinematics import GEOMETRY_PARAMETERS
+from spheroplat_ros.core.motion.kinematics import ACTIVE_JOINTS, GEOMETRY_PARAMETERS
 from spheroplat_ros.core.motion.limits import JOINT_LIMIT_PARAMETERS
 from spheroplat_ros.core.parameters import by_name
+from spheroplat_ros.nodes import logging_bridge
 from spheroplat_ros.nodes.parameters import check, declare
 from spheroplat_ros.nodes.realtime_log import freeze_start_up
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
@@ -68,7 +69,6 @@ from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
 SOURCES = ('imu', 'accel', 'odom')
 #: Longest lag (s) one timer callback catches up with; past it the grid restarts at now.
 MAX_CATCH_UP = 1.0
-JOINT_NAMES = ['yaw', 'crank']
 #: Parameters the cueing reads, by name: the platform's geometry and joint limits
 #: (read-only, shared with the driver) and its own.
 PARAMETERS = by_name((*GEOMETRY_PARAMETERS, *JOINT_LIMIT_PARAMETERS, *CUEING_PARAMETERS))
@@ -87,6 +87,7 @@ class CueingNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('cueing', **kwargs)
+        logging_bridge.install(self, 'spheroplat_ros.core.cueing')
         params = declare(self, PARAMETERS.values())
         self._washout = ClassicalWashout.from_parameters(params)  # raises with the reason
         config = self._washout.config
@@ -223,7 +224,7 @@ class CueingNode(Node):
             out = self._washout.step(t * 1e-9)
             message = JointState()
             message.header.stamp = Time(nanoseconds=t).to_msg()
-            message.name = JOINT_NAMES
+            message.name = list(ACTIVE_JOINTS)
             message.position = [out.yaw.position, out.crank.position]
             message.velocity = [out.yaw.velocity, out.crank.velocity]
             self._publisher.publish(message)
@@ -255,6 +256,11 @@ class CueingNode(Node):
     def washout(self) -> ClassicalWashout:
         """The cueing core (tests read its state)."""
         return self._washout
+
+    def destroy_node(self) -> None:
+        """Stop forwarding the core's log records here, then destroy the node."""
+        logging_bridge.remove(self)
+        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> None:

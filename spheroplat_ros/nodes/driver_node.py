@@ -33,7 +33,7 @@ Topics and services:
   motion limiter; no setpoint for ``driver.setpoint_timeout`` s ramps to neutral.
 * ``driver/init``, ``driver/halt`` (quick stop, latched), ``driver/recover`` (fault reset,
   re-enable): std_srvs/Trigger, named as ros2_canopen names them.
-* ``diagnostics`` (diagnostic_msgs/DiagnosticArray, out): each drive's NMT state, CiA 402
+* ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, out): each drive's NMT state, CiA 402
   state, statusword, position, following error and faults, and the bus state.
 
 The drives' measured joint states are published by the state node (it decodes the
@@ -60,17 +60,18 @@ from std_srvs.srv import Trigger
 from spheroplat_ros.core.can.can_bus import CAN_BUS_PARAMETERS, CAN_CYCLE_PARAMETERS, open_bus
 from spheroplat_ros.core.can.canopen_ids import DRIVE_NODE_ID_PARAMETERS, NmtState
 from spheroplat_ros.core.can.cia402 import Cia402State
-from spheroplat_ros.core.driver.config import DRIVEN_JOINTS, DRIVER_PARAMETERS, MasterConfig
+from spheroplat_ros.core.driver.config import DRIVER_PARAMETERS, MasterConfig
 from spheroplat_ros.core.driver.drive_master import CycleRunner, DriveMaster
 from spheroplat_ros.core.driver.lifecycle import activate, deactivate, restart_drives, shut_down
 from spheroplat_ros.core.driver.setpoints import SetpointError, parse_setpoint
 from spheroplat_ros.core.driver.status import MasterError, MasterPhase, MasterStatus
-from spheroplat_ros.core.driver.supervision import FOLLOWING_ERROR_PARAMETERS, Fault
+from spheroplat_ros.core.driver.supervision import FOLLOWING_ERROR_PARAMETERS
 from spheroplat_ros.core.motion.joint_scaling import SCALING_PARAMETERS
-from spheroplat_ros.core.motion.kinematics import GEOMETRY_PARAMETERS
+from spheroplat_ros.core.motion.kinematics import ACTIVE_JOINTS, GEOMETRY_PARAMETERS
 from spheroplat_ros.core.motion.limits import JOINT_LIMIT_PARAMETERS
 from spheroplat_ros.core.parameters import by_name, expand
 from spheroplat_ros.core.realtime import CONTROL_EXECUTOR_PRIORITY, RT_PARAMETERS
+from spheroplat_ros.nodes import logging_bridge
 from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor
 from spheroplat_ros.nodes.parameters import check, declare
 from spheroplat_ros.nodes.realtime_log import (
@@ -92,7 +93,7 @@ PARAMETERS = by_name((
     *CAN_BUS_PARAMETERS,
     *CAN_CYCLE_PARAMETERS,
     *expand((*DRIVE_NODE_ID_PARAMETERS, *SCALING_PARAMETERS, *FOLLOWING_ERROR_PARAMETERS),
-            DRIVEN_JOINTS),
+            ACTIVE_JOINTS),
     *DRIVER_PARAMETERS,
     *RT_PARAMETERS,
 ))
@@ -103,6 +104,7 @@ class DriverNode(LifecycleNode):
 
     def __init__(self, bus: can.BusABC | None = None, **kwargs: Any) -> None:
         super().__init__('driver', **kwargs)
+        logging_bridge.install(self, 'spheroplat_ros.core.driver')
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         declare(self, PARAMETERS.values())
@@ -132,7 +134,7 @@ class DriverNode(LifecycleNode):
         for name, handler in (('driver/init', self._on_init), ('driver/halt', self._on_halt),
                               ('driver/recover', self._on_recover)):
             self.create_service(Trigger, name, handler, callback_group=self._service_group)
-        self._diagnostics = self.create_publisher(DiagnosticArray, 'diagnostics', 10)
+        self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_timer(float(self._param('driver.diagnostics_period')),
                           self._publish_diagnostics, callback_group=self._service_group)
         self._autostart: Timer | None = None
@@ -188,7 +190,8 @@ class DriverNode(LifecycleNode):
             self.get_logger().error(f"configure: cannot open {interface}:{params['can.channel']}:"
                                     f' {exc}')
             return TransitionCallbackReturn.FAILURE
-        self.master = DriveMaster(self._bus, config, on_fault=self._on_fault)
+        # The master says each fault once (FAULT ...), through the logging bridge.
+        self.master = DriveMaster(self._bus, config)
         log_grant(self.get_logger(), self.master.open(), 'the receive thread')
         self._cycle = CycleRunner(self.master).start()
         log_grant(self.get_logger(), self._cycle.grant, 'the cycle thread')
@@ -284,10 +287,6 @@ class DriverNode(LifecycleNode):
             return
         master.set_setpoint(setpoint)
 
-    def _on_fault(self, fault: Fault) -> None:
-        self.get_logger().error(f'FAULT {fault}: both drives quick-stopped; '
-                                'driver/recover clears it')
-
     def _on_init(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         master = self.master
         response.success, response.message = False, ''
@@ -346,6 +345,7 @@ class DriverNode(LifecycleNode):
     def destroy_node(self) -> None:
         """Bring the drives to rest and release the bus, then destroy the node."""
         self._release(graceful=True)
+        logging_bridge.remove(self)
         super().destroy_node()
 
 

@@ -39,17 +39,18 @@ from spheroplat_ros.core.can.can_bus import CAN_BUS_PARAMETERS, open_bus
 from spheroplat_ros.core.can.canopen_ids import DRIVE_NODE_ID_PARAMETERS
 from spheroplat_ros.core.can.cia402 import Cia402State
 from spheroplat_ros.core.motion.joint_scaling import SCALING_PARAMETERS
+from spheroplat_ros.core.motion.kinematics import ACTIVE_JOINTS
 from spheroplat_ros.core.parameters import by_name, expand
 from spheroplat_ros.core.realtime import CONTROL_EXECUTOR_PRIORITY, RT_PARAMETERS
 from spheroplat_ros.core.sim.drive import (
     CLEAR_FAULTS,
     MOTOR_LIMIT_PARAMETERS,
     SIM_JOINT_PARAMETERS,
-    SIM_JOINTS,
     SIM_PARAMETERS,
     FaultKind,
 )
 from spheroplat_ros.core.sim.drives import SimulatedDrives
+from spheroplat_ros.nodes import logging_bridge
 from spheroplat_ros.nodes.parameters import check, declare
 from spheroplat_ros.nodes.realtime_log import claim_process_priority, log_grant
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
@@ -63,7 +64,7 @@ PARAMETERS = by_name((
     *SIM_PARAMETERS,
     *RT_PARAMETERS,
     *expand((*DRIVE_NODE_ID_PARAMETERS, *SCALING_PARAMETERS, *MOTOR_LIMIT_PARAMETERS,
-             *SIM_JOINT_PARAMETERS), SIM_JOINTS),
+             *SIM_JOINT_PARAMETERS), ACTIVE_JOINTS),
 ))
 
 
@@ -72,6 +73,7 @@ class SimDriveNode(Node):
 
     def __init__(self, bus: can.BusABC | None = None, **kwargs: Any) -> None:
         super().__init__('sim_drive', **kwargs)
+        logging_bridge.install(self, 'spheroplat_ros.core.sim')
         # The specs say all there is to check here (choices of inject_fault, sim.joints).
         self.add_on_set_parameters_callback(lambda changes: check(PARAMETERS, changes))
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -111,10 +113,10 @@ class SimDriveNode(Node):
         if kind is None:
             self.drives.clear_injected_faults(joint)
             message = f'{joint}: injected faults cleared'
+            self.get_logger().warning(message)
         else:
-            self.drives.inject_fault(joint, kind)
+            self.drives.inject_fault(joint, kind)  # which the core logs
             message = f'{joint}: injected {kind.value}'
-        self.get_logger().warning(message)
         return message
 
     def _injector(self, joint: str, kind: FaultKind | None) -> Any:
@@ -156,6 +158,7 @@ class SimDriveNode(Node):
             drives.close()
         if getattr(self, '_owns_bus', False):
             self._bus.shutdown()
+        logging_bridge.remove(self)
         super().destroy_node()
 
 

@@ -86,6 +86,7 @@ from spheroplat_ros.core.state.platform_state import (
     PlatformState,
     PlatformStateTracker,
 )
+from spheroplat_ros.nodes import logging_bridge
 from spheroplat_ros.nodes.parameters import check, declare
 from spheroplat_ros.nodes.realtime_log import claim_process_priority, log_grant
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
@@ -120,6 +121,7 @@ class StateNode(Node):
 
     def __init__(self, bus: can.BusABC | None = None, **kwargs: Any) -> None:
         super().__init__('state', **kwargs)
+        logging_bridge.install(self, 'spheroplat_ros.core.state')
         self.add_on_set_parameters_callback(self._validate_parameters)
         params = declare(self, PARAMETERS.values())
 
@@ -386,6 +388,7 @@ class StateNode(Node):
             receiver.stop()
         if getattr(self, '_owns_bus', False):
             self._bus.shutdown()
+        logging_bridge.remove(self)
         super().destroy_node()
 
 

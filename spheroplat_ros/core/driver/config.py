@@ -24,13 +24,15 @@ from typing import Any
 from spheroplat_ros.core.can.cia402 import QuickStopOption
 from spheroplat_ros.core.driver.supervision import MIN_SYNC_TIMEOUT
 from spheroplat_ros.core.motion.joint_scaling import JointScaling
-from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
+from spheroplat_ros.core.motion.kinematics import (
+    ACTIVE_JOINTS,
+    LinkageGeometry,
+    PlatformKinematics,
+)
 from spheroplat_ros.core.motion.limits import JointLimits, platform_limits
 from spheroplat_ros.core.parameters import ParameterSpec
 from spheroplat_ros.core.realtime import check_priority
 
-#: The joints with a drive, in the order of every per-drive tuple.
-DRIVEN_JOINTS = ('yaw', 'crank')
 #: A drive's heartbeat is lost after this many of its periods (issue 4: 3x); the drives
 #: consume the master's heartbeat (0x1016) with the same factor.
 HEARTBEAT_TIMEOUT_FACTOR = 3
@@ -171,7 +173,7 @@ class MasterConfig:
                 limits=limits[joint],
                 following_error_window_counts=int(get(f'drives.{joint}.following_error_window')),
             )
-            for joint in DRIVEN_JOINTS
+            for joint in ACTIVE_JOINTS
         )
         return cls(
             drives=drives,

@@ -12,7 +12,7 @@ import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
-from spheroplat_ros.core.driver.config import DRIVEN_JOINTS
+from spheroplat_ros.core.motion.kinematics import ACTIVE_JOINTS
 
 
 class SetpointError(ValueError):
@@ -33,7 +33,7 @@ def parse_setpoint(
     positions: Sequence[float],
     velocities: Sequence[float],
     received: float,
-    joints: Iterable[str] = DRIVEN_JOINTS,
+    joints: Iterable[str] = ACTIVE_JOINTS,
 ) -> Setpoint:
     """Check a JointState-like setpoint and pick the driven joints by name.
 

@@ -24,10 +24,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from spheroplat_ros.core.can.pdo import I32_MAX, I32_MIN
 from spheroplat_ros.core.parameters import ParameterSpec
-
-I32_MIN = -(2**31)
-I32_MAX = 2**31 - 1
 
 #: ``drives.<joint>.*`` of the scaling, see :meth:`JointScaling.from_parameters`; read-only
 #: in every node (expanded per joint by :func:`~spheroplat_ros.core.parameters.expand`).

@@ -47,6 +47,16 @@ logger = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 Assembly = Literal['above', 'below']
 
+#: The joints a motor drives, ``yaw`` and ``crank`` (conventions above), in the order
+#: of platform/setpoint, of the drives and of every per-drive tuple.
+ACTIVE_JOINTS = ('yaw', 'crank')
+#: The joints of the closed chain that follow from the crank
+#: (:meth:`PlatformKinematics.passive_joints`).
+PASSIVE_JOINTS = ('coupler', 'output_crank')
+#: Every joint of ``joint_states`` and of the URDF, in this order.
+JOINT_NAMES = ACTIVE_JOINTS + PASSIVE_JOINTS
+
+
 #: The link lengths and the head height of :class:`LinkageGeometry`, as ``geometry.<name>``.
 LENGTHS = ('ground_link', 'input_crank', 'coupler', 'output_crank', 'head_height')
 

@@ -38,7 +38,6 @@ import logging
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -50,8 +49,9 @@ from spheroplat_ros.core.cueing.perception import (
     perceived_angular_velocity,
     perceived_specific_force,
 )
-from spheroplat_ros.core.cueing.washout import GRAVITY, ClassicalWashout, CueingConfig
+from spheroplat_ros.core.cueing.washout import ClassicalWashout, CueingConfig
 from spheroplat_ros.core.motion.limits import JointRange
+from spheroplat_ros.core.physics import STANDARD_GRAVITY
 from spheroplat_ros.core.runs.manoeuvres import VehicleMotion
 
 logger = logging.getLogger(__name__)
@@ -151,7 +151,7 @@ def head_motion(washout: ClassicalWashout, run: CueingRun, mode: str) -> HeadMot
     tilt_rate = np.asarray(gain) * run.crank_rate
     head = kin.head_position(run.yaw, run.crank)
     accel = np.gradient(np.gradient(head, dt, axis=0), dt, axis=0)
-    world = accel + np.array([0.0, 0.0, GRAVITY])
+    world = accel + np.array([0.0, 0.0, STANDARD_GRAVITY])
     psi, psi_rate = run.yaw, run.yaw_rate
     frame = _rz(psi) @ _ry(tilt)
     if mode == 'spherical':
@@ -389,58 +389,3 @@ def evaluate(params: Mapping[str, Any], motion: VehicleMotion,
     return Evaluation(summary, run.time, flat['vehicle'], flat['platform'], flat['vp'],
                       flat['pp'], head.tilt, run.yaw)
 
-
-def plot(evaluation: Evaluation, path: str | Path) -> Path:
-    """Render vehicle vs platform, actual and perceived, and the joints, to a PNG."""
-    import matplotlib
-
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
-    s = evaluation.summary
-    names = ['specific_force_x', 'specific_force_y', 'angular_velocity_y',
-             'angular_velocity_z']
-    labels = {'specific_force_x': 'f_x, m/s² (forward)',
-              'specific_force_y': 'f_y, m/s² (left)',
-              'angular_velocity_y': 'ω_y, °/s (pitch, nose down)',
-              'angular_velocity_z': 'ω_z, °/s (yaw, left)'}
-    fig, axes = plt.subplots(len(names) + 1, 1, figsize=(11, 13), sharex=True)
-    t = evaluation.time
-    for ax, name in zip(axes, names, strict=False):
-        k = 1.0 if name.startswith('specific') else 180.0 / math.pi
-        c = s['channels'][name]
-        ax.plot(t, k * evaluation.vehicle[name], color='0.7', lw=0.8, label='vehicle')
-        ax.plot(t, k * evaluation.platform[name], color='tab:orange', lw=0.8,
-                alpha=0.8, label='platform')
-        ax.plot(t, k * evaluation.vehicle_perceived[name], color='k', lw=1.6,
-                label='vehicle, perceived')
-        ax.plot(t, k * evaluation.platform_perceived[name], color='tab:red', lw=1.6,
-                ls='--', label='platform, perceived')
-        corr = c['correlation']
-        rendered = 'rendered' if name in s['rendered_channels'] else 'not rendered'
-        ax.set_ylabel(labels[name])
-        ax.set_title(f'{name} ({rendered}): RMS error {c["rms_error"]:.3g}, '
-                     f'correlation {"–" if corr is None else f"{corr:.2f}"}, '
-                     f'false cues {c["false_cues"]}', fontsize=9)
-        ax.grid(alpha=0.3)
-    axes[0].legend(loc='upper right', fontsize=8, ncol=4)
-    ax = axes[-1]
-    ax.plot(t, np.degrees(evaluation.tilt), color='tab:blue', label='chair tilt θ, °')
-    ax.plot(t, np.degrees(evaluation.yaw), color='tab:green', label='turntable ψ, °')
-    ws = s['workspace']
-    for sign in (-1, 1):
-        ax.axhline(sign * ws['tilt_limit_deg'], color='tab:blue', ls=':', lw=0.8)
-    ax.set_ylabel('joints, °')
-    ax.set_xlabel('time, s')
-    ax.legend(loc='upper right', fontsize=8)
-    ax.grid(alpha=0.3)
-    ax.set_title(f'workspace: tilt {100 * ws["tilt_fraction"]:.0f} % of the limit, crank speed '
-                 f'{100 * ws["crank_velocity_fraction"]:.0f} %, yaw speed '
-                 f'{100 * ws["yaw_velocity_fraction"]:.0f} %', fontsize=9)
-    fig.suptitle(f'{s["manoeuvre"]} ({s["mode"]} mode): {s["description"]}')
-    fig.tight_layout()
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=90)
-    plt.close(fig)
-    return out

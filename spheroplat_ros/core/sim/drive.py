@@ -103,6 +103,7 @@ from spheroplat_ros.core.can.sdo_server import (
     Value,
 )
 from spheroplat_ros.core.motion.joint_scaling import JointScaling
+from spheroplat_ros.core.motion.kinematics import ACTIVE_JOINTS
 from spheroplat_ros.core.parameters import ParameterSpec, StringList
 from spheroplat_ros.core.sim.motor import DemandSegment, Motor, MotorModel
 from spheroplat_ros.core.sim.objects import (
@@ -135,8 +136,6 @@ class FaultKind(StrEnum):
 #: The injected faults that are conditions (they last until cleared), not events.
 LASTING_FAULTS = frozenset({FaultKind.JAM, FaultKind.HEARTBEAT_SILENCE, FaultKind.TPDO_SILENCE})
 
-#: The joints a drive can be simulated for (``sim.joints`` takes some of them).
-SIM_JOINTS = ('yaw', 'crank')
 #: The value of ``sim.<joint>.inject_fault`` that ends the lasting injected faults.
 CLEAR_FAULTS = 'clear'
 
@@ -144,7 +143,7 @@ CLEAR_FAULTS = 'clear'
 SIM_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('sim.joints', StringList, '',
                   'joints to simulate, one drive each (node ids and scaling: drives.*)',
-                  choices=SIM_JOINTS, read_only=True),
+                  choices=ACTIVE_JOINTS, read_only=True),
     ParameterSpec('sim.boot_delay', float, 's', 'power-on / NMT reset to the boot-up message',
                   0.0, 60.0, read_only=True),
     ParameterSpec('sim.position_gain', float, '1/s', "gain of the drive's position loop", 1e-3,
@@ -536,7 +535,7 @@ class SimulatedDrive:
         now = self._now(now)
         kind = FaultKind(kind)
         self.advance(now)
-        logger.warning('node %d: injected %s', self.node_id, kind.value)
+        logger.warning('node %d (%s): injected %s', self.node_id, self.config.name, kind.value)
         if kind is FaultKind.EMCY:
             self._fault('over_current', now)
         elif kind is FaultKind.FOLLOWING_ERROR:

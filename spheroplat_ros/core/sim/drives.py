@@ -18,9 +18,9 @@ from typing import Any
 import can
 
 from spheroplat_ros.core.can.frame_time import arrival_time
+from spheroplat_ros.core.motion.kinematics import ACTIVE_JOINTS
 from spheroplat_ros.core.realtime import RealtimeGrant, RealtimeThread
 from spheroplat_ros.core.sim.drive import (
-    SIM_JOINTS,
     DriveSnapshot,
     FaultKind,
     SimDriveConfig,
@@ -81,7 +81,7 @@ class SimulatedDrives:
 
     @classmethod
     def from_parameters(cls, bus: can.BusABC, params: Mapping[str, Any],
-                        joints: Sequence[str] = SIM_JOINTS,
+                        joints: Sequence[str] = ACTIVE_JOINTS,
                         clock: Callable[[], float] = time.monotonic) -> SimulatedDrives:
         """Build drives for ``joints`` from flat parameters (see SimDriveConfig)."""
         return cls(bus, [SimDriveConfig.from_parameters(params, j) for j in joints], clock)

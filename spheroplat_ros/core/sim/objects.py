@@ -25,6 +25,7 @@ import canopen.objectdictionary as cod
 
 from spheroplat_ros.core.can.canopen_ids import CobFunction, cob_id
 from spheroplat_ros.core.can.cia402 import FOLLOWING_ERROR_WINDOW_OFF, ObjectIndex, QuickStopOption
+from spheroplat_ros.core.can.pdo import I32_MAX, I32_MIN
 from spheroplat_ros.core.can.sdo_server import (
     Access,
     DataType,
@@ -36,8 +37,6 @@ from spheroplat_ros.core.can.sdo_server import (
 if TYPE_CHECKING:
     from spheroplat_ros.core.sim.drive import SimDriveConfig
 
-I32_MIN = -(2**31)
-I32_MAX = 2**31 - 1
 #: Device type 0x1000 of a CiA 402 servo drive: profile 402 (0x192), type servo (0x0002).
 DEVICE_TYPE_CIA402_SERVO = 0x00020192
 #: 0x6502 supported drive modes: bit 7 = cyclic synchronous position (CiA 402-2 §7.4.6).

@@ -85,17 +85,15 @@ from spheroplat_ros.core.can.pdo import (
     decode_tpdo1,
 )
 from spheroplat_ros.core.motion.joint_scaling import JointScaling
-from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
+from spheroplat_ros.core.motion.kinematics import (
+    ACTIVE_JOINTS,
+    JOINT_NAMES,
+    LinkageGeometry,
+    PlatformKinematics,
+)
 from spheroplat_ros.core.parameters import ParameterSpec
 
 logger = logging.getLogger(__name__)
-
-#: Joints driven by a motor, each with its drive on the bus.
-ACTIVE_JOINTS = ('yaw', 'crank')
-#: Joints of the closed chain that follow from the crank (kinematics.passive_joints).
-PASSIVE_JOINTS = ('coupler', 'output_crank')
-#: The joints of ``joint_states``, in this order.
-JOINT_NAMES = ACTIVE_JOINTS + PASSIVE_JOINTS
 
 #: ``state.*``: the state node's own parameters, and the tracker's (velocity window,
 #: backlog). Only the head trail may change at run time.
