@@ -233,8 +233,9 @@ LAYERS = {
     'cli': (Box(0.3, 9.0, 4.4, 1.0), 'cli/\nthe spheroplat tool, one module per subcommand'),
     'launch': (Box(5.2, 9.0, 4.5, 1.0), 'launch/\nlaunch files (a full ROS install)'),
     'nodes': (Box(0.3, 7.1, 3.0, 1.1), 'nodes/\none thin rclpy node\nper executable'),
-    'chain': (Box(3.9, 7.1, 2.0, 1.1), "chain.py\nthe chain's processes"),
-    'viz': (Box(6.5, 7.1, 3.2, 1.1), 'viz/\nplots, animation (matplotlib)'),
+    'chain': (Box(3.6, 7.1, 1.5, 1.1), "chain.py\nthe chain's\nprocesses"),
+    'catalogue': (Box(5.25, 7.1, 1.45, 1.1), 'catalogue.py\nevery\nparameter'),
+    'viz': (Box(6.85, 7.1, 2.85, 1.1), 'viz/\nplots, animation\n(matplotlib)'),
     'core.runs': (Box(0.6, 3.9, 1.8, 1.8), 'runs\nrun folder,\nscores, replay'),
     'core.cueing': (Box(2.75, 4.6, 1.55, 1.1), 'cueing\nwashout,\nfilters'),
     'core.driver': (Box(4.5, 4.6, 1.55, 1.1), 'driver\nCANopen\nmaster'),
@@ -246,7 +247,7 @@ LAYERS = {
 #: Where an arrow from a layer into core/ comes down (clear of the boxes between).
 INTO_CORE_X = {'cli': 3.6, 'nodes': 1.8, 'viz': 8.1}
 #: Modules of core/ itself, which any subpackage may import (drawn as one strip).
-SHARED = ('core.config', 'core.realtime', 'core.physics')
+SHARED = ('core.config', 'core.parameters', 'core.realtime', 'core.physics')
 CORE_BOX = Box(0.3, 0.3, 9.4, 6.1)
 
 
@@ -272,12 +273,13 @@ def draw_layers(out: Path) -> None:
             'core/  pure: numpy, scipy, python-can, canopen; never rclpy or matplotlib',
             fontsize=9.5, weight='bold', va='center')
     for name, (b, text) in LAYERS.items():
-        colour = NODE_COLOUR if name in ('nodes', 'chain') else (
+        colour = NODE_COLOUR if name in ('nodes', 'chain', 'catalogue') else (
             '#e3f1df' if name in ('cli', 'viz', 'launch') else 'white')
         box(ax, b, text, colour, size=8.0)
     strip = Box(0.6, 0.55, 8.8, 0.8)
-    box(ax, strip, 'config.py  realtime.py  physics.py\nparameters file, SCHED_FIFO threads, '
-        'standard gravity: imported by any core subpackage', '#f0f0f0', size=8.0)
+    box(ax, strip, 'config.py  parameters.py  realtime.py  physics.py\nparameters file and '
+        'specs, SCHED_FIFO threads, standard gravity: imported by any core subpackage',
+        '#f0f0f0', size=8.0)
     core_target = Box(CORE_BOX.x, CORE_BOX.y, CORE_BOX.w, CORE_BOX.h)
     outer = set()
     for here, there in sorted(edges):

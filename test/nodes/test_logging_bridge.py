@@ -12,7 +12,7 @@ from rclpy.logging import LoggingSeverity
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from test_driver_node import Harness, activate
 
-from spheroplat_ros.core.sim.sim_drive import FaultKind
+from spheroplat_ros.core.sim.drive import FaultKind
 from spheroplat_ros.nodes import logging_bridge
 
 DEADLINE = 20.0  # s: a safety net against a hang, not a timing check
