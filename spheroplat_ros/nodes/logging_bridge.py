@@ -20,13 +20,23 @@ console output and /rosout like the node's own, once:
 * Its level is the most verbose of the nodes' loggers' effective levels when they were
   installed (INFO unless ``--ros-args --log-level``), so the core does not even build
   the records that rclpy would drop.
+* The thread that logs only queues the record (``logging.handlers.QueueHandler``: a put,
+  no I/O); one listener thread, started by the first :func:`install` at normal
+  scheduling, hands the records to rclpy in order. The core logs from its SCHED_FIFO
+  cycle and receive threads, some lines under the master's lock; handed to rclpy there,
+  each would wait for the console and for a /rosout publish over DDS (seen: a 4 s demo
+  beside a busy loop lost the driver's heartbeat for 300 ms during start-up, and the
+  drives faulted). :func:`flush` waits until every queued record is handed on.
 
-Removing the last node restores the logger's level and propagation.
+Removing the last node hands on what is queued, stops the listener and restores the
+logger's level and propagation.
 """
 
 from __future__ import annotations
 
 import logging
+import logging.handlers
+import queue
 import threading
 import weakref
 from typing import Any
@@ -46,6 +56,8 @@ class _NodeLogHandler(logging.Handler):
         self.nodes: list[tuple[weakref.ref[Any], tuple[str, ...]]] = []
         #: The package logger's level and propagation before the handler went on.
         self.saved: tuple[int, bool] = (logging.NOTSET, True)
+        #: The thread that runs this handler on the queued records, while installed.
+        self.listener: logging.handlers.QueueListener | None = None
 
     def live(self) -> list[tuple[Any, tuple[str, ...]]]:
         """Return the installed nodes still alive, with their claims, in install order."""
@@ -86,8 +98,12 @@ class _NodeLogHandler(logging.Handler):
             self.handleError(record)
 
 
-#: The one handler of the process.
+#: The one handler of the process, run by the listener thread.
 _HANDLER = _NodeLogHandler()
+#: Records on their way from the logging thread to the listener.
+_QUEUE: queue.Queue[logging.LogRecord] = queue.Queue()
+#: What the package logger's records go through: a put on :data:`_QUEUE`.
+_ENQUEUE = logging.handlers.QueueHandler(_QUEUE)
 
 
 def _sync_level(handler: _NodeLogHandler) -> None:
@@ -106,9 +122,11 @@ def install(node: Any, *claims: str) -> None:
     """
     with _lock:
         package = logging.getLogger(PACKAGE_LOGGER)
-        if _HANDLER not in package.handlers:
+        if _ENQUEUE not in package.handlers:
             _HANDLER.saved = (package.level, package.propagate)
-            package.addHandler(_HANDLER)
+            _HANDLER.listener = logging.handlers.QueueListener(_QUEUE, _HANDLER)
+            _HANDLER.listener.start()
+            package.addHandler(_ENQUEUE)
             package.propagate = False
         _HANDLER.nodes = [(r, c) for r, c in _HANDLER.nodes if r() is not None]
         _HANDLER.nodes.append((weakref.ref(node), tuple(claims)))
@@ -116,16 +134,29 @@ def install(node: Any, *claims: str) -> None:
 
 
 def remove(node: Any) -> None:
-    """Stop forwarding to ``node``; the last node's removal takes the handler off."""
+    """Stop forwarding to ``node``; the last node's removal takes the handler off.
+
+    What ``node`` logged before is handed on first (to it, while it is still alive).
+    """
+    flush()
     with _lock:
         _HANDLER.nodes = [(r, c) for r, c in _HANDLER.nodes if r() not in (None, node)]
         package = logging.getLogger(PACKAGE_LOGGER)
-        if _HANDLER.nodes or _HANDLER not in package.handlers:
+        if _HANDLER.nodes or _ENQUEUE not in package.handlers:
             _sync_level(_HANDLER)
             return
-        package.removeHandler(_HANDLER)
+        package.removeHandler(_ENQUEUE)
+        if _HANDLER.listener is not None:
+            _HANDLER.listener.stop()  # hands on what is still queued, then ends its thread
+            _HANDLER.listener = None
         package.setLevel(_HANDLER.saved[0])
         package.propagate = _HANDLER.saved[1]
+
+
+def flush() -> None:
+    """Wait until every record queued so far has been handed to a node's logger."""
+    if _HANDLER.listener is not None:
+        _QUEUE.join()
 
 
 def installed_nodes() -> list[Any]:
