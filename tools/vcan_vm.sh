@@ -31,7 +31,7 @@
 #   tools/vcan_vm.sh .venv/bin/python -m pytest -m vcan test/system/test_vcan_bus.py
 #
 # Environment:
-#   VCAN_VM_TIMEOUT  overall limit for the VM in seconds (default 1800); exit 124 past it
+#   VCAN_VM_TIMEOUT  overall limit for the VM in seconds (default 3600); exit 124 past it
 #   VCAN_VM_MODE     auto (default), native (never boot a VM), vm (always boot one)
 #   VCAN_VM_ACCEL    auto (default: kvm if the probe boots, else tcg), kvm, tcg
 #   VCAN_VM_KERNEL   kernel version to use, e.g. 6.1.0-58-amd64 (default: what
@@ -133,7 +133,7 @@ native_vcan_ready() {
 }
 
 run_native() {
-  local job rc=0 limit="${VCAN_VM_TIMEOUT:-1800}"
+  local job rc=0 limit="${VCAN_VM_TIMEOUT:-3600}"
   job="$(mktemp)"
   VCAN_VM_GUEST_KIND=native write_job_script "$job" "$@"
   log "kernel has vcan: running directly on the host's vcan0 (timeout ${limit} s)"
@@ -451,7 +451,7 @@ pick_accel() {
 elapsed() { awk -v a="$1" -v b="$(date +%s.%N)" 'BEGIN { printf "%.1f", b - a }'; }
 
 run_vm() {
-  local kver dir job accel rc=0 limit="${VCAN_VM_TIMEOUT:-1800}" t0 tty_state=''
+  local kver dir job accel rc=0 limit="${VCAN_VM_TIMEOUT:-3600}" t0 tty_state=''
   case "$VCAN_VM_ROOT" in
     *[[:space:],]*) die "the repository path '$VCAN_VM_ROOT' has a space or comma; qemu and the guest's command line cannot carry it" ;;
   esac

@@ -240,6 +240,9 @@ def chain():
         assert 'Traceback' not in output, f'{name}:\n{output[-4000:]}'
 
 
+# pytest-timeout's 300 s (setup.cfg) is less than a staged start and the tilt can take in
+# the emulated VM beside a loaded host; the waits' own guards (STALL_S, HANG_S) bound it.
+@pytest.mark.timeout(2 * HANG_S)
 def test_a_sustained_forward_force_tilts_the_platform_back_and_it_returns(chain):
     # ... and the cueing matched to this test's IMU publisher: beside a loaded host, DDS
     # discovery in the VM took longer than a minute, and an IMU nobody hears tilts nothing.

@@ -325,11 +325,16 @@ def test_follows_a_setpoint_stream_with_the_kernels_sync(system, record_property
     assert len(window) >= 2, f'{len(window)} driver diagnostics in 6 s'
     first, last = window[0], window[-1]
     ran, saw = last.cycles - first.cycles, last.syncs - first.syncs
+    # A report's counters are read a moment before it is stamped; how long a moment is
+    # the loaded VM's, measured here as the reports' lateness against their period.
+    period = float(PARAMS['driver.diagnostics_period'])
+    late_s = max(abs((b.stamp - a.stamp) - period) for a, b in pairwise(window))
+    slack = 2 + math.ceil(late_s / CYCLE)
     on_bus = {j: sum(first.stamp < f.timestamp <= last.stamp for f in frames)
               for j, frames in rpdos.items()}
     bus_syncs = sum(first.stamp < t <= last.stamp for t in syncs)
     report.update(driver_cycles=ran, driver_syncs_seen=saw, bus_syncs_in_window=bus_syncs,
-                  rpdos_in_window=on_bus)
+                  rpdos_in_window=on_bus, count_slack=slack)
     REPORT.parent.mkdir(parents=True, exist_ok=True)
     REPORT.write_text(json.dumps(report, indent=2))
     for key, value in report.items():
@@ -340,13 +345,13 @@ def test_follows_a_setpoint_stream_with_the_kernels_sync(system, record_property
     # SYNC it sees and sends one RPDO1 per drive per cycle (never a burst). How many of
     # the SYNCs a loaded VM lets the driver see in time is the machine's, so that share is
     # reported, not bounded: the bound is the driver's own count (a report's counters and
-    # its stamp are a cycle or two apart, hence the slack).
+    # its stamp are some cycles apart, hence the slack).
     assert abs(report['mean_period_ms'] - 1e3 * CYCLE) < 0.5 * 1e3 * CYCLE
-    assert ran > 0 and abs(ran - saw) <= 2, (ran, saw)
-    assert saw <= bus_syncs + 2, (saw, bus_syncs)
+    assert ran > 0 and abs(ran - saw) <= 2, (ran, saw)  # one report: no slack needed
+    assert saw <= bus_syncs + slack, (saw, bus_syncs, slack)
     for joint, ratio in report['rpdo_per_sync'].items():
         assert ratio <= 1.05, (joint, ratio)
-        assert abs(on_bus[joint] - ran) <= 2, (joint, on_bus[joint], ran)
+        assert abs(on_bus[joint] - ran) <= slack, (joint, on_bus[joint], ran, slack)
     targets = {j: [SCALING[j].to_rad(pdo.decode_rpdo1(f.data).target_counts) for f in frames]
                for j, frames in rpdos.items()}
     assert max(targets['yaw']) > 0.08 and min(targets['yaw']) < -0.08
