@@ -91,16 +91,26 @@ MATCH_S = 20e-6  # s: a joint_states stamp within this of a TPDO1 in can.log is 
 BUSY_LOOP = 'while True: pass'
 #: The issue's targets: (name, test of a row).
 TARGETS: tuple[tuple[str, Any], ...] = (
-    ('zero faults (none latched, none recovered)',
-     lambda r: r['faults'] == 0 and r['recoveries'] == 0),
+    (
+        'zero faults (none latched, none recovered)',
+        lambda r: r['faults'] == 0 and r['recoveries'] == 0,
+    ),
     ('zero dropped cycles', lambda r: r['cycles_dropped']['total'] == 0),
     ('zero missed TPDOs', lambda r: r['tpdo_missed']['total'] == 0),
-    ('tracking RMS <= 0.1 deg, both joints',
-     lambda r: all(r['tracking'][j]['rms_deg'] is not None
-                   and r['tracking'][j]['rms_deg'] <= 0.1 for j in ACTIVE_JOINTS)),
-    ('f_x correlation within 0.02 of simulated',
-     lambda r: r['fx_correlation']['difference'] is not None
-     and abs(r['fx_correlation']['difference']) <= 0.02),
+    (
+        'tracking RMS <= 0.1 deg, both joints',
+        lambda r: all(
+            r['tracking'][j]['rms_deg'] is not None and r['tracking'][j]['rms_deg'] <= 0.1
+            for j in ACTIVE_JOINTS
+        ),
+    ),
+    (
+        'f_x correlation within 0.02 of simulated',
+        lambda r: (
+            r['fx_correlation']['difference'] is not None
+            and abs(r['fx_correlation']['difference']) <= 0.02
+        ),
+    ),
 )
 
 
@@ -110,8 +120,12 @@ def _percentiles(values: Any, scale: float = 1.0) -> dict[str, float | None]:
     if values.size == 0:
         return {'n': 0, 'p50': None, 'p99': None, 'max': None}
     p50, p99 = np.percentile(values, [50, 99])
-    return {'n': int(values.size), 'p50': float(p50), 'p99': float(p99),
-            'max': float(values.max())}
+    return {
+        'n': int(values.size),
+        'p50': float(p50),
+        'p99': float(p99),
+        'max': float(values.max()),
+    }
 
 
 Intervals = tuple[np.ndarray, np.ndarray]  # (starts, ends) of disjoint spans, Unix s
@@ -129,8 +143,9 @@ def overlapping(starts: Any, ends: Any, spans: Intervals) -> np.ndarray:
     return hit
 
 
-def log_silences(frame_times_unix_s: Any, sync_times_unix_s: Any, joint_stamps_unix_s: Any,
-                 period_s: float) -> tuple[Intervals, dict[str, Any]]:
+def log_silences(
+    frame_times_unix_s: Any, sync_times_unix_s: Any, joint_stamps_unix_s: Any, period_s: float
+) -> tuple[Intervals, dict[str, Any]]:
     """Silences of can.log between its first and last SYNC: the recorder's, or the bus's.
 
     A silence is over ``GAP_CYCLES`` cycles without a logged frame. The state node has a
@@ -138,8 +153,7 @@ def log_silences(frame_times_unix_s: Any, sync_times_unix_s: Any, joint_stamps_u
     was busy and the recorder's socket lost the frames (``lost``); else the bus was quiet
     (``quiet``: the chain stalled). Returns the lost spans and a summary.
     """
-    out: dict[str, Any] = {'lost': 0, 'lost_s': 0.0, 'lost_cycles': 0, 'quiet': 0,
-                           'quiet_s': 0.0}
+    out: dict[str, Any] = {'lost': 0, 'lost_s': 0.0, 'lost_cycles': 0, 'quiet': 0, 'quiet_s': 0.0}
     syncs = np.asarray(sync_times_unix_s, dtype=float)
     if syncs.size == 0:
         return NO_SPANS, out
@@ -160,8 +174,9 @@ def log_silences(frame_times_unix_s: Any, sync_times_unix_s: Any, joint_stamps_u
     return spans, out
 
 
-def bus_cycles(messages: list[Any], tpdo_ids: dict[str, int], period_s: float,
-               lost: Intervals = NO_SPANS) -> dict[str, Any]:
+def bus_cycles(
+    messages: list[Any], tpdo_ids: dict[str, int], period_s: float, lost: Intervals = NO_SPANS
+) -> dict[str, Any]:
     """SYNCs, missed TPDO1s and SYNC jitter of a log (frames in the order logged).
 
     The window opens at the first SYNC after every drive's first TPDO1 and closes at the
@@ -195,15 +210,19 @@ def bus_cycles(messages: list[Any], tpdo_ids: dict[str, int], period_s: float,
             missed[joint] += 1
         short += len(misses) * bool(ends[k] - starts[k] < period_s / 2)
     periods = (ends - starts)[:-1][counted[:-1]]
-    return {'syncs': len(syncs), 'syncs_excluded': int(np.count_nonzero(~counted)),
-            'tpdo1_frames': tpdos,
-            'tpdo_missed': {'total': sum(missed.values()), **missed, 'in_short_cycles': short},
-            'sync_abs_jitter_ms': _percentiles(np.abs(periods - period_s), 1e3),
-            'sync_mean_period_ms': float(1e3 * periods.mean()) if periods.size else None}
+    return {
+        'syncs': len(syncs),
+        'syncs_excluded': int(np.count_nonzero(~counted)),
+        'tpdo1_frames': tpdos,
+        'tpdo_missed': {'total': sum(missed.values()), **missed, 'in_short_cycles': short},
+        'sync_abs_jitter_ms': _percentiles(np.abs(periods - period_s), 1e3),
+        'sync_mean_period_ms': float(1e3 * periods.mean()) if periods.size else None,
+    }
 
 
-def csv_time_base(joint_stamps_s: Any, tpdo_times_unix_s: Any, start_time_unix_s: float
-                  ) -> tuple[float, float]:
+def csv_time_base(
+    joint_stamps_s: Any, tpdo_times_unix_s: Any, start_time_unix_s: float
+) -> tuple[float, float]:
     """The Unix time (s) the CSVs' ``time_s`` counts from, and the share of rows it matches.
 
     Every joint_states row is stamped with its cycle's newest TPDO1's bus time, so one
@@ -218,17 +237,20 @@ def csv_time_base(joint_stamps_s: Any, tpdo_times_unix_s: Any, start_time_unix_s
     sample = stamps[np.linspace(0, stamps.size - 1, min(200, stamps.size)).astype(int)]
     differences = []
     for stamp in sample:  # the TPDO1s within 60 s of the manifest's guess of this stamp
-        lo, hi = np.searchsorted(tpdos, [start_time_unix_s + stamp - 60.0,
-                                         start_time_unix_s + stamp + 60.0])
+        lo, hi = np.searchsorted(
+            tpdos, [start_time_unix_s + stamp - 60.0, start_time_unix_s + stamp + 60.0]
+        )
         differences.append(tpdos[lo:hi] - stamp)
-    bins, counts = np.unique(np.round(np.concatenate(differences) / MATCH_S),
-                             return_counts=True)
+    bins, counts = np.unique(np.round(np.concatenate(differences) / MATCH_S), return_counts=True)
     if bins.size == 0:
         return start_time_unix_s, 0.0
     base = float(bins[np.argmax(counts)]) * MATCH_S
     index = np.clip(np.searchsorted(tpdos, base + stamps), 1, tpdos.size - 1)
-    nearest = np.where(np.abs(tpdos[index] - base - stamps)
-                       < np.abs(tpdos[index - 1] - base - stamps), index, index - 1)
+    nearest = np.where(
+        np.abs(tpdos[index] - base - stamps) < np.abs(tpdos[index - 1] - base - stamps),
+        index,
+        index - 1,
+    )
     residual = tpdos[nearest] - base - stamps
     matched = np.abs(residual) < MATCH_S
     if not matched.any():
@@ -236,20 +258,26 @@ def csv_time_base(joint_stamps_s: Any, tpdo_times_unix_s: Any, start_time_unix_s
     return base + float(np.median(residual[matched])), float(matched.mean())
 
 
-def setpoint_counts(stamps_s: Any, start_s: float, end_s: float, period_s: float
-                    ) -> dict[str, Any]:
+def setpoint_counts(
+    stamps_s: Any, start_s: float, end_s: float, period_s: float
+) -> dict[str, Any]:
     """Setpoints stamped in [start_s, end_s) against the grid due, and holes in their stamps."""
     stamps = np.asarray(stamps_s, dtype=float)
     inside = stamps[(stamps >= start_s) & (stamps < end_s)]
     steps = np.diff(inside) / period_s
     holes = np.abs(steps - 1.0) > HOLE_TOLERANCE
-    return {'published': int(inside.size), 'due': round((end_s - start_s) / period_s),
-            'window_s': end_s - start_s, 'holes': int(holes.sum()),
-            'missing': int(np.maximum(np.round(steps[holes]) - 1, 0).sum())}
+    return {
+        'published': int(inside.size),
+        'due': round((end_s - start_s) / period_s),
+        'window_s': end_s - start_s,
+        'holes': int(holes.sum()),
+        'missing': int(np.maximum(np.round(steps[holes]) - 1, 0).sum()),
+    }
 
 
-def rpdo_latency_ms(setpoints_unix_s: Any, rpdo_times_unix_s: Any,
-                    lost: Intervals = NO_SPANS) -> dict[str, Any]:
+def rpdo_latency_ms(
+    setpoints_unix_s: Any, rpdo_times_unix_s: Any, lost: Intervals = NO_SPANS
+) -> dict[str, Any]:
     """Per setpoint stamp, the time (ms) to the first RPDO1 after it (percentiles).
 
     A setpoint whose wait overlaps a span the recorder ``lost`` is left out (``excluded``).
@@ -259,8 +287,10 @@ def rpdo_latency_ms(setpoints_unix_s: Any, rpdo_times_unix_s: Any,
     index = np.searchsorted(rpdos, stamps, side='right')
     stamps, following = stamps[index < rpdos.size], rpdos[index[index < rpdos.size]]
     keep = ~overlapping(stamps, following, lost)
-    return {**_percentiles(following[keep] - stamps[keep], 1e3),
-            'excluded': int(np.count_nonzero(~keep))}
+    return {
+        **_percentiles(following[keep] - stamps[keep], 1e3),
+        'excluded': int(np.count_nonzero(~keep)),
+    }
 
 
 def analyse_run(path: str | Path) -> dict[str, Any]:
@@ -284,11 +314,15 @@ def analyse_run(path: str | Path) -> dict[str, Any]:
     tpdo_times = [m.timestamp for m in messages if m.arbitration_id in tpdo_ids.values()]
     rpdo_times = [m.timestamp for m in messages if m.arbitration_id in rpdo_ids]
     tables = folder.read_tables()
-    base, matched = csv_time_base(tables['joint_states']['time_s'], tpdo_times,
-                                  manifest.start_time_unix_s)
-    lost, silences = log_silences([m.timestamp for m in messages],
-                                  [m.timestamp for m in messages if m.arbitration_id == SYNC_ID],
-                                  base + tables['joint_states']['time_s'], period_s)
+    base, matched = csv_time_base(
+        tables['joint_states']['time_s'], tpdo_times, manifest.start_time_unix_s
+    )
+    lost, silences = log_silences(
+        [m.timestamp for m in messages],
+        [m.timestamp for m in messages if m.arbitration_id == SYNC_ID],
+        base + tables['joint_states']['time_s'],
+        period_s,
+    )
     cycles = bus_cycles(messages, tpdo_ids, period_s, lost)
     vehicle = tables['vehicle']['time_s']
     drive_start = float(vehicle[0]) if len(vehicle) else math.nan
@@ -310,23 +344,34 @@ def analyse_run(path: str | Path) -> dict[str, Any]:
         'faults': len(extra.get('driver_faults', [])),
         'recoveries': len(extra.get('driver_recoveries', [])),
         'setpoints': setpoint_counts(setpoints, drive_start, drive_end, setpoint_period_s),
-        'cycles_dropped': {'total': backlog + incomplete, 'backlog_full': backlog,
-                           'incomplete': incomplete, 'cycles': int(state.get('cycles', 0))},
-        'syncs': cycles['syncs'], 'syncs_excluded': cycles['syncs_excluded'],
+        'cycles_dropped': {
+            'total': backlog + incomplete,
+            'backlog_full': backlog,
+            'incomplete': incomplete,
+            'cycles': int(state.get('cycles', 0)),
+        },
+        'syncs': cycles['syncs'],
+        'syncs_excluded': cycles['syncs_excluded'],
         'tpdo1_frames': cycles['tpdo1_frames'],
         'tpdo_missed': cycles['tpdo_missed'],
-        'tracking': {j: {'rms_deg': (tracking.get(j) or {}).get('rms_deg'),
-                         'max_deg': (tracking.get(j) or {}).get('max_abs_deg')}
-                     for j in ACTIVE_JOINTS},
+        'tracking': {
+            j: {
+                'rms_deg': (tracking.get(j) or {}).get('rms_deg'),
+                'max_deg': (tracking.get(j) or {}).get('max_abs_deg'),
+            }
+            for j in ACTIVE_JOINTS
+        },
         'sync_abs_jitter_ms': cycles['sync_abs_jitter_ms'],
         'sync_mean_period_ms': cycles['sync_mean_period_ms'],
         'latency_ms': rpdo_latency_ms(base + in_drive, rpdo_times, lost),
         'can_log_gaps': silences,
         'time_base_offset_s': base - manifest.start_time_unix_s,
         'time_base_matched': matched,
-        'fx_correlation': {'simulated': r_sim, 'measured': r_meas,
-                           'difference': None if r_sim is None or r_meas is None
-                           else r_meas - r_sim},
+        'fx_correlation': {
+            'simulated': r_sim,
+            'measured': r_meas,
+            'difference': None if r_sim is None or r_meas is None else r_meas - r_sim,
+        },
         'cpu_per_played_s': {name: s / played for name, s in cpu.items()},
         'durations_s': dict(manifest.durations_s),
     }
@@ -345,17 +390,34 @@ def busy_loops(count: int) -> Iterator[list[subprocess.Popen]]:
             proc.wait()
 
 
-def run_demo(folder: Path, load: int, duration: float | None, bus: str,
-             env: dict[str, str]) -> tuple[int, str]:
+def run_demo(
+    folder: Path, load: int, duration: float | None, bus: str, env: dict[str, str]
+) -> tuple[int, str]:
     """Run ``spheroplat demo`` into ``folder`` beside ``load`` busy loops; (exit code, output)."""
-    command = [sys.executable, '-m', 'spheroplat_ros.cli.main', 'demo', '--bus', bus,
-               '--no-animation', '--out', str(folder)]
+    command = [
+        sys.executable,
+        '-m',
+        'spheroplat_ros.cli.main',
+        'demo',
+        '--bus',
+        bus,
+        '--no-animation',
+        '--out',
+        str(folder),
+    ]
     if duration is not None:
         command += ['--duration', f'{duration:g}']
     guard_s = 3 * (duration or 60.0) + 300.0  # against a hang, not a timing requirement
     with busy_loops(load):
-        proc = subprocess.run(command, cwd=REPO, env=env, capture_output=True, text=True,
-                              check=False, timeout=guard_s)
+        proc = subprocess.run(
+            command,
+            cwd=REPO,
+            env=env,
+            capture_output=True,
+            text=True,
+            check=False,
+            timeout=guard_s,
+        )
     return proc.returncode, proc.stdout + proc.stderr
 
 
@@ -373,59 +435,99 @@ def table(rows: list[dict[str, Any]]) -> str:
     """The printed table: one line per load, then the targets, met or missed."""
     done = [r for r in rows if 'error' not in r]
     names = sorted({name for r in done for name in r['cpu_per_played_s']})
-    head = (f"{'load':>4} {'faults':>6} {'recov':>5} {'setpoints':>11} {'holes':>5} "
-            f"{'dropped':>7} {'TPDO miss':>9} {'yaw rms/max':>13} {'crank rms/max':>13} "
-            f"{'SYNC|j| p50/p99':>15} {'lat p50/p99':>11} {'f_x r meas/sim':>14} "
-            f"{'diff':>6} " + ' '.join(f'{n[:9]:>9}' for n in names))
+    head = (
+        f'{"load":>4} {"faults":>6} {"recov":>5} {"setpoints":>11} {"holes":>5} '
+        f'{"dropped":>7} {"TPDO miss":>9} {"yaw rms/max":>13} {"crank rms/max":>13} '
+        f'{"SYNC|j| p50/p99":>15} {"lat p50/p99":>11} {"f_x r meas/sim":>14} '
+        f'{"diff":>6} ' + ' '.join(f'{n[:9]:>9}' for n in names)
+    )
     lines = [head, '-' * len(head)]
     for r in rows:
         if 'error' in r:
-            lines.append(f"{r['load']:>4} demo failed: {r['error']}")
+            lines.append(f'{r["load"]:>4} demo failed: {r["error"]}')
             continue
-        s, t, j, lat, fx = (r['setpoints'], r['tracking'], r['sync_abs_jitter_ms'],
-                            r['latency_ms'], r['fx_correlation'])
+        s, t, j, lat, fx = (
+            r['setpoints'],
+            r['tracking'],
+            r['sync_abs_jitter_ms'],
+            r['latency_ms'],
+            r['fx_correlation'],
+        )
         lines.append(
-            f"{r['load']:>4} {r['faults']:>6} {r['recoveries']:>5} "
-            f"{s['published']:>5}/{s['due']:<5} {s['holes']:>5} "
-            f"{r['cycles_dropped']['total']:>7} {r['tpdo_missed']['total']:>9} "
-            + ' '.join(f"{_f(t[k]['rms_deg'], '.3f'):>6}/{_f(t[k]['max_deg'], '.3f'):<6}"
-                       for k in ACTIVE_JOINTS)
-            + f" {_f(j['p50'], '.3f'):>7}/{_f(j['p99'], '.3f'):<7} "
-            f"{_f(lat['p50'], '.2f'):>5}/{_f(lat['p99'], '.2f'):<5} "
-            f"{_f(fx['measured'], '.3f'):>6}/{_f(fx['simulated'], '.3f'):<7} "
-            f"{_f(fx['difference'], '+.3f'):>6} "
-            + ' '.join(f"{_f(r['cpu_per_played_s'].get(n), '.3f'):>9}" for n in names))
-    lines.append('(setpoints: published/due in the drive window; dropped: backlog full + '
-                 'incomplete cycles; tracking: deg; SYNC |period - cycle| and setpoint -> '
-                 'next RPDO1: ms; CPU: s per s of played drive, per process)')
-    lost = ', '.join(f"load {r['load']}: {g['lost']} ({g['lost_s']:.2f} s, "
-                     f"{g['lost_cycles']} cycles)" for r in done for g in [r['can_log_gaps']])
-    quiet = ', '.join(f"load {r['load']}: {g['quiet']} ({g['quiet_s']:.2f} s)"
-                      for r in done for g in [r['can_log_gaps']])
-    lines.append(f'(can.log silences with cycles in joint_states, frames the recorder lost, '
-                 f'left out of SYNC, TPDO and latency figures: {lost}; silences of the bus: '
-                 f'{quiet})')
+            f'{r["load"]:>4} {r["faults"]:>6} {r["recoveries"]:>5} '
+            f'{s["published"]:>5}/{s["due"]:<5} {s["holes"]:>5} '
+            f'{r["cycles_dropped"]["total"]:>7} {r["tpdo_missed"]["total"]:>9} '
+            + ' '.join(
+                f'{_f(t[k]["rms_deg"], ".3f"):>6}/{_f(t[k]["max_deg"], ".3f"):<6}'
+                for k in ACTIVE_JOINTS
+            )
+            + f' {_f(j["p50"], ".3f"):>7}/{_f(j["p99"], ".3f"):<7} '
+            f'{_f(lat["p50"], ".2f"):>5}/{_f(lat["p99"], ".2f"):<5} '
+            f'{_f(fx["measured"], ".3f"):>6}/{_f(fx["simulated"], ".3f"):<7} '
+            f'{_f(fx["difference"], "+.3f"):>6} '
+            + ' '.join(f'{_f(r["cpu_per_played_s"].get(n), ".3f"):>9}' for n in names)
+        )
+    lines.append(
+        '(setpoints: published/due in the drive window; dropped: backlog full + '
+        'incomplete cycles; tracking: deg; SYNC |period - cycle| and setpoint -> '
+        'next RPDO1: ms; CPU: s per s of played drive, per process)'
+    )
+    lost = ', '.join(
+        f'load {r["load"]}: {g["lost"]} ({g["lost_s"]:.2f} s, {g["lost_cycles"]} cycles)'
+        for r in done
+        for g in [r['can_log_gaps']]
+    )
+    quiet = ', '.join(
+        f'load {r["load"]}: {g["quiet"]} ({g["quiet_s"]:.2f} s)'
+        for r in done
+        for g in [r['can_log_gaps']]
+    )
+    lines.append(
+        f'(can.log silences with cycles in joint_states, frames the recorder lost, '
+        f'left out of SYNC, TPDO and latency figures: {lost}; silences of the bus: '
+        f'{quiet})'
+    )
     lines.append('')
-    lines.append(f"{'target':<46} " + ' '.join(f"{'load ' + str(r['load']):>8}" for r in done))
+    lines.append(f'{"target":<46} ' + ' '.join(f'{"load " + str(r["load"]):>8}' for r in done))
     for name, _test in TARGETS:
-        lines.append(f'{name:<46} ' + ' '.join(
-            f"{'met' if r['targets'][name] else 'MISSED':>8}" for r in done))
+        lines.append(
+            f'{name:<46} '
+            + ' '.join(f'{"met" if r["targets"][name] else "MISSED":>8}' for r in done)
+        )
     return '\n'.join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--load', type=int, nargs='+', default=[0, 1], metavar='N',
-                        help='busy-loop processes beside the demo, one row each (default 0 1)')
-    parser.add_argument('--duration', type=float, default=None, metavar='S',
-                        help='play only the first S s of the drive (default: all 60 s)')
-    parser.add_argument('--bus', choices=('auto', 'vcan0', 'udp'), default='auto',
-                        help="the demo's --bus (default auto: vcan0 where it opens, else udp)")
+    parser.add_argument(
+        '--load',
+        type=int,
+        nargs='+',
+        default=[0, 1],
+        metavar='N',
+        help='busy-loop processes beside the demo, one row each (default 0 1)',
+    )
+    parser.add_argument(
+        '--duration',
+        type=float,
+        default=None,
+        metavar='S',
+        help='play only the first S s of the drive (default: all 60 s)',
+    )
+    parser.add_argument(
+        '--bus',
+        choices=('auto', 'vcan0', 'udp'),
+        default='auto',
+        help="the demo's --bus (default auto: vcan0 where it opens, else udp)",
+    )
     parser.add_argument('--tiny', action='store_true', help='a 3 s drive, load 0 (smoke test)')
     parser.add_argument('--out', type=Path, default=REPO / 'build' / 'bench' / 'bench_chain.json')
-    parser.add_argument('--runs', type=Path, default=None,
-                        help='where the run folders go (default: beside --out, '
-                             '<out>_runs/load<N>)')
+    parser.add_argument(
+        '--runs',
+        type=Path,
+        default=None,
+        help='where the run folders go (default: beside --out, <out>_runs/load<N>)',
+    )
     args = parser.parse_args(argv)
     if args.tiny:
         args.duration, args.load = 3.0, [0]
@@ -443,22 +545,41 @@ def main(argv: list[str] | None = None) -> int:
         code, output = run_demo(folder, load, args.duration, args.bus, env)
         (runs / f'load{load}.out').write_text(output)
         if code != 0 or not folder.joinpath('evaluation.json').is_file():
-            rows.append({'load': load, 'folder': str(folder),
-                         'error': f'exit {code}: {output.strip().splitlines()[-1:]}'})
+            rows.append(
+                {
+                    'load': load,
+                    'folder': str(folder),
+                    'error': f'exit {code}: {output.strip().splitlines()[-1:]}',
+                }
+            )
             continue
         row = {'load': load, 'folder': str(folder), **analyse_run(folder)}
         row['targets'] = targets(row)
         rows.append(row)
     print(table(rows))
     drive = rows[0].get('durations_s', {}).get('drive') if rows else None
-    print(f"({_f(drive, '.1f')} s drive per row, bus {rows[0].get('bus') if rows else '?'}, "
-          f'{os.cpu_count()} CPUs; CSV time base - run.json start_time_unix_s: '
-          + ', '.join(f"{_f(r.get('time_base_offset_s'), '+.3f')} s" for r in rows) + ')')
+    print(
+        f'({_f(drive, ".1f")} s drive per row, bus {rows[0].get("bus") if rows else "?"}, '
+        f'{os.cpu_count()} CPUs; CSV time base - run.json start_time_unix_s: '
+        + ', '.join(f'{_f(r.get("time_base_offset_s"), "+.3f")} s' for r in rows)
+        + ')'
+    )
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({
-        'host': os.uname().nodename, 'cpus': os.cpu_count(), 'load_avg': os.getloadavg(),
-        'duration_s': args.duration, 'loads': args.load, 'busy_loop': BUSY_LOOP,
-        'targets': [name for name, _ in TARGETS], 'rows': rows}, indent=2))
+    args.out.write_text(
+        json.dumps(
+            {
+                'host': os.uname().nodename,
+                'cpus': os.cpu_count(),
+                'load_avg': os.getloadavg(),
+                'duration_s': args.duration,
+                'loads': args.load,
+                'busy_loop': BUSY_LOOP,
+                'targets': [name for name, _ in TARGETS],
+                'rows': rows,
+            },
+            indent=2,
+        )
+    )
     print(f'wrote {args.out}')
     return 1 if any('error' in r for r in rows) else 0
 

@@ -45,8 +45,12 @@ class LfilterStepper:
         self.filter = discrete
         b_a = []
         for row in (0, 1):
-            num, den = signal.ss2tf(discrete.a, discrete.b.reshape(-1, 1),
-                                    discrete.c[row:row + 1], discrete.d[row:row + 1])
+            num, den = signal.ss2tf(
+                discrete.a,
+                discrete.b.reshape(-1, 1),
+                discrete.c[row : row + 1],
+                discrete.d[row : row + 1],
+            )
             b_a.append((num[0], den))
         self._coefficients = b_a
         self.reset()
@@ -58,8 +62,10 @@ class LfilterStepper:
         self._zi = [signal.lfilter_zi(b, a) * u for b, a in self._coefficients]
 
     def output(self, u: float) -> tuple[float, float]:
-        return tuple(float(signal.lfilter(b, a, [u], zi=zi)[0][0])
-                     for (b, a), zi in zip(self._coefficients, self._zi, strict=True))
+        return tuple(
+            float(signal.lfilter(b, a, [u], zi=zi)[0][0])
+            for (b, a), zi in zip(self._coefficients, self._zi, strict=True)
+        )
 
     def step(self, u: float) -> tuple[float, float]:
         out = []
@@ -86,8 +92,10 @@ def run_steps(washout: ClassicalWashout, steps: int) -> tuple[float, np.ndarray]
     """Seconds per step over ``steps`` steps of the demo drive (looped), and the setpoints."""
     drive = demo_drive()
     lap = drive.duration + 0.01
-    samples = [(float(t), tuple(f), tuple(w)) for t, f, w in
-               zip(drive.time, drive.specific_force, drive.angular_velocity, strict=True)]
+    samples = [
+        (float(t), tuple(f), tuple(w))
+        for t, f, w in zip(drive.time, drive.specific_force, drive.angular_velocity, strict=True)
+    ]
     dt = washout.config.dt
     out = np.empty((steps, 2))
     k, lap_start = int(np.searchsorted(drive.time, START)), 0.0
@@ -118,8 +126,12 @@ def bench_inverse_kinematics(samples: int) -> dict[str, float]:
         kin.crank_rates(float(t), 0.01)
     t_closed = (time.perf_counter() - t0) / samples
     error = max(abs(table(float(t))[0] - float(kin.crank_from_tilt(float(t)))) for t in tilts)
-    return {'table_us': 1e6 * t_table, 'closed_form_us': 1e6 * t_closed,
-            'ratio_closed_over_table': t_closed / t_table, 'max_error_rad': error}
+    return {
+        'table_us': 1e6 * t_table,
+        'closed_form_us': 1e6 * t_closed,
+        'ratio_closed_over_table': t_closed / t_table,
+        'max_error_rad': error,
+    }
 
 
 def bench_executor(kind: str, seconds: float) -> dict[str, float]:
@@ -136,8 +148,10 @@ def bench_executor(kind: str, seconds: float) -> dict[str, float]:
     context = Context()
     rclpy.init(context=context)
     try:
-        node = CueingNode(context=context, parameter_overrides=[
-            Parameter('cueing.output_rate', value=OUTPUT_RATE)])
+        node = CueingNode(
+            context=context,
+            parameter_overrides=[Parameter('cueing.output_rate', value=OUTPUT_RATE)],
+        )
         peer = rclpy.create_node('bench_vehicle', context=context)
         publisher = peer.create_publisher(Imu, 'vehicle/imu', 10)
 
@@ -148,8 +162,11 @@ def bench_executor(kind: str, seconds: float) -> dict[str, float]:
             publisher.publish(message)
 
         peer.create_timer(0.01, publish)
-        executor = EventsExecutor(context=context) if kind == 'events' \
+        executor = (
+            EventsExecutor(context=context)
+            if kind == 'events'
             else SingleThreadedExecutor(context=context)
+        )
         executor.add_node(node)
         executor.add_node(peer)
         warm = time.monotonic() + min(0.5, seconds / 4)
@@ -168,11 +185,13 @@ def bench_executor(kind: str, seconds: float) -> dict[str, float]:
         peer.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
-    return {'setpoints_per_s': published / elapsed,
-            'fraction_of_1khz': published / elapsed / OUTPUT_RATE,
-            'late_fraction': late / max(published, 1),
-            'cpu_us_per_setpoint': 1e6 * cpu / max(published, 1),
-            'cpu_fraction': cpu / elapsed}
+    return {
+        'setpoints_per_s': published / elapsed,
+        'fraction_of_1khz': published / elapsed / OUTPUT_RATE,
+        'late_fraction': late / max(published, 1),
+        'cpu_us_per_setpoint': 1e6 * cpu / max(published, 1),
+        'cpu_fraction': cpu / elapsed,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -193,27 +212,37 @@ def main(argv: list[str] | None = None) -> int:
         'setpoint_agreement_rad': agreement,
         'steps_per_1ms_budget': 1e-3 / fast_s,
         'inverse_kinematics': bench_inverse_kinematics(max(args.steps // 10, 10)),
-        'executors': {kind: bench_executor(kind, args.seconds)
-                      for kind in ('single_threaded', 'events')},
+        'executors': {
+            kind: bench_executor(kind, args.seconds) for kind in ('single_threaded', 'events')
+        },
     }
     ex = results['executors']
-    results['events_cpu_ratio'] = (ex['single_threaded']['cpu_us_per_setpoint']
-                                   / ex['events']['cpu_us_per_setpoint'])
+    results['events_cpu_ratio'] = (
+        ex['single_threaded']['cpu_us_per_setpoint'] / ex['events']['cpu_us_per_setpoint']
+    )
     ik = results['inverse_kinematics']
-    print(f"cueing step:       {results['step_us']:8.1f} µs  "
-          f"({results['steps_per_1ms_budget']:.0f} steps fit in a 1 kHz period)")
-    print(f"naive lfilter:     {results['naive_lfilter_step_us']:8.1f} µs  "
-          f"ratio naive/ours {results['ratio_naive_over_ours']:.1f}  "
-          f"(setpoints agree to {agreement:.1e} rad)")
-    print(f"inverse kinematics: table {ik['table_us']:.2f} µs, closed form "
-          f"{ik['closed_form_us']:.1f} µs (ratio {ik['ratio_closed_over_table']:.0f}, "
-          f"table error {ik['max_error_rad']:.1e} rad)")
+    print(
+        f'cueing step:       {results["step_us"]:8.1f} µs  '
+        f'({results["steps_per_1ms_budget"]:.0f} steps fit in a 1 kHz period)'
+    )
+    print(
+        f'naive lfilter:     {results["naive_lfilter_step_us"]:8.1f} µs  '
+        f'ratio naive/ours {results["ratio_naive_over_ours"]:.1f}  '
+        f'(setpoints agree to {agreement:.1e} rad)'
+    )
+    print(
+        f'inverse kinematics: table {ik["table_us"]:.2f} µs, closed form '
+        f'{ik["closed_form_us"]:.1f} µs (ratio {ik["ratio_closed_over_table"]:.0f}, '
+        f'table error {ik["max_error_rad"]:.1e} rad)'
+    )
     for kind, r in ex.items():
-        print(f"node at 1 kHz, {kind:15s}: {r['setpoints_per_s']:7.1f} setpoints/s, "
-              f"{100 * r['late_fraction']:.1f} % caught up late, "
-              f"{r['cpu_us_per_setpoint']:.0f} µs CPU each, {100 * r['cpu_fraction']:.0f} % of "
-              'a core')
-    print(f"EventsExecutor uses {results['events_cpu_ratio']:.2f}x less CPU per setpoint")
+        print(
+            f'node at 1 kHz, {kind:15s}: {r["setpoints_per_s"]:7.1f} setpoints/s, '
+            f'{100 * r["late_fraction"]:.1f} % caught up late, '
+            f'{r["cpu_us_per_setpoint"]:.0f} µs CPU each, {100 * r["cpu_fraction"]:.0f} % of '
+            'a core'
+        )
+    print(f'EventsExecutor uses {results["events_cpu_ratio"]:.2f}x less CPU per setpoint')
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(results, indent=2) + '\n')

@@ -77,12 +77,19 @@ YAW_RPDO = 0x201
 def relaxed_params(channel: str, period: float) -> dict[str, Any]:
     """platform.yaml on the virtual bus; supervision times a loaded host keeps."""
     params = load_parameters()
-    params.update({
-        'can.interface': 'virtual', 'can.channel': channel, 'can.cycle_period': period,
-        'can.tpdo_missing_cycles': 100, 'can.master_heartbeat_period': 0.3,
-        'can.drive_heartbeat_period': 0.3, 'drives.yaw.following_error_window': 2_000_000,
-        'drives.crank.following_error_window': 4_000_000, 'driver.use_bcm_sync': False,
-    })
+    params.update(
+        {
+            'can.interface': 'virtual',
+            'can.channel': channel,
+            'can.cycle_period': period,
+            'can.tpdo_missing_cycles': 100,
+            'can.master_heartbeat_period': 0.3,
+            'can.drive_heartbeat_period': 0.3,
+            'drives.yaw.following_error_window': 2_000_000,
+            'drives.crank.following_error_window': 4_000_000,
+            'driver.use_bcm_sync': False,
+        }
+    )
     return params
 
 
@@ -119,9 +126,14 @@ def _stats(values: list[float]) -> dict[str, float]:
     if not values:
         return {'n': 0}
     ordered = sorted(values)
-    return {'n': len(values), 'mean': statistics.fmean(values),
-            'stdev': statistics.pstdev(values), 'p50': statistics.median(values),
-            'p99': ordered[int(0.99 * (len(ordered) - 1))], 'max': ordered[-1]}
+    return {
+        'n': len(values),
+        'mean': statistics.fmean(values),
+        'stdev': statistics.pstdev(values),
+        'p50': statistics.median(values),
+        'p99': ordered[int(0.99 * (len(ordered) - 1))],
+        'max': ordered[-1],
+    }
 
 
 def sync_jitter(stamps: list[float], period: float) -> dict[str, float]:
@@ -129,15 +141,20 @@ def sync_jitter(stamps: list[float], period: float) -> dict[str, float]:
     jitter = [abs(p - 1e3 * period) for p in periods]
     out = {'syncs': float(len(stamps))}
     if periods:
-        out.update({'mean_period_ms': statistics.fmean(periods),
-                    'stdev_ms': statistics.pstdev(periods),
-                    'p99_abs_jitter_ms': sorted(jitter)[int(0.99 * (len(jitter) - 1))],
-                    'max_abs_jitter_ms': max(jitter)})
+        out.update(
+            {
+                'mean_period_ms': statistics.fmean(periods),
+                'stdev_ms': statistics.pstdev(periods),
+                'p99_abs_jitter_ms': sorted(jitter)[int(0.99 * (len(jitter) - 1))],
+                'max_abs_jitter_ms': max(jitter),
+            }
+        )
     return out
 
 
-def measure(spy: Spy, publish: Callable[[float], None], period: float, seconds: float,
-            samples: int) -> tuple[dict[str, float], float, dict[str, float]]:
+def measure(
+    spy: Spy, publish: Callable[[float], None], period: float, seconds: float, samples: int
+) -> tuple[dict[str, float], float, dict[str, float]]:
     """Jitter over ``seconds`` of steady cycling, then ``samples`` setpoint steps."""
     publish(0.0)
     time.sleep(0.3)
@@ -198,24 +215,36 @@ def setpoint_publisher(context: Context) -> tuple[Node, Callable[[float], None]]
     """A node of its own publishing platform/setpoint; ``publish(yaw)`` (crank at 0)."""
     node = rclpy.create_node('bench_publisher', context=context)
     pub = node.create_publisher(JointState, 'platform/setpoint', 10)
-    return node, lambda yaw: pub.publish(JointState(name=['yaw', 'crank'],
-                                                    position=[yaw, 0.0]))
+    return node, lambda yaw: pub.publish(JointState(name=['yaw', 'crank'], position=[yaw, 0.0]))
 
 
-def row_driver_node(context: Context, period: float, periodic_sync: bool, seconds: float,
-                    samples: int) -> Row:
+def row_driver_node(
+    context: Context, period: float, periodic_sync: bool, seconds: float, samples: int
+) -> Row:
     channel = f'bench-{next(_channels)}'
     params = relaxed_params(channel, period)
     with drives_on(channel, params):
         spy = Spy(channel)
         bus = can.Bus(interface='virtual', channel=channel, receive_own_messages=periodic_sync)
-        overrides = {k: params[k] for k in (
-            'can.interface', 'can.channel', 'can.cycle_period', 'can.tpdo_missing_cycles',
-            'can.master_heartbeat_period', 'can.drive_heartbeat_period',
-            'drives.yaw.following_error_window', 'drives.crank.following_error_window')}
+        overrides = {
+            k: params[k]
+            for k in (
+                'can.interface',
+                'can.channel',
+                'can.cycle_period',
+                'can.tpdo_missing_cycles',
+                'can.master_heartbeat_period',
+                'can.drive_heartbeat_period',
+                'drives.yaw.following_error_window',
+                'drives.crank.following_error_window',
+            )
+        }
         overrides['driver.use_bcm_sync'] = periodic_sync
-        node = DriverNode(bus=bus, context=context, parameter_overrides=[
-            Parameter(k, value=v) for k, v in overrides.items()])
+        node = DriverNode(
+            bus=bus,
+            context=context,
+            parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()],
+        )
         publisher_node, publish = setpoint_publisher(context)
         executor = QueueOnceMultiThreadedExecutor(num_threads=4, context=context)
         executor.add_node(node)
@@ -223,10 +252,10 @@ def row_driver_node(context: Context, period: float, periodic_sync: bool, second
             with spinning(executor):
                 node.trigger_configure()
                 node.trigger_activate()
-                assert node.master is not None and node.master.phase.value == 'enabled', \
+                assert node.master is not None and node.master.phase.value == 'enabled', (
                     node.master.status() if node.master else 'no master'
-                jitter, per_sync, latency = measure(
-                    spy, publish, period, seconds, samples)
+                )
+                jitter, per_sync, latency = measure(spy, publish, period, seconds, samples)
                 node.trigger_deactivate()
                 node.trigger_cleanup()
         finally:
@@ -265,29 +294,33 @@ class TimerNode(Node):
         super().__init__('bench_timer', context=context)
         self.master = master
         group = MutuallyExclusiveCallbackGroup()
-        self.create_subscription(JointState, 'platform/setpoint', self._on_setpoint, 10,
-                                 callback_group=group)
+        self.create_subscription(
+            JointState, 'platform/setpoint', self._on_setpoint, 10, callback_group=group
+        )
         self.create_timer(master.config.cycle_period, self._on_timer, callback_group=group)
 
     def _on_setpoint(self, msg: JointState) -> None:
-        self.master.set_setpoint(parse_setpoint(msg.name, msg.position, msg.velocity,
-                                                self.master.clock()))
+        self.master.set_setpoint(
+            parse_setpoint(msg.name, msg.position, msg.velocity, self.master.clock())
+        )
 
     def _on_timer(self) -> None:
         self.master.cycle()
         self.master.tick()
 
 
-def row_timer(context: Context, period: float, kind: str, seconds: float,
-              samples: int) -> Row:
+def row_timer(context: Context, period: float, kind: str, seconds: float, samples: int) -> Row:
     channel = f'bench-{next(_channels)}'
     params = relaxed_params(channel, period)
     with drives_on(channel, params), enabled_master(channel, params) as master:
         spy = Spy(channel)
         node = TimerNode(master, context)
         publisher_node, publish = setpoint_publisher(context)
-        executor = (EventsExecutor(context=context) if kind == 'events'
-                    else SingleThreadedExecutor(context=context))
+        executor = (
+            EventsExecutor(context=context)
+            if kind == 'events'
+            else SingleThreadedExecutor(context=context)
+        )
         executor.add_node(node)
         # Spun by this (the main) thread: EventsExecutor.spin() on another thread fires a
         # timer once and never returns from shutdown() (rclpy 7.1.6); the measurement runs
@@ -297,8 +330,7 @@ def row_timer(context: Context, period: float, kind: str, seconds: float,
 
         def work() -> None:
             try:
-                result.append(measure(spy, publish, period,
-                                      seconds, samples))
+                result.append(measure(spy, publish, period, seconds, samples))
             finally:
                 done.set()
 
@@ -313,8 +345,11 @@ def row_timer(context: Context, period: float, kind: str, seconds: float,
             node.destroy_node()
             publisher_node.destroy_node()
             spy.close()
-    name = 'control timer, EventsExecutor' if kind == 'events' \
+    name = (
+        'control timer, EventsExecutor'
+        if kind == 'events'
         else 'control timer, SingleThreadedExecutor'
+    )
     return Row(name, 1.0 / period, jitter, per_sync, latency)
 
 
@@ -326,13 +361,20 @@ def row_cycle_runner(period: float, seconds: float, samples: int) -> Row:
         runner = CycleRunner(master).start()
         try:
             jitter, per_sync, latency = measure(
-                spy, lambda y: master.set_setpoint(parse_setpoint(
-                    ['yaw', 'crank'], [y, 0.0], [], master.clock())), period, seconds, samples)
+                spy,
+                lambda y: master.set_setpoint(
+                    parse_setpoint(['yaw', 'crank'], [y, 0.0], [], master.clock())
+                ),
+                period,
+                seconds,
+                samples,
+            )
         finally:
             runner.stop()
             spy.close()
-    return Row('CycleRunner thread (no ROS; setpoint by call)', 1.0 / period, jitter,
-               per_sync, latency)
+    return Row(
+        'CycleRunner thread (no ROS; setpoint by call)', 1.0 / period, jitter, per_sync, latency
+    )
 
 
 def row_canopen(context: Context, period: float, seconds: float, samples: int) -> Row:
@@ -352,8 +394,11 @@ def row_canopen(context: Context, period: float, seconds: float, samples: int) -
             node.rpdo.read(from_od=True)  # the drives' fixed mapping, no SDO needed
             rpdo = node.rpdo[1]
             rpdo['Controlword'].raw = 0x0F
-            rpdo['Target position'].raw = MasterConfig.from_parameters(params).drive(
-                joint).scaling.to_counts(at_rest[joint] or 0.0)
+            rpdo['Target position'].raw = (
+                MasterConfig.from_parameters(params)
+                .drive(joint)
+                .scaling.to_counts(at_rest[joint] or 0.0)
+            )
             nodes[joint] = rpdo
         scaling = MasterConfig.from_parameters(params).drive('yaw').scaling
         heartbeat = network.send_periodic(0x77F, b'\x05', 0.1)
@@ -372,8 +417,7 @@ def row_canopen(context: Context, period: float, seconds: float, samples: int) -
         executor.add_node(sub_node)
         try:
             with spinning(executor):
-                jitter, per_sync, latency = measure(
-                    spy, publish, period, seconds, samples)
+                jitter, per_sync, latency = measure(spy, publish, period, seconds, samples)
         finally:
             network.sync.stop()
             heartbeat.stop()
@@ -381,13 +425,16 @@ def row_canopen(context: Context, period: float, seconds: float, samples: int) -
             sub_node.destroy_node()
             publisher_node.destroy_node()
             spy.close()
-    return Row('canopen sync.start + rpdo[1].start (no limiter)', 1.0 / period, jitter,
-               per_sync, latency)
+    return Row(
+        'canopen sync.start + rpdo[1].start (no limiter)', 1.0 / period, jitter, per_sync, latency
+    )
 
 
 def table(rows: list[Row]) -> str:
-    head = (f"{'row':<48} {'Hz':>5} {'SYNC mean':>9} {'stdev':>6} {'p99|j|':>7} "
-            f"{'max|j|':>7} {'RPDO/SYNC':>9} {'lat p50':>8} {'lat p99':>8} {'lat max':>8}")
+    head = (
+        f'{"row":<48} {"Hz":>5} {"SYNC mean":>9} {"stdev":>6} {"p99|j|":>7} '
+        f'{"max|j|":>7} {"RPDO/SYNC":>9} {"lat p50":>8} {"lat p99":>8} {"lat max":>8}'
+    )
     lines = [head, '-' * len(head), '(SYNC period and jitter, latency: ms)']
     for r in rows:
         s, lat = r.sync, r.latency_ms
@@ -397,7 +444,8 @@ def table(rows: list[Row]) -> str:
             f'{s.get("p99_abs_jitter_ms", float("nan")):>7.3f} '
             f'{s.get("max_abs_jitter_ms", float("nan")):>7.3f} {r.rpdo_per_sync:>9.2f} '
             f'{lat.get("p50", float("nan")):>8.3f} {lat.get("p99", float("nan")):>8.3f} '
-            f'{lat.get("max", float("nan")):>8.3f}')
+            f'{lat.get("max", float("nan")):>8.3f}'
+        )
     return '\n'.join(lines)
 
 
@@ -407,8 +455,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--seconds', type=float, default=3.0, help='s of jitter per row')
     parser.add_argument('--samples', type=int, default=40, help='latency samples per row')
     parser.add_argument('--rates', type=float, nargs='+', default=[250.0, 1000.0])
-    parser.add_argument('--out', type=Path, default=REPO / 'build' / 'bench' /
-                        'bench_driver.json')
+    parser.add_argument('--out', type=Path, default=REPO / 'build' / 'bench' / 'bench_driver.json')
     args = parser.parse_args(argv)
     if args.tiny:
         args.seconds, args.samples = 0.3, 2
@@ -420,12 +467,14 @@ def main(argv: list[str] | None = None) -> int:
         for rate in args.rates:
             period = 1.0 / rate
             timing = (args.seconds, args.samples)
-            for make, first in ((row_driver_node, (context, period, False)),
-                                (row_driver_node, (context, period, True)),
-                                (row_timer, (context, period, 'single')),
-                                (row_timer, (context, period, 'events')),
-                                (row_cycle_runner, (period,)),
-                                (row_canopen, (context, period))):
+            for make, first in (
+                (row_driver_node, (context, period, False)),
+                (row_driver_node, (context, period, True)),
+                (row_timer, (context, period, 'single')),
+                (row_timer, (context, period, 'events')),
+                (row_cycle_runner, (period,)),
+                (row_canopen, (context, period)),
+            ):
                 row = make(*first, *timing)  # type: ignore[operator]
                 rows.append(row)
                 print(f'{row.name} @ {row.rate_hz:.0f} Hz: done', file=sys.stderr, flush=True)
@@ -433,10 +482,19 @@ def main(argv: list[str] | None = None) -> int:
         rclpy.try_shutdown(context=context)
     print(table(rows))
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({
-        'host': os.uname().nodename, 'cpus': os.cpu_count(), 'load_avg': os.getloadavg(),
-        'bus': 'python-can virtual (in-process)', 'step_rad': STEP,
-        'rows': [r.__dict__ for r in rows]}, indent=2))
+    args.out.write_text(
+        json.dumps(
+            {
+                'host': os.uname().nodename,
+                'cpus': os.cpu_count(),
+                'load_avg': os.getloadavg(),
+                'bus': 'python-can virtual (in-process)',
+                'step_rad': STEP,
+                'rows': [r.__dict__ for r in rows],
+            },
+            indent=2,
+        )
+    )
     print(f'wrote {args.out}')
     return 0
 

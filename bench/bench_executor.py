@@ -52,8 +52,10 @@ from spheroplat_ros.core.config import use_loopback_dds  # noqa: E402
 from spheroplat_ros.nodes.driver_node import DriverNode  # noqa: E402
 from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor  # noqa: E402
 
-EXECUTORS = {'rclpy MultiThreadedExecutor': MultiThreadedExecutor,
-             'QueueOnceMultiThreadedExecutor': QueueOnceMultiThreadedExecutor}
+EXECUTORS = {
+    'rclpy MultiThreadedExecutor': MultiThreadedExecutor,
+    'QueueOnceMultiThreadedExecutor': QueueOnceMultiThreadedExecutor,
+}
 _channels = itertools.count()
 
 
@@ -88,21 +90,34 @@ def _max_gap_ms(stamps: list[float]) -> float:
     return max((1e3 * (b - a) for a, b in itertools.pairwise(stamps)), default=float('inf'))
 
 
-def row(context: Context, name: str, cycle_s: float, seconds: float,
-        setpoint_period_s: float) -> Row:
+def row(
+    context: Context, name: str, cycle_s: float, seconds: float, setpoint_period_s: float
+) -> Row:
     channel = f'bench-executor-{next(_channels)}'
     params = relaxed_params(channel, cycle_s)
-    overrides = {k: params[k] for k in (
-        'can.interface', 'can.channel', 'can.cycle_period', 'can.tpdo_missing_cycles',
-        'can.master_heartbeat_period', 'can.drive_heartbeat_period',
-        'drives.yaw.following_error_window', 'drives.crank.following_error_window')}
+    overrides = {
+        k: params[k]
+        for k in (
+            'can.interface',
+            'can.channel',
+            'can.cycle_period',
+            'can.tpdo_missing_cycles',
+            'can.master_heartbeat_period',
+            'can.drive_heartbeat_period',
+            'drives.yaw.following_error_window',
+            'drives.crank.following_error_window',
+        )
+    }
     overrides['driver.use_bcm_sync'] = False
     trips = _WatchdogTrips()
     logging.getLogger('spheroplat_ros.core.driver.drive_master').addHandler(trips)
     with drives_on(channel, params):
         bus = can.Bus(interface='virtual', channel=channel)
-        node = DriverNode(bus=bus, context=context, parameter_overrides=[
-            Parameter(k, value=v) for k, v in overrides.items()])
+        node = DriverNode(
+            bus=bus,
+            context=context,
+            parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()],
+        )
         monitor = rclpy.create_node('bench_monitor', context=context)
         monitor.create_subscription(DiagnosticArray, '/diagnostics', lambda _msg: None, 10)
         publisher = monitor.create_publisher(JointState, 'platform/setpoint', 10)
@@ -138,9 +153,19 @@ def row(context: Context, name: str, cycle_s: float, seconds: float,
             wall = time.monotonic() - start
             cpu = (time.process_time() - cpu0) / wall
             master.set_setpoint, master.cycle = set_setpoint, cycle
-            result = Row(name, 1e3 * cycle_s, wall, sent, len(received), _max_gap_ms(received),
-                         len(cycles), round(wall / cycle_s), _max_gap_ms(cycles), trips.trips,
-                         cpu)
+            result = Row(
+                name,
+                1e3 * cycle_s,
+                wall,
+                sent,
+                len(received),
+                _max_gap_ms(received),
+                len(cycles),
+                round(wall / cycle_s),
+                _max_gap_ms(cycles),
+                trips.trips,
+                cpu,
+            )
             node.trigger_deactivate()
             node.trigger_cleanup()
         finally:
@@ -154,14 +179,17 @@ def row(context: Context, name: str, cycle_s: float, seconds: float,
 
 
 def table(rows: list[Row]) -> str:
-    lines = ['| executor | cycle | setpoints sent / received | max setpoint gap | cycles run / '
-             'due | max cycle gap | watchdog trips | CPU (cores) |',
-             '|---|---|---|---|---|---|---|---|']
+    lines = [
+        '| executor | cycle | setpoints sent / received | max setpoint gap | cycles run / '
+        'due | max cycle gap | watchdog trips | CPU (cores) |',
+        '|---|---|---|---|---|---|---|---|',
+    ]
     for r in rows:
         lines.append(
             f'| {r.name} | {r.cycle_ms:g} ms | {r.setpoints_sent} / {r.setpoints_received} | '
             f'{r.max_setpoint_gap_ms:.0f} ms | {r.cycles_run} / {r.cycles_due} | '
-            f'{r.max_cycle_gap_ms:.0f} ms | {r.watchdog_trips} | {r.cpu_cores:.2f} |')
+            f'{r.max_cycle_gap_ms:.0f} ms | {r.watchdog_trips} | {r.cpu_cores:.2f} |'
+        )
     return '\n'.join(lines)
 
 
@@ -169,12 +197,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--tiny', action='store_true', help='a smoke run: short rows')
     parser.add_argument('--seconds', type=float, default=5.0, help='s of streaming per row')
-    parser.add_argument('--cycles', type=float, nargs='+', default=[0.02, 0.004],
-                        help='control cycle periods (s)')
-    parser.add_argument('--setpoint-period', type=float, default=0.01,
-                        help='s between two published setpoints')
-    parser.add_argument('--out', type=Path, default=REPO / 'build' / 'bench' /
-                        'bench_executor.json')
+    parser.add_argument(
+        '--cycles', type=float, nargs='+', default=[0.02, 0.004], help='control cycle periods (s)'
+    )
+    parser.add_argument(
+        '--setpoint-period', type=float, default=0.01, help='s between two published setpoints'
+    )
+    parser.add_argument(
+        '--out', type=Path, default=REPO / 'build' / 'bench' / 'bench_executor.json'
+    )
     args = parser.parse_args(argv)
     if args.tiny:
         args.seconds, args.cycles = 0.5, [0.02]
@@ -191,10 +222,18 @@ def main(argv: list[str] | None = None) -> int:
         rclpy.try_shutdown(context=context)
     print(table(rows))
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({
-        'host': os.uname().nodename, 'cpus': os.cpu_count(), 'load_avg': os.getloadavg(),
-        'setpoint_period_s': args.setpoint_period, 'rows': [r.__dict__ for r in rows]},
-        indent=2))
+    args.out.write_text(
+        json.dumps(
+            {
+                'host': os.uname().nodename,
+                'cpus': os.cpu_count(),
+                'load_avg': os.getloadavg(),
+                'setpoint_period_s': args.setpoint_period,
+                'rows': [r.__dict__ for r in rows],
+            },
+            indent=2,
+        )
+    )
     print(f'wrote {args.out}')
     return 0
 

@@ -37,12 +37,18 @@ def _loop(kin: PlatformKinematics, phi1: float, phi2: float, phi3: float) -> np.
     """Loop residual (m): l1·e(φ1) + l2·e(φ2) - l3·e(φ3) - (D - A)."""
     g = kin.geometry
     gap = kin.pivot_d - kin.pivot_a
-    return np.array([
-        g.input_crank * math.cos(phi1) + g.coupler * math.cos(phi2)
-        - g.output_crank * math.cos(phi3) - gap[0],
-        g.input_crank * math.sin(phi1) + g.coupler * math.sin(phi2)
-        - g.output_crank * math.sin(phi3) - gap[1],
-    ])
+    return np.array(
+        [
+            g.input_crank * math.cos(phi1)
+            + g.coupler * math.cos(phi2)
+            - g.output_crank * math.cos(phi3)
+            - gap[0],
+            g.input_crank * math.sin(phi1)
+            + g.coupler * math.sin(phi2)
+            - g.output_crank * math.sin(phi3)
+            - gap[1],
+        ]
+    )
 
 
 def naive_forward(kin: PlatformKinematics, crank: np.ndarray) -> np.ndarray:
@@ -53,7 +59,8 @@ def naive_forward(kin: PlatformKinematics, crank: np.ndarray) -> np.ndarray:
     for k, c in enumerate(crank):
         phi1 = kin.phi1_neutral + float(c)
         solution, _, ier, message = optimize.fsolve(
-            lambda x, p=phi1: _loop(kin, p, x[0], x[1]), guess, full_output=True, xtol=1e-13)
+            lambda x, p=phi1: _loop(kin, p, x[0], x[1]), guess, full_output=True, xtol=1e-13
+        )
         if ier != 1:
             raise RuntimeError(f'fsolve did not converge at crank {c}: {message}')
         tilt[k] = -math.remainder(solution[0], 2.0 * math.pi)
@@ -67,8 +74,8 @@ def naive_inverse(kin: PlatformKinematics, tilt: np.ndarray) -> np.ndarray:
     crank = np.empty(len(tilt))
     for k, t in enumerate(tilt):
         solution, _, ier, message = optimize.fsolve(
-            lambda x, p=-float(t): _loop(kin, x[0], p, x[1]), guess, full_output=True,
-            xtol=1e-13)
+            lambda x, p=-float(t): _loop(kin, x[0], p, x[1]), guess, full_output=True, xtol=1e-13
+        )
         if ier != 1:
             raise RuntimeError(f'fsolve did not converge at tilt {t}: {message}')
         crank[k] = math.remainder(solution[0] - kin.phi1_neutral, 2.0 * math.pi)
@@ -85,8 +92,9 @@ def seconds_per_item(work: Callable[[], object], items: int, repeats: int = 3) -
     return best / items
 
 
-def run(size: int = 1_000_000, scalar_calls: int = 2000, naive_samples: int = 300,
-        repeats: int = 3) -> dict:
+def run(
+    size: int = 1_000_000, scalar_calls: int = 2000, naive_samples: int = 300, repeats: int = 3
+) -> dict:
     """Measure everything; returns seconds per item and the naive / closed-form ratios."""
     kin = shipped_kinematics()
     lo, hi = kin.crank_limits(math.radians(20.0))  # the working range
@@ -109,25 +117,37 @@ def run(size: int = 1_000_000, scalar_calls: int = 2000, naive_samples: int = 30
         'forward_scalar_s': seconds_per_item(scalar_forward, len(crank_scalars), repeats),
         'inverse_scalar_s': seconds_per_item(scalar_inverse, len(tilt_scalars), repeats),
         'forward_array_s': seconds_per_item(lambda: kin.tilt(crank_array), size, repeats),
-        'inverse_array_s': seconds_per_item(lambda: kin.crank_from_tilt(tilt_array), size,
-                                            repeats),
-        'forward_naive_s': seconds_per_item(lambda: naive_forward(kin, crank_naive),
-                                            naive_samples, 1),
-        'inverse_naive_s': seconds_per_item(lambda: naive_inverse(kin, tilt_naive),
-                                            naive_samples, 1),
+        'inverse_array_s': seconds_per_item(
+            lambda: kin.crank_from_tilt(tilt_array), size, repeats
+        ),
+        'forward_naive_s': seconds_per_item(
+            lambda: naive_forward(kin, crank_naive), naive_samples, 1
+        ),
+        'inverse_naive_s': seconds_per_item(
+            lambda: naive_inverse(kin, tilt_naive), naive_samples, 1
+        ),
     }
     agreement = {
-        'forward_max_abs_rad': float(np.max(np.abs(naive_forward(kin, crank_naive)
-                                                   - tilt_array[:naive_samples]))),
-        'inverse_max_abs_rad': float(np.max(np.abs(naive_inverse(kin, tilt_naive)
-                                                   - crank_array[:naive_samples]))),
+        'forward_max_abs_rad': float(
+            np.max(np.abs(naive_forward(kin, crank_naive) - tilt_array[:naive_samples]))
+        ),
+        'inverse_max_abs_rad': float(
+            np.max(np.abs(naive_inverse(kin, tilt_naive) - crank_array[:naive_samples]))
+        ),
     }
     ratios = {
         f'{way}_{kind}': timings[f'{way}_naive_s'] / timings[f'{way}_{kind}_s']
-        for way in ('forward', 'inverse') for kind in ('scalar', 'array')
+        for way in ('forward', 'inverse')
+        for kind in ('scalar', 'array')
     }
-    return {'size': size, 'scalar_calls': len(crank_scalars), 'naive_samples': naive_samples,
-            'seconds_per_item': timings, 'speedup_vs_naive': ratios, 'agreement': agreement}
+    return {
+        'size': size,
+        'scalar_calls': len(crank_scalars),
+        'naive_samples': naive_samples,
+        'seconds_per_item': timings,
+        'speedup_vs_naive': ratios,
+        'agreement': agreement,
+    }
 
 
 def table(results: dict) -> str:
@@ -139,15 +159,20 @@ def table(results: dict) -> str:
         f'{"case":32s} {"µs per item":>12s} {"naive / this":>13s}',
     ]
     for way in ('forward', 'inverse'):
-        rows.append(f'{way + " naive (fsolve)":32s} {t[f"{way}_naive_s"] * 1e6:12.3f} '
-                    f'{1.0:13.1f}')
-        rows.append(f'{way + " scalar call":32s} {t[f"{way}_scalar_s"] * 1e6:12.3f} '
-                    f'{r[f"{way}_scalar"]:13.1f}')
-        rows.append(f'{way + " array, per element":32s} {t[f"{way}_array_s"] * 1e6:12.4f} '
-                    f'{r[f"{way}_array"]:13.0f}')
+        rows.append(f'{way + " naive (fsolve)":32s} {t[f"{way}_naive_s"] * 1e6:12.3f} {1.0:13.1f}')
+        rows.append(
+            f'{way + " scalar call":32s} {t[f"{way}_scalar_s"] * 1e6:12.3f} '
+            f'{r[f"{way}_scalar"]:13.1f}'
+        )
+        rows.append(
+            f'{way + " array, per element":32s} {t[f"{way}_array_s"] * 1e6:12.4f} '
+            f'{r[f"{way}_array"]:13.0f}'
+        )
     a = results['agreement']
-    rows.append(f'naive vs closed form: forward {a["forward_max_abs_rad"]:.1e} rad, '
-                f'inverse {a["inverse_max_abs_rad"]:.1e} rad')
+    rows.append(
+        f'naive vs closed form: forward {a["forward_max_abs_rad"]:.1e} rad, '
+        f'inverse {a["inverse_max_abs_rad"]:.1e} rad'
+    )
     rows.append(f'(arrays of {results["size"]} elements, {results["scalar_calls"]} scalar calls)')
     return '\n'.join(rows)
 

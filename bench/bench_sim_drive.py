@@ -33,15 +33,16 @@ def main() -> None:
     args = parser.parse_args()
     params = load_parameters()
     nodes = [int(params[f'drives.{j}.node_id']) for j in ('yaw', 'crank')]
-    sim_bus = can.Bus(interface=args.interface, channel=args.channel,
-                      receive_own_messages=False)
-    master = can.Bus(interface=args.interface, channel=args.channel,
-                     receive_own_messages=False)
+    sim_bus = can.Bus(interface=args.interface, channel=args.channel, receive_own_messages=False)
+    master = can.Bus(interface=args.interface, channel=args.channel, receive_own_messages=False)
     drives = SimulatedDrives.from_parameters(sim_bus, params)
     drives.start()
     time.sleep(float(params['sim.boot_delay']) + 0.2)
-    master.send(can.Message(arbitration_id=0, data=pdo.encode_nmt(NmtCommand.START, 0),
-                            is_extended_id=False))
+    master.send(
+        can.Message(
+            arbitration_id=0, data=pdo.encode_nmt(NmtCommand.START, 0), is_extended_id=False
+        )
+    )
     try:
         for period in args.period:
             answers: dict[int, list[float]] = {}
@@ -53,7 +54,8 @@ def main() -> None:
                     msg = master.recv(0.05)
                     if msg is not None and 0x181 <= msg.arbitration_id <= 0x1FF and sent:
                         answers.setdefault(len(sent) - 1, []).append(
-                            time.perf_counter() - sent[-1])
+                            time.perf_counter() - sent[-1]
+                        )
 
             listener = threading.Thread(target=listen, daemon=True)
             listener.start()
@@ -64,19 +66,25 @@ def main() -> None:
                 sent.append(time.perf_counter())
                 master.send(can.Message(arbitration_id=0x080, is_extended_id=False))
                 for node_id in nodes:
-                    master.send(can.Message(arbitration_id=0x200 + node_id,
-                                            data=pdo.encode_rpdo1(0x06, 0),
-                                            is_extended_id=False))
+                    master.send(
+                        can.Message(
+                            arbitration_id=0x200 + node_id,
+                            data=pdo.encode_rpdo1(0x06, 0),
+                            is_extended_id=False,
+                        )
+                    )
             time.sleep(0.1)
             stop.set()
             listener.join()
             complete = sum(1 for v in answers.values() if len(v) >= len(nodes))
             latencies = sorted(x * 1e3 for v in answers.values() for x in v)
             quantiles = statistics.quantiles(latencies, n=100) if len(latencies) > 1 else [0.0]
-            print(f'period {period * 1e3:.1f} ms: {complete}/{cycles} SYNCs answered by '
-                  f'all {len(nodes)} drives before the next SYNC; SYNC->TPDO1 latency p50 '
-                  f'{statistics.median(latencies):.3f} ms, p99 {quantiles[-1]:.3f} ms, '
-                  f'max {latencies[-1]:.3f} ms')
+            print(
+                f'period {period * 1e3:.1f} ms: {complete}/{cycles} SYNCs answered by '
+                f'all {len(nodes)} drives before the next SYNC; SYNC->TPDO1 latency p50 '
+                f'{statistics.median(latencies):.3f} ms, p99 {quantiles[-1]:.3f} ms, '
+                f'max {latencies[-1]:.3f} ms'
+            )
     finally:
         drives.close()
         master.shutdown()

@@ -48,14 +48,22 @@ def cycle_frames(cycles: int) -> list[can.Message]:
     for k in range(cycles):
         frames.append(can.Message(arbitration_id=0x080, data=b'', is_extended_id=False))
         for n, node_id in enumerate(NODE_IDS):
-            frames.append(can.Message(arbitration_id=0x180 + node_id, is_extended_id=False,
-                                      data=encode_tpdo1(0x1637, 1000 * k + 7 * n)))
+            frames.append(
+                can.Message(
+                    arbitration_id=0x180 + node_id,
+                    is_extended_id=False,
+                    data=encode_tpdo1(0x1637, 1000 * k + 7 * n),
+                )
+            )
     return frames
 
 
-def measure(name: str, frames: list[can.Message], cycles: int,
-            setup: Callable[[can.BusABC], tuple[Callable[[], int], Callable[[], None]]]
-            ) -> dict:
+def measure(
+    name: str,
+    frames: list[can.Message],
+    cycles: int,
+    setup: Callable[[can.BusABC], tuple[Callable[[], int], Callable[[], None]]],
+) -> dict:
     """Send ``frames`` and wait until ``done()`` reaches ``cycles``; CPU s and wall s."""
     channel = f'bench-state-{next(_channels)}'
     receiver = can.Bus(interface='virtual', channel=channel)
@@ -76,8 +84,12 @@ def measure(name: str, frames: list[can.Message], cycles: int,
         close()
         sender.shutdown()
         receiver.shutdown()
-    return {'name': name, 'cycles': cycles, 'cpu_us_per_cycle': cpu / cycles * 1e6,
-            'cycles_per_s': cycles / wall}
+    return {
+        'name': name,
+        'cycles': cycles,
+        'cpu_us_per_cycle': cpu / cycles * 1e6,
+        'cycles_per_s': cycles / wall,
+    }
 
 
 def bare_notifier(bus: can.BusABC) -> tuple[Callable[[], int], Callable[[], None]]:
@@ -104,8 +116,9 @@ def tracker_only(bus: can.BusABC) -> tuple[Callable[[], int], Callable[[], None]
     return (lambda: taken[0]), notifier.stop
 
 
-def state_node(executor_kind: str, backlog: int) -> Callable[
-        [can.BusABC], tuple[Callable[[], int], Callable[[], None]]]:
+def state_node(
+    executor_kind: str, backlog: int
+) -> Callable[[can.BusABC], tuple[Callable[[], int], Callable[[], None]]]:
     def setup(bus: can.BusABC) -> tuple[Callable[[], int], Callable[[], None]]:
         import rclpy
         from rclpy.context import Context
@@ -118,10 +131,16 @@ def state_node(executor_kind: str, backlog: int) -> Callable[
         context = Context()
         rclpy.init(context=context, args=['bench', '--ros-args', '--log-level', 'warn'])
         # The whole burst may wait: a burst is not a bus, and the point is the cost.
-        node = StateNode(bus=bus, context=context, parameter_overrides=[
-            Parameter('state.cycle_backlog', value=backlog)])
-        kinds = {'single': SingleThreadedExecutor, 'multi': MultiThreadedExecutor,
-                 'queue-once': QueueOnceMultiThreadedExecutor}
+        node = StateNode(
+            bus=bus,
+            context=context,
+            parameter_overrides=[Parameter('state.cycle_backlog', value=backlog)],
+        )
+        kinds = {
+            'single': SingleThreadedExecutor,
+            'multi': MultiThreadedExecutor,
+            'queue-once': QueueOnceMultiThreadedExecutor,
+        }
         executor = kinds[executor_kind](context=context)
         executor.add_node(node)
         spinner = threading.Thread(target=executor.spin, daemon=True)
@@ -134,6 +153,7 @@ def state_node(executor_kind: str, backlog: int) -> Callable[
             spinner.join(timeout=5.0)
 
         return (lambda: int(node.tracker_report()['cycles published'])), close
+
     return setup
 
 
@@ -162,10 +182,12 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     cycles = 200 if args.tiny else args.cycles
     rows = run(cycles)
-    print(f"{'row':42s} {'CPU µs/cycle':>13s} {'x reference':>12s} {'cycles/s':>10s}")
+    print(f'{"row":42s} {"CPU µs/cycle":>13s} {"x reference":>12s} {"cycles/s":>10s}')
     for row in rows:
-        print(f"{row['name']:42s} {row['cpu_us_per_cycle']:13.1f} "
-              f"{row['cpu_vs_reference']:12.1f} {row['cycles_per_s']:10.0f}")
+        print(
+            f'{row["name"]:42s} {row["cpu_us_per_cycle"]:13.1f} '
+            f'{row["cpu_vs_reference"]:12.1f} {row["cycles_per_s"]:10.0f}'
+        )
     print(f'({cycles} cycles of {1 + len(NODE_IDS)} frames, virtual bus, one process)')
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({'cycles': cycles, 'rows': rows}, indent=2))

@@ -34,8 +34,11 @@ from spheroplat_ros.chain import CHAIN, PACKAGE
 #: Input topics of the cueing node that a simulator bridge usually publishes elsewhere:
 #: launch argument -> (the cueing node's own topic name, default, description).
 CUEING_INPUTS = {
-    'imu_topic': ('vehicle/imu', 'vehicle/imu',
-                  'sensor_msgs/Imu of the simulated vehicle or robot (remapped into cueing)'),
+    'imu_topic': (
+        'vehicle/imu',
+        'vehicle/imu',
+        'sensor_msgs/Imu of the simulated vehicle or robot (remapped into cueing)',
+    ),
 }
 
 
@@ -43,18 +46,25 @@ def lifecycle_start(lifecycle_node):
     """Configure ``lifecycle_node`` at start; activate it once inactive if activate_driver."""
     activate = RegisterEventHandler(
         OnStateTransition(
-            target_lifecycle_node=lifecycle_node, goal_state='inactive',
-            entities=[EmitEvent(event=ChangeState(
-                lifecycle_node_matcher=matches_action(lifecycle_node),
-                transition_id=Transition.TRANSITION_ACTIVATE,
-            ))],
+            target_lifecycle_node=lifecycle_node,
+            goal_state='inactive',
+            entities=[
+                EmitEvent(
+                    event=ChangeState(
+                        lifecycle_node_matcher=matches_action(lifecycle_node),
+                        transition_id=Transition.TRANSITION_ACTIVATE,
+                    )
+                )
+            ],
         ),
         condition=IfCondition(LaunchConfiguration('activate_driver')),
     )
-    configure = EmitEvent(event=ChangeState(
-        lifecycle_node_matcher=matches_action(lifecycle_node),
-        transition_id=Transition.TRANSITION_CONFIGURE,
-    ))
+    configure = EmitEvent(
+        event=ChangeState(
+            lifecycle_node_matcher=matches_action(lifecycle_node),
+            transition_id=Transition.TRANSITION_CONFIGURE,
+        )
+    )
     return [activate, configure]  # the handler first, so that it sees the transition
 
 
@@ -65,39 +75,60 @@ def generate_launch_description():
 
     params_file = LaunchConfiguration('params_file')
     # The bus for every node that takes it, over what the parameters file says.
-    can_overrides = {'can.interface': LaunchConfiguration('can_interface'),
-                     'can.channel': LaunchConfiguration('can_channel'),
-                     'driver.use_bcm_sync': LaunchConfiguration('use_bcm_sync')}
+    can_overrides = {
+        'can.interface': LaunchConfiguration('can_interface'),
+        'can.channel': LaunchConfiguration('can_channel'),
+        'driver.use_bcm_sync': LaunchConfiguration('use_bcm_sync'),
+    }
     arguments = [
-        DeclareLaunchArgument('params_file',
-                              default_value=os.path.join(share, 'config', 'platform.yaml'),
-                              description='ROS 2 parameters file for every node'),
-        DeclareLaunchArgument('can_interface', default_value='socketcan',
-                              description='python-can interface of the drives bus'),
-        DeclareLaunchArgument('can_channel', default_value='vcan0',
-                              description='CAN channel: vcan0 (simulated), can0 (hardware)'),
-        DeclareLaunchArgument('use_bcm_sync', default_value='true',
-                              choices=['true', 'false'],
-                              description="SYNC from the kernel's broadcast manager; false on "
-                                          'any interface but socketcan, e.g. udp_multicast'),
-        DeclareLaunchArgument('activate_driver', default_value='false',
-                              choices=['true', 'false'],
-                              description='true: enable the drives as soon as configured'),
-    ] + [DeclareLaunchArgument(arg, default_value=default, description=text)
-         for arg, (_, default, text) in CUEING_INPUTS.items()]
+        DeclareLaunchArgument(
+            'params_file',
+            default_value=os.path.join(share, 'config', 'platform.yaml'),
+            description='ROS 2 parameters file for every node',
+        ),
+        DeclareLaunchArgument(
+            'can_interface',
+            default_value='socketcan',
+            description='python-can interface of the drives bus',
+        ),
+        DeclareLaunchArgument(
+            'can_channel',
+            default_value='vcan0',
+            description='CAN channel: vcan0 (simulated), can0 (hardware)',
+        ),
+        DeclareLaunchArgument(
+            'use_bcm_sync',
+            default_value='true',
+            choices=['true', 'false'],
+            description="SYNC from the kernel's broadcast manager; false on "
+            'any interface but socketcan, e.g. udp_multicast',
+        ),
+        DeclareLaunchArgument(
+            'activate_driver',
+            default_value='false',
+            choices=['true', 'false'],
+            description='true: enable the drives as soon as configured',
+        ),
+    ] + [
+        DeclareLaunchArgument(arg, default_value=default, description=text)
+        for arg, (_, default, text) in CUEING_INPUTS.items()
+    ]
 
     nodes = []
     for entry in CHAIN:
         if entry.simulated:
             continue  # sim.launch.py's, never on a robot
         options = {
-            'package': PACKAGE, 'executable': entry.executable, 'name': entry.name,
+            'package': PACKAGE,
+            'executable': entry.executable,
+            'name': entry.name,
             'output': 'screen',
             'parameters': [params_file, can_overrides] if entry.takes_bus else [params_file],
         }
         if entry.name == 'cueing':
-            options['remappings'] = [(topic, LaunchConfiguration(arg))
-                                     for arg, (topic, _, _) in CUEING_INPUTS.items()]
+            options['remappings'] = [
+                (topic, LaunchConfiguration(arg)) for arg, (topic, _, _) in CUEING_INPUTS.items()
+            ]
         if entry.lifecycle:
             chain_node = LifecycleNode(namespace='', **options)
             nodes += [chain_node, *lifecycle_start(chain_node)]
@@ -105,8 +136,10 @@ def generate_launch_description():
             nodes.append(Node(**options))
 
     robot_state_publisher = Node(
-        package='robot_state_publisher', executable='robot_state_publisher',
-        name='robot_state_publisher', output='screen',
+        package='robot_state_publisher',
+        executable='robot_state_publisher',
+        name='robot_state_publisher',
+        output='screen',
         parameters=[{'robot_description': robot_description}],
     )
     return LaunchDescription([*arguments, *nodes, robot_state_publisher])

@@ -26,26 +26,39 @@ def generate_launch_description():
     share = get_package_share_directory(PACKAGE)
     params_file = LaunchConfiguration('params_file')
     # platform.launch.py's bus arguments, so that the simulated drives share the bus.
-    can_overrides = {'can.interface': LaunchConfiguration('can_interface'),
-                     'can.channel': LaunchConfiguration('can_channel'),
-                     'driver.use_bcm_sync': LaunchConfiguration('use_bcm_sync')}
+    can_overrides = {
+        'can.interface': LaunchConfiguration('can_interface'),
+        'can.channel': LaunchConfiguration('can_channel'),
+        'driver.use_bcm_sync': LaunchConfiguration('use_bcm_sync'),
+    }
     simulated = [
-        Node(package=PACKAGE, executable=entry.executable, name=entry.name, output='screen',
-             parameters=[params_file, can_overrides] if entry.takes_bus else [params_file])
-        for entry in CHAIN if entry.simulated  # plain nodes: none is a lifecycle node
+        Node(
+            package=PACKAGE,
+            executable=entry.executable,
+            name=entry.name,
+            output='screen',
+            parameters=[params_file, can_overrides] if entry.takes_bus else [params_file],
+        )
+        for entry in CHAIN
+        if entry.simulated  # plain nodes: none is a lifecycle node
     ]
     platform = IncludeLaunchDescription(
         PythonLaunchDescriptionSource(os.path.join(share, 'launch', 'platform.launch.py')),
         launch_arguments={'activate_driver': LaunchConfiguration('activate_driver')}.items(),
     )
-    return LaunchDescription([
-        DeclareLaunchArgument('activate_driver', default_value='true',
-                              choices=['true', 'false'],
-                              description='true: enable the simulated drives once configured'),
-        platform,
-        # After the include: its DeclareLaunchArguments have set params_file, can_interface,
-        # can_channel and use_bcm_sync in the launch context (an include does not scope
-        # them), so the simulated nodes read the same values as the driver and the state
-        # node.
-        *simulated,
-    ])
+    return LaunchDescription(
+        [
+            DeclareLaunchArgument(
+                'activate_driver',
+                default_value='true',
+                choices=['true', 'false'],
+                description='true: enable the simulated drives once configured',
+            ),
+            platform,
+            # After the include: its DeclareLaunchArguments have set params_file, can_interface,
+            # can_channel and use_bcm_sync in the launch context (an include does not scope
+            # them), so the simulated nodes read the same values as the driver and the state
+            # node.
+            *simulated,
+        ]
+    )

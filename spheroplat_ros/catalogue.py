@@ -34,8 +34,15 @@ CATALOGUE: tuple[ParameterSpec, ...] = (
     *LIMIT_PARAMETERS,
     *CAN_BUS_PARAMETERS,
     *CAN_CYCLE_PARAMETERS,
-    *expand((*DRIVE_NODE_ID_PARAMETERS, *SCALING_PARAMETERS, *FOLLOWING_ERROR_PARAMETERS,
-             *MOTOR_LIMIT_PARAMETERS), ACTIVE_JOINTS),
+    *expand(
+        (
+            *DRIVE_NODE_ID_PARAMETERS,
+            *SCALING_PARAMETERS,
+            *FOLLOWING_ERROR_PARAMETERS,
+            *MOTOR_LIMIT_PARAMETERS,
+        ),
+        ACTIVE_JOINTS,
+    ),
     *RT_PARAMETERS,
     *DRIVER_PARAMETERS,
     *STATE_PARAMETERS,
@@ -53,20 +60,22 @@ REGENERATE = 'python -m spheroplat_ros.cli.main params > docs/parameters.md'
 
 def document() -> str:
     """Return ``docs/parameters.md``: the catalogue as markdown, a table per group."""
-    return '\n'.join([
-        '# Parameters',
-        '',
-        f'<!-- Generated from the parameter specs: `{REGENERATE}`',
-        '     (`spheroplat params`). Edit the specs in the code, not this file. -->',
-        '',
-        'Every parameter of `config/platform.yaml`, the one parameters file of the platform:',
-        'the nodes load it with `--params-file`, the core and the CLI read it through',
-        '`spheroplat_ros.core.config.load_parameters()`. The values, defaults included, are',
-        "the file's; each parameter is specified once, beside the code that reads it",
-        '(`spheroplat_ros.core.parameters.ParameterSpec`), and a node declares the groups it',
-        'reads with these descriptions, ranges and read-only flags and refuses a change',
-        'outside them, saying why. Read-only parameters change only with a restart (the',
-        "driver's: cleanup, edit, configure). Units: SI, angles in rad; a range is inclusive.",
-        '',
-        markdown(CATALOGUE),
-    ])
+    return '\n'.join(
+        [
+            '# Parameters',
+            '',
+            f'<!-- Generated from the parameter specs: `{REGENERATE}`',
+            '     (`spheroplat params`). Edit the specs in the code, not this file. -->',
+            '',
+            'Every parameter of `config/platform.yaml`, the one parameters file of the platform:',
+            'the nodes load it with `--params-file`, the core and the CLI read it through',
+            '`spheroplat_ros.core.config.load_parameters()`. The values, defaults included, are',
+            "the file's; each parameter is specified once, beside the code that reads it",
+            '(`spheroplat_ros.core.parameters.ParameterSpec`), and a node declares the groups it',
+            'reads with these descriptions, ranges and read-only flags and refuses a change',
+            'outside them, saying why. Read-only parameters change only with a restart (the',
+            "driver's: cleanup, edit, configure). Units: SI, angles in rad; a range is inclusive.",
+            '',
+            markdown(CATALOGUE),
+        ]
+    )

@@ -32,10 +32,20 @@ PACKAGE = 'spheroplat_ros'
 
 #: ``demo.*``: how ``spheroplat demo`` runs the chain (read by the demo, no node).
 DEMO_PARAMETERS: tuple[ParameterSpec, ...] = (
-    ParameterSpec('demo.max_recoveries', int, '',
-                  'driver/recover calls after a fault, then the platform stays stopped', 0),
-    ParameterSpec('demo.startup_limit', float, 's',
-                  'allowed for the platform to come up before the drive starts', 0.0),
+    ParameterSpec(
+        'demo.max_recoveries',
+        int,
+        '',
+        'driver/recover calls after a fault, then the platform stays stopped',
+        0,
+    ),
+    ParameterSpec(
+        'demo.startup_limit',
+        float,
+        's',
+        'allowed for the platform to come up before the drive starts',
+        0.0,
+    ),
     ParameterSpec('demo.tail', float, 's', "recorded after the drive's last sample", 0.0),
 )
 
@@ -62,14 +72,36 @@ MAIN_THREAD_LINE = 'MainThread: '
 #: Start order: the drives first (they must be on the bus to boot when the driver resets
 #: them), the state node (it records from the first TPDO1), the driver, the cueing.
 CHAIN: tuple[ChainNode, ...] = (
-    ChainNode('sim_drive', 'sim_drive', f'{PACKAGE}.nodes.sim_drive_node', takes_bus=True,
-              ready_line=MAIN_THREAD_LINE, simulated=True),
-    ChainNode('state', 'state', f'{PACKAGE}.nodes.state_node', takes_bus=True,
-              ready_line=MAIN_THREAD_LINE),
-    ChainNode('driver', 'driver', f'{PACKAGE}.nodes.driver_node', takes_bus=True,
-              ready_line=MAIN_THREAD_LINE, lifecycle=True),
-    ChainNode('cueing', 'cueing', f'{PACKAGE}.nodes.cueing_node', takes_bus=False,
-              ready_line='cueing in '),
+    ChainNode(
+        'sim_drive',
+        'sim_drive',
+        f'{PACKAGE}.nodes.sim_drive_node',
+        takes_bus=True,
+        ready_line=MAIN_THREAD_LINE,
+        simulated=True,
+    ),
+    ChainNode(
+        'state',
+        'state',
+        f'{PACKAGE}.nodes.state_node',
+        takes_bus=True,
+        ready_line=MAIN_THREAD_LINE,
+    ),
+    ChainNode(
+        'driver',
+        'driver',
+        f'{PACKAGE}.nodes.driver_node',
+        takes_bus=True,
+        ready_line=MAIN_THREAD_LINE,
+        lifecycle=True,
+    ),
+    ChainNode(
+        'cueing',
+        'cueing',
+        f'{PACKAGE}.nodes.cueing_node',
+        takes_bus=False,
+        ready_line='cueing in ',
+    ),
 )
 
 
@@ -91,8 +123,11 @@ def bus_parameters(interface: str, channel: str) -> dict[str, Any]:
     SYNC comes from the kernel's broadcast manager on SocketCAN only; on any other
     interface the driver's cycle thread sends it (``driver.use_bcm_sync`` false).
     """
-    return {'can.interface': interface, 'can.channel': channel,
-            'driver.use_bcm_sync': interface == 'socketcan'}
+    return {
+        'can.interface': interface,
+        'can.channel': channel,
+        'driver.use_bcm_sync': interface == 'socketcan',
+    }
 
 
 def _ros_value(value: Any) -> str:
@@ -103,9 +138,13 @@ def _ros_value(value: Any) -> str:
     return repr(value)
 
 
-def node_command(entry: ChainNode, params_file: str, overrides: Mapping[str, Any],
-                 python: str = sys.executable,
-                 extra_ros_args: Iterable[str] = ()) -> list[str]:
+def node_command(
+    entry: ChainNode,
+    params_file: str,
+    overrides: Mapping[str, Any],
+    python: str = sys.executable,
+    extra_ros_args: Iterable[str] = (),
+) -> list[str]:
     """Return the command line that starts ``entry`` with ``params_file`` and ``overrides``.
 
     ``overrides`` go on as ``-p name:=value``, those of :data:`BUS_PARAMETERS` only to
@@ -151,13 +190,17 @@ class ChainProcesses:
         log.write('$ ' + ' '.join(command) + '\n')
         log.flush()
         self._logs[name] = log
-        self.procs[name] = subprocess.Popen(command, env=self.env, stdout=log,
-                                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        self.procs[name] = subprocess.Popen(
+            command, env=self.env, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL
+        )
 
     def exited(self) -> dict[str, int]:
         """Return the processes that have ended by themselves (name -> return code)."""
-        return {name: proc.returncode for name, proc in self.procs.items()
-                if name not in self.returncodes and proc.poll() is not None}
+        return {
+            name: proc.returncode
+            for name, proc in self.procs.items()
+            if name not in self.returncodes and proc.poll() is not None
+        }
 
     def stop(self, name: str, timeout_s: float = 20.0) -> int:
         """Stop ``name`` with SIGINT (SIGKILL past ``timeout_s``); return its exit code."""

@@ -53,11 +53,22 @@ def vm_can_timing(cycle_s: float = VM_CYCLE) -> list[str]:
     loaded host leaves the VM, so the chain test runs at 100 ms.
     """
     return [
-        '-p', f'can.cycle_period:={cycle_s}', '-p', 'can.tpdo_missing_cycles:=30',
-        '-p', 'can.master_heartbeat_period:=3.0', '-p', 'can.drive_heartbeat_period:=3.0',
-        '-p', 'drives.yaw.following_error_window:=200000',
-        '-p', 'drives.crank.following_error_window:=400000',
-        '-p', 'driver.sdo_timeout:=3.0', '-p', 'driver.startup_timeout:=60.0',
+        '-p',
+        f'can.cycle_period:={cycle_s}',
+        '-p',
+        'can.tpdo_missing_cycles:=30',
+        '-p',
+        'can.master_heartbeat_period:=3.0',
+        '-p',
+        'can.drive_heartbeat_period:=3.0',
+        '-p',
+        'drives.yaw.following_error_window:=200000',
+        '-p',
+        'drives.crank.following_error_window:=400000',
+        '-p',
+        'driver.sdo_timeout:=3.0',
+        '-p',
+        'driver.startup_timeout:=60.0',
     ]
 
 
@@ -156,9 +167,15 @@ def run_bench_tiny(name: str, env: dict[str, str], out_dir: Path, *args: str):
     import sys
 
     out = out_dir / f'{name}.json'
-    proc = subprocess.run([sys.executable, f'bench/{name}.py', '--tiny', *args, '--out', str(out)],
-                          check=False, cwd=REPO_ROOT, env=env, capture_output=True, text=True,
-                          timeout=240)
+    proc = subprocess.run(
+        [sys.executable, f'bench/{name}.py', '--tiny', *args, '--out', str(out)],
+        check=False,
+        cwd=REPO_ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert 'Traceback' not in proc.stderr, proc.stderr
     return json.loads(out.read_text()), proc.stdout

@@ -60,16 +60,27 @@ def cycle_frames(t: float, cycle: int) -> list[can.Message]:
     frames = [can.Message(arbitration_id=0x080, data=b'', is_extended_id=False)]
     for joint, angle in zip(('yaw', 'crank'), motion(t), strict=True):
         counts = SCALING[joint].to_counts(angle)
-        frames.append(can.Message(arbitration_id=0x180 + NODE[joint], is_extended_id=False,
-                                  data=encode_tpdo1(STATUS_ENABLED, counts)))
+        frames.append(
+            can.Message(
+                arbitration_id=0x180 + NODE[joint],
+                is_extended_id=False,
+                data=encode_tpdo1(STATUS_ENABLED, counts),
+            )
+        )
     if cycle % 25 == 0:
-        frames += [can.Message(arbitration_id=0x700 + NODE[j], data=b'\x05',
-                               is_extended_id=False) for j in ('yaw', 'crank')]
+        frames += [
+            can.Message(arbitration_id=0x700 + NODE[j], data=b'\x05', is_extended_id=False)
+            for j in ('yaw', 'crank')
+        ]
     return frames
 
 
-def record_state_run(path, open_bus: Callable[[], can.BusABC], duration_s: float = 0.8,
-                     context: Context | None = None) -> RunFolder:
+def record_state_run(
+    path,
+    open_bus: Callable[[], can.BusABC],
+    duration_s: float = 0.8,
+    context: Context | None = None,
+) -> RunFolder:
     """Drive the bus for ``duration_s`` at the cycle rate while state + recorder run."""
     own_context = context is None
     context = context or private_context()
@@ -78,16 +89,19 @@ def record_state_run(path, open_bus: Callable[[], can.BusABC], duration_s: float
     buses = [open_bus() for _ in range(3)]
     start = time.time()
     state = StateNode(bus=buses[0], context=context)
-    recorder = RecorderNode(folder, start, KIN.neutral_head_position().tolist(), buses[1],
-                            context=context)
+    recorder = RecorderNode(
+        folder, start, KIN.neutral_head_position().tolist(), buses[1], context=context
+    )
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(state)
     executor.add_node(recorder)
     try:
         # What the state node publishes before the recorder is matched reaches no one.
         end = time.monotonic() + 120.0  # a guard against a hang, not a timing check
-        while (recorder.count_publishers('joint_states') == 0
-               or state.count_subscribers('joint_states') == 0):
+        while (
+            recorder.count_publishers('joint_states') == 0
+            or state.count_subscribers('joint_states') == 0
+        ):
             assert time.monotonic() < end, 'the recorder never saw the state node'
             executor.spin_once(timeout_sec=0.01)
         settle = time.monotonic() + 0.5
@@ -107,8 +121,10 @@ def record_state_run(path, open_bus: Callable[[], can.BusABC], duration_s: float
         # emulated) CPU the executor may still be well behind the bus.
         drain_into_recorder(executor, state, recorder, sent, limit_s=120.0)
         report = state.tracker_report()
-        assert (report['cycles published'] == report['cycles'] == str(cycle)
-                and recorder.rows['joint_states'] == cycle), (report, recorder.rows)
+        assert (
+            report['cycles published'] == report['cycles'] == str(cycle)
+            and recorder.rows['joint_states'] == cycle
+        ), (report, recorder.rows)
     finally:
         recorder.close()
         executor.shutdown()
@@ -139,8 +155,9 @@ def assert_replay_reproduces(recorded: RunFolder, replayed: RunFolder, messages)
     table = replayed.read_table('joint_states')
     exact = positions_from_log(table, log_positions(messages, PARAMS), encoder_tolerances(PARAMS))
     assert all(a.ok() for a in exact.values()), [a.describe() for a in exact.values()]
-    agreement = joint_state_agreement(recorded.read_table('joint_states'), table,
-                                      encoder_tolerances(PARAMS))
+    agreement = joint_state_agreement(
+        recorded.read_table('joint_states'), table, encoder_tolerances(PARAMS)
+    )
     report = '\n'.join(a.describe() for a in agreement.values())
     assert all(a.ok() for a in agreement.values()), report
     assert agreement['crank_rad'].rows >= 10, report

@@ -8,7 +8,8 @@ from conftest import REPO_ROOT
 
 def _diagram():
     spec = importlib.util.spec_from_file_location(
-        'architecture_diagram', REPO_ROOT / 'tools' / 'architecture_diagram.py')
+        'architecture_diagram', REPO_ROOT / 'tools' / 'architecture_diagram.py'
+    )
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module  # dataclasses look their module up there
     spec.loader.exec_module(module)
@@ -28,9 +29,12 @@ def test_the_layers_picture_places_every_layer_that_imports_or_is_imported():
 
 def test_a_stale_name_is_reported(monkeypatch):
     diagram = _diagram()
-    monkeypatch.setitem(diagram.NODE_NAMES, 'state_node',
-                        [n for n in diagram.NODE_NAMES['state_node'] if n != 'joint_states']
-                        + ['platform/joint_states'])
+    monkeypatch.setitem(
+        diagram.NODE_NAMES,
+        'state_node',
+        [n for n in diagram.NODE_NAMES['state_node'] if n != 'joint_states']
+        + ['platform/joint_states'],
+    )
     problems = diagram.check_node_names()
     assert any("'joint_states' in the source, not drawn" in p for p in problems), problems
     assert any("'platform/joint_states' drawn, not in the source" in p for p in problems)

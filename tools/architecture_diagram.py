@@ -32,16 +32,29 @@ PACKAGE = ROOT / 'spheroplat_ros'
 
 #: Per node module, every topic and service name the picture shows for it.
 NODE_NAMES = {
-    'cueing_node': ['vehicle/imu', 'vehicle/accel', 'vehicle/odom', 'platform/setpoint',
-                    '/diagnostics'],
-    'driver_node': ['platform/setpoint', 'driver/init', 'driver/halt', 'driver/recover',
-                    '/diagnostics'],
-    'state_node': ['joint_states', 'platform/head_pose', 'platform/head_deviation',
-                   'platform/markers', '/diagnostics'],
-    'sim_drive_node': ['~/{joint}/inject_{kind.value}', '~/{joint}/clear_faults',
-                       '/diagnostics'],
-    'recorder_node': ['vehicle/imu', 'platform/setpoint', 'joint_states',
-                      'platform/head_pose'],
+    'cueing_node': [
+        'vehicle/imu',
+        'vehicle/accel',
+        'vehicle/odom',
+        'platform/setpoint',
+        '/diagnostics',
+    ],
+    'driver_node': [
+        'platform/setpoint',
+        'driver/init',
+        'driver/halt',
+        'driver/recover',
+        '/diagnostics',
+    ],
+    'state_node': [
+        'joint_states',
+        'platform/head_pose',
+        'platform/head_deviation',
+        'platform/markers',
+        '/diagnostics',
+    ],
+    'sim_drive_node': ['~/{joint}/inject_{kind.value}', '~/{joint}/clear_faults', '/diagnostics'],
+    'recorder_node': ['vehicle/imu', 'platform/setpoint', 'joint_states', 'platform/head_pose'],
     'drive_publisher_node': ['vehicle/imu'],
 }
 
@@ -57,10 +70,16 @@ def check_node_names() -> list[str]:
         if drawn is None:
             problems.append(f'{module}: a node module the picture does not show')
             continue
-        problems += [f'{module}: {name!r} drawn, not in the source' for name in drawn
-                     if f"'{name}'" not in source]
-        problems += [f'{module}: {name!r} in the source, not drawn'
-                     for name in _CREATE.findall(source) if name not in drawn]
+        problems += [
+            f'{module}: {name!r} drawn, not in the source'
+            for name in drawn
+            if f"'{name}'" not in source
+        ]
+        problems += [
+            f'{module}: {name!r} in the source, not drawn'
+            for name in _CREATE.findall(source)
+            if name not in drawn
+        ]
     return problems
 
 
@@ -80,8 +99,10 @@ class Box:
         """The point where the line from the centre to ``point`` leaves the box."""
         cx, cy = self.centre
         dx, dy = point[0] - cx, point[1] - cy
-        scale = min(self.w / 2 / abs(dx) if dx else float('inf'),
-                    self.h / 2 / abs(dy) if dy else float('inf'))
+        scale = min(
+            self.w / 2 / abs(dx) if dx else float('inf'),
+            self.h / 2 / abs(dy) if dy else float('inf'),
+        )
         return cx + dx * scale, cy + dy * scale
 
 
@@ -91,29 +112,77 @@ BUS_COLOUR = '#fbe3c8'
 OTHER_COLOUR = '#f4f4f4'
 
 
-def box(ax, b: Box, text: str, colour: str, *, size: float = 9.0, bold_first: bool = True,
-        dashed: bool = False) -> Box:
-    ax.add_patch(FancyBboxPatch((b.x, b.y), b.w, b.h, boxstyle='round,pad=0.02,rounding_size=0.12',
-                                facecolor=colour, edgecolor='#333333', lw=1.0,
-                                ls='--' if dashed else '-', zorder=2))
+def box(
+    ax,
+    b: Box,
+    text: str,
+    colour: str,
+    *,
+    size: float = 9.0,
+    bold_first: bool = True,
+    dashed: bool = False,
+) -> Box:
+    ax.add_patch(
+        FancyBboxPatch(
+            (b.x, b.y),
+            b.w,
+            b.h,
+            boxstyle='round,pad=0.02,rounding_size=0.12',
+            facecolor=colour,
+            edgecolor='#333333',
+            lw=1.0,
+            ls='--' if dashed else '-',
+            zorder=2,
+        )
+    )
     title, _, rest = text.partition('\n')
     cx, cy = b.centre
     if rest and bold_first:
-        ax.text(cx, cy, f'{title}\n', ha='center', va='center', fontsize=size + 1.5,
-                weight='bold', zorder=3, linespacing=1.5 + 1.3 * rest.count('\n'))
-        ax.text(cx, cy, f'\n{rest}', ha='center', va='center', fontsize=size, zorder=3,
-                linespacing=1.5)
+        ax.text(
+            cx,
+            cy,
+            f'{title}\n',
+            ha='center',
+            va='center',
+            fontsize=size + 1.5,
+            weight='bold',
+            zorder=3,
+            linespacing=1.5 + 1.3 * rest.count('\n'),
+        )
+        ax.text(
+            cx, cy, f'\n{rest}', ha='center', va='center', fontsize=size, zorder=3, linespacing=1.5
+        )
     else:
-        ax.text(cx, cy, text, ha='center', va='center', fontsize=size + 1.5, weight='bold',
-                zorder=3)
+        ax.text(
+            cx, cy, text, ha='center', va='center', fontsize=size + 1.5, weight='bold', zorder=3
+        )
     return b
 
 
-def arrow(ax, start: tuple[float, float], end: tuple[float, float], *, both: bool = False,
-          colour: str = '#333333', lw: float = 1.4, alpha: float = 1.0) -> None:
-    ax.add_patch(FancyArrowPatch(start, end, arrowstyle='<|-|>' if both else '-|>',
-                                 mutation_scale=14, color=colour, lw=lw, alpha=alpha,
-                                 shrinkA=2, shrinkB=2, zorder=1))
+def arrow(
+    ax,
+    start: tuple[float, float],
+    end: tuple[float, float],
+    *,
+    both: bool = False,
+    colour: str = '#333333',
+    lw: float = 1.4,
+    alpha: float = 1.0,
+) -> None:
+    ax.add_patch(
+        FancyArrowPatch(
+            start,
+            end,
+            arrowstyle='<|-|>' if both else '-|>',
+            mutation_scale=14,
+            color=colour,
+            lw=lw,
+            alpha=alpha,
+            shrinkA=2,
+            shrinkB=2,
+            zorder=1,
+        )
+    )
 
 
 def link(ax, a: Box, b: Box, **kwargs: object) -> None:
@@ -121,8 +190,17 @@ def link(ax, a: Box, b: Box, **kwargs: object) -> None:
 
 
 def label(ax, x: float, y: float, text: str, *, ha: str = 'center', size: float = 8.5) -> None:
-    ax.text(x, y, text, ha=ha, va='center', fontsize=size, family='monospace', zorder=4,
-            linespacing=1.35)
+    ax.text(
+        x,
+        y,
+        text,
+        ha=ha,
+        va='center',
+        fontsize=size,
+        family='monospace',
+        zorder=4,
+        linespacing=1.35,
+    )
 
 
 def canvas(width_in: float, height_in: float, xmax: float, ymax: float):
@@ -137,65 +215,162 @@ def canvas(width_in: float, height_in: float, xmax: float, ymax: float):
 
 def draw_nodes(out: Path) -> None:
     figure, ax = canvas(16.0, 10.5, 16.0, 10.5)
-    ax.text(0.3, 10.1, 'spheroplat_ros: nodes, topics and services', fontsize=14,
-            weight='bold', va='center')
-    source = box(ax, Box(0.3, 7.6, 3.4, 1.5), 'vehicle motion\nsimulator bridge, '
-                 'telexistence robot,\nor drive_publisher (spheroplat demo)', OTHER_COLOUR,
-                 dashed=True)
-    cueing = box(ax, Box(6.1, 7.6, 3.0, 1.5), 'cueing\nclassical washout, tilt\n'
-                 'coordination, inverse kinematics', NODE_COLOUR)
-    driver = box(ax, Box(11.6, 7.6, 3.6, 1.5), 'driver  (lifecycle node)\nCANopen master of '
-                 'both drives,\nmotion limiter, supervision', NODE_COLOUR)
+    ax.text(
+        0.3,
+        10.1,
+        'spheroplat_ros: nodes, topics and services',
+        fontsize=14,
+        weight='bold',
+        va='center',
+    )
+    source = box(
+        ax,
+        Box(0.3, 7.6, 3.4, 1.5),
+        'vehicle motion\nsimulator bridge, '
+        'telexistence robot,\nor drive_publisher (spheroplat demo)',
+        OTHER_COLOUR,
+        dashed=True,
+    )
+    cueing = box(
+        ax,
+        Box(6.1, 7.6, 3.0, 1.5),
+        'cueing\nclassical washout, tilt\ncoordination, inverse kinematics',
+        NODE_COLOUR,
+    )
+    driver = box(
+        ax,
+        Box(11.6, 7.6, 3.6, 1.5),
+        'driver  (lifecycle node)\nCANopen master of both drives,\nmotion limiter, supervision',
+        NODE_COLOUR,
+    )
     arrow(ax, source.edge_towards(cueing.centre), cueing.edge_towards(source.centre))
-    label(ax, 4.9, 9.35, 'vehicle/imu      sensor_msgs/Imu\nvehicle/accel    '
-          'geometry_msgs/AccelStamped\nvehicle/odom     nav_msgs/Odometry', size=8.0)
+    label(
+        ax,
+        4.9,
+        9.35,
+        'vehicle/imu      sensor_msgs/Imu\nvehicle/accel    '
+        'geometry_msgs/AccelStamped\nvehicle/odom     nav_msgs/Odometry',
+        size=8.0,
+    )
     arrow(ax, cueing.edge_towards(driver.centre), driver.edge_towards(cueing.centre))
     label(ax, 10.35, 8.75, 'platform/setpoint\nsensor_msgs/JointState')
-    label(ax, 13.4, 9.75, 'services  std_srvs/Trigger:\ndriver/init  driver/halt  '
-          'driver/recover\nlifecycle_msgs: driver/change_state, …', size=8.0)
+    label(
+        ax,
+        13.4,
+        9.75,
+        'services  std_srvs/Trigger:\ndriver/init  driver/halt  '
+        'driver/recover\nlifecycle_msgs: driver/change_state, …',
+        size=8.0,
+    )
 
     bus = Box(0.3, 5.55, 15.4, 0.75)
-    ax.add_patch(FancyBboxPatch((bus.x, bus.y), bus.w, bus.h,
-                                boxstyle='round,pad=0.02,rounding_size=0.1',
-                                facecolor=BUS_COLOUR, edgecolor='#8a5a00', lw=1.2, zorder=2))
-    ax.text(bus.x + bus.w / 2, bus.y + bus.h / 2,
-            'CAN bus  (SocketCAN can0 on the platform; vcan0 or python-can udp_multicast in '
-            'tests and the demo)\n'
-            'to the drives: NMT, SYNC, RPDO1 (controlword, target), SDO    '
-            'from the drives: TPDO1 (statusword, position), heartbeat, EMCY',
-            ha='center', va='center', fontsize=9.0, zorder=3, linespacing=1.5)
+    ax.add_patch(
+        FancyBboxPatch(
+            (bus.x, bus.y),
+            bus.w,
+            bus.h,
+            boxstyle='round,pad=0.02,rounding_size=0.1',
+            facecolor=BUS_COLOUR,
+            edgecolor='#8a5a00',
+            lw=1.2,
+            zorder=2,
+        )
+    )
+    ax.text(
+        bus.x + bus.w / 2,
+        bus.y + bus.h / 2,
+        'CAN bus  (SocketCAN can0 on the platform; vcan0 or python-can udp_multicast in '
+        'tests and the demo)\n'
+        'to the drives: NMT, SYNC, RPDO1 (controlword, target), SDO    '
+        'from the drives: TPDO1 (statusword, position), heartbeat, EMCY',
+        ha='center',
+        va='center',
+        fontsize=9.0,
+        zorder=3,
+        linespacing=1.5,
+    )
     arrow(ax, (13.4, driver.y), (13.4, bus.y + bus.h), both=True)
 
-    sim = box(ax, Box(11.6, 3.0, 3.6, 1.6), 'sim_drive  (simulated)\ntwo CiA 402 drives: '
-              'yaw node 1,\ncrank node 2; on a platform: the real drives', SIM_COLOUR)
+    sim = box(
+        ax,
+        Box(11.6, 3.0, 3.6, 1.6),
+        'sim_drive  (simulated)\ntwo CiA 402 drives: '
+        'yaw node 1,\ncrank node 2; on a platform: the real drives',
+        SIM_COLOUR,
+    )
     arrow(ax, (13.4, bus.y), (13.4, sim.y + sim.h), both=True)
-    label(ax, 13.9, 2.35, 'services  std_srvs/Trigger:\n~/<joint>/inject_<fault>\n'
-          '~/<joint>/clear_faults', size=8.0)
-    state = box(ax, Box(6.1, 3.0, 3.0, 1.6), 'state\ndecodes the TPDO1s: joint\n'
-                'states and head pose per cycle', NODE_COLOUR)
+    label(
+        ax,
+        13.9,
+        2.35,
+        'services  std_srvs/Trigger:\n~/<joint>/inject_<fault>\n~/<joint>/clear_faults',
+        size=8.0,
+    )
+    state = box(
+        ax,
+        Box(6.1, 3.0, 3.0, 1.6),
+        'state\ndecodes the TPDO1s: joint\nstates and head pose per cycle',
+        NODE_COLOUR,
+    )
     arrow(ax, (7.6, bus.y), (7.6, state.y + state.h))
-    recorder = box(ax, Box(0.3, 3.0, 3.4, 1.6), 'recorder\nspheroplat record, demo:\n'
-                   'a run folder (CSVs, can.log)', NODE_COLOUR)
+    recorder = box(
+        ax,
+        Box(0.3, 3.0, 3.4, 1.6),
+        'recorder\nspheroplat record, demo:\na run folder (CSVs, can.log)',
+        NODE_COLOUR,
+    )
     arrow(ax, (2.0, bus.y), (2.0, recorder.y + recorder.h))
-    label(ax, 2.0, 2.25, 'subscribes vehicle/imu,\nplatform/setpoint, joint_states,\n'
-          'platform/head_pose; logs every frame', size=8.0)
+    label(
+        ax,
+        2.0,
+        2.25,
+        'subscribes vehicle/imu,\nplatform/setpoint, joint_states,\n'
+        'platform/head_pose; logs every frame',
+        size=8.0,
+    )
 
-    viewers = box(ax, Box(5.6, 0.3, 4.0, 1.2), 'robot_state_publisher, RViz\n'
-                  '/tf from joint_states and the URDF\n(platform.launch.py); RViz draws the '
-                  'markers', OTHER_COLOUR, dashed=True)
+    viewers = box(
+        ax,
+        Box(5.6, 0.3, 4.0, 1.2),
+        'robot_state_publisher, RViz\n'
+        '/tf from joint_states and the URDF\n(platform.launch.py); RViz draws the '
+        'markers',
+        OTHER_COLOUR,
+        dashed=True,
+    )
     arrow(ax, (7.6, state.y), (7.6, viewers.y + viewers.h))
-    label(ax, 7.8, 2.2, 'joint_states             sensor_msgs/JointState\n'
-          'platform/head_pose       geometry_msgs/PoseStamped\n'
-          'platform/head_deviation  std_msgs/Float64\n'
-          'platform/markers         visualization_msgs/MarkerArray', ha='left', size=8.0)
+    label(
+        ax,
+        7.8,
+        2.2,
+        'joint_states             sensor_msgs/JointState\n'
+        'platform/head_pose       geometry_msgs/PoseStamped\n'
+        'platform/head_deviation  std_msgs/Float64\n'
+        'platform/markers         visualization_msgs/MarkerArray',
+        ha='left',
+        size=8.0,
+    )
     diagnostics = Box(11.0, 0.4, 4.7, 0.9)
-    ax.add_patch(FancyBboxPatch((diagnostics.x, diagnostics.y), diagnostics.w, diagnostics.h,
-                                boxstyle='round,pad=0.02,rounding_size=0.12',
-                                facecolor='white', edgecolor='#333333', lw=1.0, ls=':',
-                                zorder=2))
-    label(ax, diagnostics.centre[0], diagnostics.centre[1],
-          '/diagnostics  diagnostic_msgs/DiagnosticArray\n'
-          'from cueing, driver, state, sim_drive', size=8.0)
+    ax.add_patch(
+        FancyBboxPatch(
+            (diagnostics.x, diagnostics.y),
+            diagnostics.w,
+            diagnostics.h,
+            boxstyle='round,pad=0.02,rounding_size=0.12',
+            facecolor='white',
+            edgecolor='#333333',
+            lw=1.0,
+            ls=':',
+            zorder=2,
+        )
+    )
+    label(
+        ax,
+        diagnostics.centre[0],
+        diagnostics.centre[1],
+        '/diagnostics  diagnostic_msgs/DiagnosticArray\nfrom cueing, driver, state, sim_drive',
+        size=8.0,
+    )
     figure.savefig(out, dpi=100)
 
 
@@ -264,22 +439,50 @@ def unplaced_layers(edges: set[tuple[str, str]]) -> list[str]:
 def draw_layers(out: Path) -> None:
     edges = source_edges()
     figure, ax = canvas(10.0, 10.8, 10.0, 10.8)
-    ax.text(0.3, 10.45, 'spheroplat_ros: module layers (an arrow: imports)', fontsize=13,
-            weight='bold', va='center')
-    ax.add_patch(FancyBboxPatch((CORE_BOX.x, CORE_BOX.y), CORE_BOX.w, CORE_BOX.h,
-                                boxstyle='round,pad=0.02,rounding_size=0.15',
-                                facecolor='#fbfbf0', edgecolor='#555555', lw=1.2, zorder=0))
-    ax.text(CORE_BOX.x + 0.2, CORE_BOX.y + CORE_BOX.h - 0.3,
-            'core/  pure: numpy, scipy, python-can, canopen; never rclpy or matplotlib',
-            fontsize=9.5, weight='bold', va='center')
+    ax.text(
+        0.3,
+        10.45,
+        'spheroplat_ros: module layers (an arrow: imports)',
+        fontsize=13,
+        weight='bold',
+        va='center',
+    )
+    ax.add_patch(
+        FancyBboxPatch(
+            (CORE_BOX.x, CORE_BOX.y),
+            CORE_BOX.w,
+            CORE_BOX.h,
+            boxstyle='round,pad=0.02,rounding_size=0.15',
+            facecolor='#fbfbf0',
+            edgecolor='#555555',
+            lw=1.2,
+            zorder=0,
+        )
+    )
+    ax.text(
+        CORE_BOX.x + 0.2,
+        CORE_BOX.y + CORE_BOX.h - 0.3,
+        'core/  pure: numpy, scipy, python-can, canopen; never rclpy or matplotlib',
+        fontsize=9.5,
+        weight='bold',
+        va='center',
+    )
     for name, (b, text) in LAYERS.items():
-        colour = NODE_COLOUR if name in ('nodes', 'chain', 'catalogue') else (
-            '#e3f1df' if name in ('cli', 'viz', 'launch') else 'white')
+        colour = (
+            NODE_COLOUR
+            if name in ('nodes', 'chain', 'catalogue')
+            else ('#e3f1df' if name in ('cli', 'viz', 'launch') else 'white')
+        )
         box(ax, b, text, colour, size=8.0)
     strip = Box(0.6, 0.55, 8.8, 0.8)
-    box(ax, strip, 'config.py  parameters.py  realtime.py  physics.py\nparameters file and '
+    box(
+        ax,
+        strip,
+        'config.py  parameters.py  realtime.py  physics.py\nparameters file and '
         'specs, SCHED_FIFO threads, standard gravity: imported by any core subpackage',
-        '#f0f0f0', size=8.0)
+        '#f0f0f0',
+        size=8.0,
+    )
     core_target = Box(CORE_BOX.x, CORE_BOX.y, CORE_BOX.w, CORE_BOX.h)
     outer = set()
     for here, there in sorted(edges):
@@ -305,12 +508,17 @@ def draw_layers(out: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--out', type=Path, default=ROOT / 'docs' / 'architecture',
-                        help='folder for nodes.png and layers.png (default docs/architecture)')
+    parser.add_argument(
+        '--out',
+        type=Path,
+        default=ROOT / 'docs' / 'architecture',
+        help='folder for nodes.png and layers.png (default docs/architecture)',
+    )
     args = parser.parse_args(argv)
     problems = check_node_names()
-    problems += [f'{name}: imports or is imported, not drawn'
-                 for name in unplaced_layers(source_edges())]
+    problems += [
+        f'{name}: imports or is imported, not drawn' for name in unplaced_layers(source_edges())
+    ]
     if problems:
         print('\n'.join(['the picture is stale:', *problems]), file=sys.stderr)
         return 1

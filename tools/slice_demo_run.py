@@ -43,8 +43,11 @@ def main(argv: list[str] | None = None) -> int:
         parser.error('the run published every Nth cycle only (state.cycles_per_publish)')
     origin = run.read_manifest().start_time_unix_s
     messages = read_can_log(run.can_log)
-    syncs = [i for i, m in enumerate(messages) if m.arbitration_id == SYNC_ID
-             and m.timestamp - origin >= args.start]
+    syncs = [
+        i
+        for i, m in enumerate(messages)
+        if m.arbitration_id == SYNC_ID and m.timestamp - origin >= args.start
+    ]
     first = syncs[0]
     last = next(i for i in syncs if messages[i].timestamp - origin > args.start + args.duration)
     piece = on_channel(messages[first:last], CHANNEL)
@@ -54,26 +57,38 @@ def main(argv: list[str] | None = None) -> int:
     wanted = []
     for message in piece:
         tracker.feed_message(message)
-        wanted += [(scaling['yaw'].to_counts(c.positions[0]),
-                    scaling['crank'].to_counts(c.positions[1])) for c in tracker.take_cycles()]
+        wanted += [
+            (scaling['yaw'].to_counts(c.positions[0]), scaling['crank'].to_counts(c.positions[1]))
+            for c in tracker.take_cycles()
+        ]
     joints = run.read_table('joint_states')
-    recorded = [(scaling['yaw'].to_counts(y), scaling['crank'].to_counts(c))
-                for y, c in zip(joints['yaw_rad'], joints['crank_rad'], strict=True)]
-    starts = [k for k in range(len(recorded) - len(wanted) + 1)
-              if recorded[k:k + len(wanted)] == wanted]
+    recorded = [
+        (scaling['yaw'].to_counts(y), scaling['crank'].to_counts(c))
+        for y, c in zip(joints['yaw_rad'], joints['crank_rad'], strict=True)
+    ]
+    starts = [
+        k
+        for k in range(len(recorded) - len(wanted) + 1)
+        if recorded[k : k + len(wanted)] == wanted
+    ]
     if len(starts) != 1:
-        print(f'{len(wanted)} cycles of the slice found {len(starts)} times in '
-              f'{run.table_path("joint_states")}: refusing', file=sys.stderr)
+        print(
+            f'{len(wanted)} cycles of the slice found {len(starts)} times in '
+            f'{run.table_path("joint_states")}: refusing',
+            file=sys.stderr,
+        )
         return 1
-    rows = joints.data[starts[0]:starts[0] + len(wanted)]
+    rows = joints.data[starts[0] : starts[0] + len(wanted)]
 
     out = RunFolder(args.out)
     params['can.channel'] = CHANNEL
     out.write_parameters(params)
     frames = write_can_log(out.can_log, piece)
     out.write_table('joint_states', rows.tolist())
-    print(f'{frames} frames, {len(rows)} cycles ({rows[0, 0]:.3f} to {rows[-1, 0]:.3f} s '
-          f'of the run) -> {out.path}')
+    print(
+        f'{frames} frames, {len(rows)} cycles ({rows[0, 0]:.3f} to {rows[-1, 0]:.3f} s '
+        f'of the run) -> {out.path}'
+    )
     return 0
 
 

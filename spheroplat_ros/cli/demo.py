@@ -57,31 +57,66 @@ ONE_PROCESS_SWITCH_INTERVAL_S = 0.001
 
 #: The state node's counts the run manifest keeps (its /diagnostics names): what it
 #: received, closed, published and dropped, against the recorder's rows.
-STATE_COUNTS = ('frames', 'cycles', 'incomplete cycles', 'cycles published',
-                'cycles dropped (backlog full)')
+STATE_COUNTS = (
+    'frames',
+    'cycles',
+    'incomplete cycles',
+    'cycles published',
+    'cycles dropped (backlog full)',
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``spheroplat demo``."""
-    parser.add_argument('--out', type=Path, default=Path('runs/demo'),
-                        help='run folder to write (default runs/demo)')
-    parser.add_argument('--input', type=Path, default=None, metavar='FILE.csv',
-                        help='a recorded drive instead of the built-in one')
-    parser.add_argument('--convention', default=None, metavar='PRESET',
-                        help='input convention of --input (default: detected from its '
-                             'columns, rep103 for a generic CSV)')
-    parser.add_argument('--duration', type=float, default=None, metavar='S',
-                        help='play only the first S seconds of the drive')
-    parser.add_argument('--params', type=Path, default=None,
-                        help='parameters file (default: the shipped config/platform.yaml)')
-    parser.add_argument('--bus', choices=('auto', 'vcan0', 'udp', 'virtual'), default='auto',
-                        help='CAN bus: vcan0 when it opens, else udp (python-can '
-                             'udp_multicast on loopback); virtual: every node in this '
-                             'process (default auto)')
-    parser.add_argument('--fps', type=float, default=12.0,
-                        help='animation frames per second (default 12)')
-    parser.add_argument('--no-animation', action='store_true',
-                        help='skip the MP4/GIF (the rest of the run folder is written)')
+    parser.add_argument(
+        '--out',
+        type=Path,
+        default=Path('runs/demo'),
+        help='run folder to write (default runs/demo)',
+    )
+    parser.add_argument(
+        '--input',
+        type=Path,
+        default=None,
+        metavar='FILE.csv',
+        help='a recorded drive instead of the built-in one',
+    )
+    parser.add_argument(
+        '--convention',
+        default=None,
+        metavar='PRESET',
+        help='input convention of --input (default: detected from its '
+        'columns, rep103 for a generic CSV)',
+    )
+    parser.add_argument(
+        '--duration',
+        type=float,
+        default=None,
+        metavar='S',
+        help='play only the first S seconds of the drive',
+    )
+    parser.add_argument(
+        '--params',
+        type=Path,
+        default=None,
+        help='parameters file (default: the shipped config/platform.yaml)',
+    )
+    parser.add_argument(
+        '--bus',
+        choices=('auto', 'vcan0', 'udp', 'virtual'),
+        default='auto',
+        help='CAN bus: vcan0 when it opens, else udp (python-can '
+        'udp_multicast on loopback); virtual: every node in this '
+        'process (default auto)',
+    )
+    parser.add_argument(
+        '--fps', type=float, default=12.0, help='animation frames per second (default 12)'
+    )
+    parser.add_argument(
+        '--no-animation',
+        action='store_true',
+        help='skip the MP4/GIF (the rest of the run folder is written)',
+    )
 
 
 # ---------------------------------------------------------------------- the CAN bus
@@ -98,8 +133,7 @@ class DemoBus:
         """Open a new bus instance on the demo's channel."""
         from spheroplat_ros.core.can.can_bus import open_bus
 
-        return open_bus(self.interface, self.channel,
-                        receive_own_messages=receive_own_messages)
+        return open_bus(self.interface, self.channel, receive_own_messages=receive_own_messages)
 
     @property
     def one_process(self) -> bool:
@@ -111,10 +145,13 @@ class DemoBus:
         if self.kind == 'vcan0':
             return 'CAN bus: SocketCAN vcan0 (the kernel has it; `candump vcan0` shows it)'
         if self.kind == 'udp':
-            return (f'CAN bus: python-can udp_multicast {self.channel} on loopback, between '
-                    f'the node processes ({self.why})')
-        return (f'CAN bus: python-can virtual bus {self.channel!r}, in this process only '
-                f'({self.why})')
+            return (
+                f'CAN bus: python-can udp_multicast {self.channel} on loopback, between '
+                f'the node processes ({self.why})'
+            )
+        return (
+            f'CAN bus: python-can virtual bus {self.channel!r}, in this process only ({self.why})'
+        )
 
 
 def free_udp_port() -> int:
@@ -145,7 +182,8 @@ def choose_bus(wanted: str = 'auto') -> DemoBus:
     except (OSError, can.CanError, ValueError, ImportError) as exc:
         if wanted == 'vcan0':
             raise SystemExit(
-                f'spheroplat demo: --bus vcan0 but vcan0 does not open: {exc}') from exc
+                f'spheroplat demo: --bus vcan0 but vcan0 does not open: {exc}'
+            ) from exc
         return udp_bus(f'no SocketCAN vcan0 here: {exc}')
     probe.shutdown()
     return DemoBus('vcan0', 'socketcan', 'vcan0', 'vcan0 opened')
@@ -156,15 +194,24 @@ def load_motion(args: argparse.Namespace) -> Any:
     """Return the drive to play: built-in demo_drive() or --input, cut to --duration."""
     from spheroplat_ros.core.runs import manoeuvres
 
-    motion = (manoeuvres.load_drive(args.input, args.convention) if args.input
-              else manoeuvres.demo_drive())
+    motion = (
+        manoeuvres.load_drive(args.input, args.convention)
+        if args.input
+        else manoeuvres.demo_drive()
+    )
     if args.duration is not None:
         keep = motion.time <= args.duration + 1e-9
         if not keep.any():
             raise SystemExit('spheroplat demo: --duration leaves no sample of the drive')
-        motion = type(motion)(motion.name, motion.description, motion.time[keep],
-                              motion.specific_force[keep], motion.angular_velocity[keep],
-                              motion.source, dict(motion.notes))
+        motion = type(motion)(
+            motion.name,
+            motion.description,
+            motion.time[keep],
+            motion.specific_force[keep],
+            motion.angular_velocity[keep],
+            motion.source,
+            dict(motion.notes),
+        )
     return motion
 
 
@@ -186,8 +233,9 @@ def effective_parameters(args: argparse.Namespace, bus: DemoBus) -> dict[str, An
 class DemoRun(DemoOperator):
     """The nodes of one demo on one executor, their buses, and the spin loop."""
 
-    def __init__(self, folder: Any, params: dict[str, Any], demo_bus: DemoBus,
-                 motion: Any) -> None:
+    def __init__(
+        self, folder: Any, params: dict[str, Any], demo_bus: DemoBus, motion: Any
+    ) -> None:
         import numpy as np
         import rclpy
 
@@ -205,9 +253,17 @@ class DemoRun(DemoOperator):
         self.motion = motion
         self.kinematics = PlatformKinematics(LinkageGeometry.from_parameters(params))
         self.context = rclpy.Context()
-        rclpy.init(context=self.context, args=[
-            'spheroplat_demo', '--ros-args', '--params-file', str(folder.file('params.yaml')),
-            '--log-level', 'warn'])
+        rclpy.init(
+            context=self.context,
+            args=[
+                'spheroplat_demo',
+                '--ros-args',
+                '--params-file',
+                str(folder.file('params.yaml')),
+                '--log-level',
+                'warn',
+            ],
+        )
         self.buses: list[Any] = []
         self.nodes: list[Any] = []
         self.start_time_unix_s = time.time()
@@ -217,21 +273,32 @@ class DemoRun(DemoOperator):
             return self.buses[-1]
 
         ctx: dict[str, Any] = {'context': self.context}
-        self.recorder = RecorderNode(folder, self.start_time_unix_s,
-                                     self.kinematics.neutral_head_position().tolist(),
-                                     bus(), **ctx)
+        self.recorder = RecorderNode(
+            folder,
+            self.start_time_unix_s,
+            self.kinematics.neutral_head_position().tolist(),
+            bus(),
+            **ctx,
+        )
         self.sim = SimDriveNode(bus=bus(), **ctx)
         self.state = StateNode(bus=bus(), **ctx)
         # Off SocketCAN, the driver's periodic SYNC (python-can's thread) reaches its own
         # receive path only as its own message (see driver_node.on_configure).
-        self.driver = DriverNode(bus=bus(bool(params['driver.use_bcm_sync'])
-                                         and demo_bus.interface != 'socketcan'), **ctx)
+        self.driver = DriverNode(
+            bus=bus(bool(params['driver.use_bcm_sync']) and demo_bus.interface != 'socketcan'),
+            **ctx,
+        )
         self.cueing = CueingNode(**ctx)
         # The drive starts once the platform is enabled (see wait_until_ready).
         sample_period = float(np.median(np.diff(motion.time))) if motion.time.size > 1 else 0.01
-        self.drive = DrivePublisherNode(motion.time, motion.specific_force,
-                                        motion.angular_velocity, start_time_unix_s=math.inf,
-                                        period_s=min(max(sample_period, 0.002), 0.02), **ctx)
+        self.drive = DrivePublisherNode(
+            motion.time,
+            motion.specific_force,
+            motion.angular_velocity,
+            start_time_unix_s=math.inf,
+            period_s=min(max(sample_period, 0.002), 0.02),
+            **ctx,
+        )
         # The demo's operator: asks the driver to recover after a fault (driver/recover).
         from std_srvs.srv import Trigger
 
@@ -240,8 +307,15 @@ class DemoRun(DemoOperator):
         self.max_recoveries = int(params['demo.max_recoveries'])
         self.state_counts: dict[str, int] = {}  # the state node's, at close (STATE_COUNTS)
         self.published_counts: dict[str, int] = {}  # per recorded topic, at close
-        self.nodes = [self.recorder, self.sim, self.state, self.driver, self.cueing,
-                      self.drive, self.operator]
+        self.nodes = [
+            self.recorder,
+            self.sim,
+            self.state,
+            self.driver,
+            self.cueing,
+            self.drive,
+            self.operator,
+        ]
         # Several threads: the driver's lifecycle start-up blocks while its cycle timer,
         # in a callback group of its own, must keep running (driver_node).
         self.executor = QueueOnceMultiThreadedExecutor(num_threads=4, context=self.context)
@@ -253,8 +327,11 @@ class DemoRun(DemoOperator):
         from spheroplat_ros.core.driver.status import MasterPhase
 
         master = self.driver.master
-        return (master is not None and master.phase is MasterPhase.ENABLED
-                and self.recorder.rows['joint_states'] > 0)
+        return (
+            master is not None
+            and master.phase is MasterPhase.ENABLED
+            and self.recorder.rows['joint_states'] > 0
+        )
 
     def faults(self) -> list[str]:
         """Return the driver's latched faults."""
@@ -264,7 +341,8 @@ class DemoRun(DemoOperator):
     def latest_joints(self) -> tuple[float, float]:
         """Last measured (yaw, tilt) in rad, from the recorder."""
         return self.recorder.last_joint_position('yaw'), self._tilt(
-            self.recorder.last_joint_position('crank'))
+            self.recorder.last_joint_position('crank')
+        )
 
     def _tilt(self, crank: float) -> float:
         if not math.isfinite(crank):
@@ -277,8 +355,12 @@ class DemoRun(DemoOperator):
     def published(self) -> dict[str, int]:
         """Messages published so far on each topic the recorder writes a table of."""
         cycles = int(self.state.tracker_report()['cycles published'])
-        return {'vehicle': self.drive.published, 'setpoint': self.cueing.published,
-                'joint_states': cycles, 'head_pose': cycles}
+        return {
+            'vehicle': self.drive.published,
+            'setpoint': self.cueing.published,
+            'joint_states': cycles,
+            'head_pose': cycles,
+        }
 
     def _drain_recorder(self, limit_s: float = 30.0) -> None:
         """Spin until the recorder holds every message published (or stops getting any).
@@ -338,8 +420,10 @@ def play(run: Any, motion: Any, startup_limit_s: float, tail_s: float) -> dict[s
 
     boot_started = time.monotonic()
     if not run.spin_for(startup_limit_s, run.platform_ready):
-        raise RuntimeError(f'the platform did not come up within {startup_limit_s:.0f} s '
-                           '(driver not enabled or no joint states)')
+        raise RuntimeError(
+            f'the platform did not come up within {startup_limit_s:.0f} s '
+            '(driver not enabled or no joint states)'
+        )
     boot_s = time.monotonic() - boot_started
     run.drive.start_time_unix_s = time.time()
     duration = float(motion.time[-1])
@@ -352,9 +436,11 @@ def play(run: Any, motion: Any, startup_limit_s: float, tail_s: float) -> dict[s
             print(f'\n{news}', file=sys.stderr, flush=True)
         elapsed = run.drive.elapsed_s()
         yaw, tilt = run.latest_joints()
-        bar.update(min(elapsed, duration + tail_s),
-                   f'{min(elapsed, duration):5.1f}/{duration:.1f} s'
-                   f'  tilt {math.degrees(tilt):+5.1f}°  yaw {math.degrees(yaw):+6.1f}°')
+        bar.update(
+            min(elapsed, duration + tail_s),
+            f'{min(elapsed, duration):5.1f}/{duration:.1f} s'
+            f'  tilt {math.degrees(tilt):+5.1f}°  yaw {math.degrees(yaw):+6.1f}°',
+        )
         if run.drive.finished and elapsed >= duration + tail_s:
             break
     bar.close(f'{duration:.1f} s driven')
@@ -388,8 +474,9 @@ def run(args: argparse.Namespace) -> int:
 
         demo = ProcessDemoRun(folder, params, bus, motion)
     try:
-        durations = play(demo, motion, float(params['demo.startup_limit']),
-                         float(params['demo.tail']))
+        durations = play(
+            demo, motion, float(params['demo.startup_limit']), float(params['demo.tail'])
+        )
         faults = demo.faults()
         recoveries = list(demo.recoveries)
     except RuntimeError as exc:
@@ -404,28 +491,45 @@ def run(args: argparse.Namespace) -> int:
     failed = {name: code for name, code in getattr(demo, 'returncodes', {}).items() if code}
     if failed:
         for name, code in failed.items():
-            print(f'spheroplat demo: {name} ended with exit code {code} (its log: '
-                  f'{folder.path}/logs/{name}.log)')
+            print(
+                f'spheroplat demo: {name} ended with exit code {code} (its log: '
+                f'{folder.path}/logs/{name}.log)'
+            )
         if 'recorder' in failed:
             print('spheroplat demo: the recording may be incomplete; no scores written')
             return 1
     if recoveries:
-        print(f'spheroplat demo: the driver recovered from {len(recoveries)} fault(s): '
-              + ' | '.join(recoveries))
+        print(
+            f'spheroplat demo: the driver recovered from {len(recoveries)} fault(s): '
+            + ' | '.join(recoveries)
+        )
     if faults:
         print('spheroplat demo: the driver ended the run in fault: ' + '; '.join(faults))
     manifest = RunManifest(
-        name=folder.name, command=' '.join(['spheroplat', *sys.argv[1:]]),
+        name=folder.name,
+        command=' '.join(['spheroplat', *sys.argv[1:]]),
         start_time_unix_s=demo.start_time_unix_s,
         bus=BusInfo(bus.kind, bus.interface, bus.channel),
-        input={'kind': 'csv' if args.input else 'built-in', 'source': source,
-               'name': motion.name, 'convention': args.convention or ''},
-        durations_s=durations, counts=folder.count_rows(),
-        extra={'demo_overrides': overrides,
-               'driver_faults': faults, 'driver_recoveries': recoveries,
-               'state_node': demo.state_counts, 'published': demo.published_counts,
-               **({} if bus.one_process else {
-                   'processes': {'returncodes': demo.returncodes, 'cpu_s': demo.cpu_s}})},
+        input={
+            'kind': 'csv' if args.input else 'built-in',
+            'source': source,
+            'name': motion.name,
+            'convention': args.convention or '',
+        },
+        durations_s=durations,
+        counts=folder.count_rows(),
+        extra={
+            'demo_overrides': overrides,
+            'driver_faults': faults,
+            'driver_recoveries': recoveries,
+            'state_node': demo.state_counts,
+            'published': demo.published_counts,
+            **(
+                {}
+                if bus.one_process
+                else {'processes': {'returncodes': demo.returncodes, 'cpu_s': demo.cpu_s}}
+            ),
+        },
     )
     manifest.extra['setpoints'] = setpoint_rate(folder)
     folder.write_manifest(manifest)
@@ -442,25 +546,33 @@ def setpoint_rate(folder: Any) -> dict[str, float]:
     """Return the recorded setpoints, the time they span (s) and their rate (Hz)."""
     times = folder.read_table('setpoint')['time_s']
     span = float(times[-1] - times[0]) if len(times) > 1 else 0.0
-    return {'recorded': len(times), 'span_s': span,
-            'rate_hz': (len(times) - 1) / span if span > 0.0 else 0.0}
+    return {
+        'recorded': len(times),
+        'span_s': span,
+        'rate_hz': (len(times) - 1) / span if span > 0.0 else 0.0,
+    }
 
 
 def score_lines(scores: dict[str, Any]) -> list[str]:
     """Return a few readable lines of evaluation.json for the terminal."""
     lines = []
     tracking = scores.get('tracking') or {}
-    parts = [f'{joint} rms {t["rms_deg"]:.3f}° max {t["max_abs_deg"]:.3f}°'
-             for joint, t in tracking.items() if t.get('rms_deg') is not None]
+    parts = [
+        f'{joint} rms {t["rms_deg"]:.3f}° max {t["max_abs_deg"]:.3f}°'
+        for joint, t in tracking.items()
+        if t.get('rms_deg') is not None
+    ]
     if parts:
         lines.append('tracking (measured - setpoint): ' + ', '.join(parts))
     measured = scores.get('measured') or {}
     if measured.get('max_head_deviation_mm') is not None:
         verdict = 'inside' if measured['head_inside_sphere'] else 'OUTSIDE'
-        lines.append(f"measured: tilt up to {measured['max_tilt_deg']:.1f}°, yaw up to "
-                     f"{measured['max_yaw_deg']:.1f}°, head "
-                     f"{measured['max_head_deviation_mm']:.1f} mm from neutral "
-                     f"({verdict} r = {measured['head_radius_mm']:.0f} mm)")
+        lines.append(
+            f'measured: tilt up to {measured["max_tilt_deg"]:.1f}°, yaw up to '
+            f'{measured["max_yaw_deg"]:.1f}°, head '
+            f'{measured["max_head_deviation_mm"]:.1f} mm from neutral '
+            f'({verdict} r = {measured["head_radius_mm"]:.0f} mm)'
+        )
     cueing = scores.get('cueing') or {}
     measured_cueing = (scores.get('measured_cueing') or {}).get('channels', {})
     for name in cueing.get('rendered_channels', []):
@@ -468,15 +580,19 @@ def score_lines(scores: dict[str, Any]) -> list[str]:
         correlation = channel.get('correlation')
         if correlation is None:
             continue
-        line = (f'cueing {name}: perceived correlation {correlation:.2f}, '
-                f"false cues {channel.get('false_cues')}")
+        line = (
+            f'cueing {name}: perceived correlation {correlation:.2f}, '
+            f'false cues {channel.get("false_cues")}'
+        )
         measured = measured_cueing.get(name, {})
         if measured.get('correlation') is not None:
             # The perceived delays include the cueing's own (tilt coordination is slow);
             # their difference is what the chain (cueing node, CAN, drives) adds.
-            line += (f"; measured {measured['correlation']:.2f}, false cues "
-                     f"{measured['false_cues']}, "
-                     f"{measured['delay_s'] - channel['delay_s']:+.3f} s behind")
+            line += (
+                f'; measured {measured["correlation"]:.2f}, false cues '
+                f'{measured["false_cues"]}, '
+                f'{measured["delay_s"] - channel["delay_s"]:+.3f} s behind'
+            )
         lines.append(line)
     return lines
 
@@ -496,8 +612,16 @@ def finish(folder: Any, manifest: Any, args: argparse.Namespace) -> dict[str, An
         from spheroplat_ros.cli.animate import render
 
         started = time.monotonic()
-        animate_args = argparse.Namespace(fps=args.fps, start=0.0, duration=None, gif_every=2,
-                                          gif_width=640, mp4=None, gif=None, no_gif=False)
+        animate_args = argparse.Namespace(
+            fps=args.fps,
+            start=0.0,
+            duration=None,
+            gif_every=2,
+            gif_width=640,
+            mp4=None,
+            gif=None,
+            no_gif=False,
+        )
         result = render(folder.path, animate_args, title=f'spheroplat demo: {folder.name}')
         manifest.durations_s['animation'] = time.monotonic() - started
         manifest.counts['animation_frames'] = result.frames

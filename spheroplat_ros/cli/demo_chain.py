@@ -62,13 +62,18 @@ class ProcessDemoRun(DemoOperator):
         self.processes = ChainProcesses(folder.path / 'logs', os.environ)
         overrides = bus_parameters(demo_bus.interface, demo_bus.channel)
         self.context = rclpy.Context()
-        rclpy.init(context=self.context, args=['spheroplat_demo', '--ros-args',
-                                                '--log-level', 'warn'])
+        rclpy.init(
+            context=self.context, args=['spheroplat_demo', '--ros-args', '--log-level', 'warn']
+        )
         sample_period = float(np.median(np.diff(motion.time))) if motion.time.size > 1 else 0.01
-        self.drive = DrivePublisherNode(motion.time, motion.specific_force,
-                                        motion.angular_velocity, start_time_unix_s=math.inf,
-                                        period_s=min(max(sample_period, 0.002), 0.02),
-                                        context=self.context)
+        self.drive = DrivePublisherNode(
+            motion.time,
+            motion.specific_force,
+            motion.angular_velocity,
+            start_time_unix_s=math.inf,
+            period_s=min(max(sample_period, 0.002), 0.02),
+            context=self.context,
+        )
         self.operator = rclpy.create_node('demo_operator', context=self.context)
         self.recover_client = self.operator.create_client(Trigger, 'driver/recover')
         self.max_recoveries = int(params['demo.max_recoveries'])
@@ -77,10 +82,12 @@ class ProcessDemoRun(DemoOperator):
         self._cueing: dict[str, str] = {}  # the cueing's latest 'setpoints' values
         self._joints: dict[str, float] = {}
         self.joint_messages = 0
-        self.operator.create_subscription(DiagnosticArray, '/diagnostics',
-                                          self._on_diagnostics, 50)
-        self.operator.create_subscription(JointState, 'joint_states', self._on_joints,
-                                          QoSProfile(depth=1000))
+        self.operator.create_subscription(
+            DiagnosticArray, '/diagnostics', self._on_diagnostics, 50
+        )
+        self.operator.create_subscription(
+            JointState, 'joint_states', self._on_joints, QoSProfile(depth=1000)
+        )
         self.state_counts: dict[str, int] = {}
         self.published_counts: dict[str, int] = {}
         self.returncodes: dict[str, int] = {}
@@ -99,10 +106,21 @@ class ProcessDemoRun(DemoOperator):
         # publisher created after them matches them while the drives boot, so the
         # recorder hears the platform from its first cycle (DDS discovery between
         # processes takes a second or two here).
-        self.processes.start('recorder', [sys.executable, '-m', 'spheroplat_ros.cli.main',
-                                          'record', '--out', str(folder.path),
-                                          '--params', params_file,
-                                          '--start-time', repr(self.start_time_unix_s)])
+        self.processes.start(
+            'recorder',
+            [
+                sys.executable,
+                '-m',
+                'spheroplat_ros.cli.main',
+                'record',
+                '--out',
+                str(folder.path),
+                '--params',
+                params_file,
+                '--start-time',
+                repr(self.start_time_unix_s),
+            ],
+        )
         if not self.spin_for(_RECORDER_START_S, self._recorder_listening):
             self._check_processes()
             raise RuntimeError(f'the recorder did not subscribe within {_RECORDER_START_S} s')
@@ -115,9 +133,9 @@ class ProcessDemoRun(DemoOperator):
             self._check_processes()
             raise RuntimeError(
                 f'the state node did not match the recorder within {_RECORDER_START_S} s '
-                f'(its last report: {self._state or "none"})')
-        self.processes.start('driver', node_command(chain_node('driver'), params_file,
-                                                    overrides))
+                f'(its last report: {self._state or "none"})'
+            )
+        self.processes.start('driver', node_command(chain_node('driver'), params_file, overrides))
 
     def _state_heard(self) -> bool:
         self._check_processes()
@@ -135,9 +153,13 @@ class ProcessDemoRun(DemoOperator):
 
     def _recorder_listening(self) -> bool:
         self._check_processes()
-        return all(self.operator.count_subscribers(topic) >= 1 for topic in
-                   ('vehicle/imu', 'platform/setpoint', 'platform/head_pose')) \
-            and self.operator.count_subscribers('joint_states') >= 2  # with ours
+        return (
+            all(
+                self.operator.count_subscribers(topic) >= 1
+                for topic in ('vehicle/imu', 'platform/setpoint', 'platform/head_pose')
+            )
+            and self.operator.count_subscribers('joint_states') >= 2
+        )  # with ours
 
     # ------------------------------------------------------------------ what it hears
     def _on_diagnostics(self, message: Any) -> None:
@@ -167,16 +189,21 @@ class ProcessDemoRun(DemoOperator):
         that the recorder holds the drive from its first sample.
         """
         self._check_processes()
-        return (self._driver.get(_PHASE) == 'enabled' and self.joint_messages > 0
-                and self.drive.readers >= 2
-                and int(self._cueing.get(SETPOINT_READERS, '0')) >= 2)
+        return (
+            self._driver.get(_PHASE) == 'enabled'
+            and self.joint_messages > 0
+            and self.drive.readers >= 2
+            and int(self._cueing.get(SETPOINT_READERS, '0')) >= 2
+        )
 
     def _check_processes(self) -> None:
         exited = self.processes.exited()
         if exited:
             name, code = next(iter(exited.items()))
-            raise RuntimeError(f'{name} exited with {code} (see {self.processes.log_dir}/'
-                               f'{name}.log):\n' + self.processes.log(name)[-2000:])
+            raise RuntimeError(
+                f'{name} exited with {code} (see {self.processes.log_dir}/'
+                f'{name}.log):\n' + self.processes.log(name)[-2000:]
+            )
 
     def _recovered(self) -> None:
         self._driver = {}  # its faults as reported after the recovery, not before
@@ -221,19 +248,25 @@ class ProcessDemoRun(DemoOperator):
         def settled() -> bool:
             if self._state and (not reports or self._state is not reports[-1]):
                 reports.append(self._state)
-            return len(reports) >= 2 and all(reports[-1].get(k) == reports[-2].get(k)
-                                             for k in keys)
+            return len(reports) >= 2 and all(
+                reports[-1].get(k) == reports[-2].get(k) for k in keys
+            )
+
         self._state = {}
         self.spin_for(_SETTLE_S, settled)
         self.state_counts = {key: int(self._state[key]) for key in keys if key in self._state}
         stop('state', _STOP_TIMEOUT_S)
         self.spin_for(1.0)  # the last joint states on their way to the recorder
         cycles = self.state_counts.get('cycles published', -1)
-        self.published_counts = {'vehicle': self.drive.published, 'joint_states': cycles,
-                                 'head_pose': cycles}
+        self.published_counts = {
+            'vehicle': self.drive.published,
+            'joint_states': cycles,
+            'head_pose': cycles,
+        }
         stop('recorder', _RECORDER_STOP_TIMEOUT_S)
         self.published_counts['setpoint'] = setpoint_grid_span(
-            self.folder, 1.0 / float(self._params['cueing.output_rate']))
+            self.folder, 1.0 / float(self._params['cueing.output_rate'])
+        )
         self.returncodes = self.processes.stop_all()
         self.cpu_s = dict(self.processes.cpu_s)
         self.executor.shutdown()
@@ -250,8 +283,9 @@ def setpoint_grid_span(folder: Any, period_s: float) -> int:
     a grid; a setpoint lost on its way to the recorder leaves a hole in it. This count
     is the recorder's row count exactly when none was lost.
     """
-    times = folder.read_table('setpoint')['time_s'] if folder.table_path('setpoint').is_file() \
-        else []
+    times = (
+        folder.read_table('setpoint')['time_s'] if folder.table_path('setpoint').is_file() else []
+    )
     if len(times) == 0:
         return 0
     return round((float(times[-1]) - float(times[0])) / period_s) + 1

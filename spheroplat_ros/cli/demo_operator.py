@@ -53,5 +53,7 @@ class DemoOperator:
             return None
         self.recoveries.append('; '.join(faults))
         self._recovery = self.recover_client.call_async(Trigger.Request())
-        return (f'driver fault: {self.recoveries[-1]}; calling driver/recover '
-                f'({len(self.recoveries)} of at most {self.max_recoveries})')
+        return (
+            f'driver fault: {self.recoveries[-1]}; calling driver/recover '
+            f'({len(self.recoveries)} of at most {self.max_recoveries})'
+        )

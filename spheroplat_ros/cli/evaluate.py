@@ -23,26 +23,55 @@ from typing import Any
 
 #: Columns of the Markdown table (docs/cueing.md embeds it; a test re-computes it).
 TABLE_COLUMNS = (
-    'motion', 'mode', 'f_x nRMSE', 'f_x r', 'f_x delay s', 'f_y nRMSE', 'f_y r', 'ω_y nRMSE',
-    'ω_z nRMSE', 'ω_z r', 'false cues', 'false cue s', 'tilt %', 'yaw °', 'in workspace',
+    'motion',
+    'mode',
+    'f_x nRMSE',
+    'f_x r',
+    'f_x delay s',
+    'f_y nRMSE',
+    'f_y r',
+    'ω_y nRMSE',
+    'ω_z nRMSE',
+    'ω_z r',
+    'false cues',
+    'false cue s',
+    'tilt %',
+    'yaw °',
+    'in workspace',
 )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Declare the subcommand's options."""
-    parser.add_argument('--manoeuvre', metavar='NAME',
-                        help="a built-in manoeuvre, or 'all' (the default without --input)")
-    parser.add_argument('--input', metavar='CSV', action='append', default=[],
-                        help='a recorded drive (comma2k19, balzer82 or generic CSV); repeatable')
-    parser.add_argument('--convention', metavar='PRESET',
-                        help='input convention of a generic CSV (default rep103)')
-    parser.add_argument('--mode', choices=('heading', 'spherical'),
-                        help='override cueing.mode of the parameters file')
-    parser.add_argument('--params', metavar='YAML',
-                        help='parameters file (default: the shipped config/platform.yaml)')
+    parser.add_argument(
+        '--manoeuvre',
+        metavar='NAME',
+        help="a built-in manoeuvre, or 'all' (the default without --input)",
+    )
+    parser.add_argument(
+        '--input',
+        metavar='CSV',
+        action='append',
+        default=[],
+        help='a recorded drive (comma2k19, balzer82 or generic CSV); repeatable',
+    )
+    parser.add_argument(
+        '--convention', metavar='PRESET', help='input convention of a generic CSV (default rep103)'
+    )
+    parser.add_argument(
+        '--mode',
+        choices=('heading', 'spherical'),
+        help='override cueing.mode of the parameters file',
+    )
+    parser.add_argument(
+        '--params',
+        metavar='YAML',
+        help='parameters file (default: the shipped config/platform.yaml)',
+    )
     parser.add_argument('--json', metavar='PATH', help="write the scores as JSON ('-': stdout)")
-    parser.add_argument('--plot', metavar='PNG',
-                        help='plot vehicle vs platform (several motions: PNG_<name>.png)')
+    parser.add_argument(
+        '--plot', metavar='PNG', help='plot vehicle vs platform (several motions: PNG_<name>.png)'
+    )
     parser.add_argument('--table', action='store_true', help='print a Markdown table')
 
 
@@ -58,20 +87,30 @@ def table_row(summary: dict[str, Any]) -> list[str]:
     ws = summary['workspace']
     false_s = sum(ch['false_cue_s'] for ch in c.values())
     return [
-        summary['manoeuvre'], summary['mode'],
-        _fmt(fx['normalised_rms_error']), _fmt(fx['correlation']), _fmt(fx['delay_s']),
-        _fmt(fy['normalised_rms_error']), _fmt(fy['correlation']),
-        _fmt(wy['normalised_rms_error']), _fmt(wz['normalised_rms_error']),
-        _fmt(wz['correlation']), str(summary['false_cues']), _fmt(false_s, 1),
-        f'{100.0 * ws["tilt_fraction"]:.0f}', f'{ws["max_yaw_deg"]:.0f}',
+        summary['manoeuvre'],
+        summary['mode'],
+        _fmt(fx['normalised_rms_error']),
+        _fmt(fx['correlation']),
+        _fmt(fx['delay_s']),
+        _fmt(fy['normalised_rms_error']),
+        _fmt(fy['correlation']),
+        _fmt(wy['normalised_rms_error']),
+        _fmt(wz['normalised_rms_error']),
+        _fmt(wz['correlation']),
+        str(summary['false_cues']),
+        _fmt(false_s, 1),
+        f'{100.0 * ws["tilt_fraction"]:.0f}',
+        f'{ws["max_yaw_deg"]:.0f}',
         'yes' if summary['within_workspace'] else 'NO',
     ]
 
 
 def markdown_table(summaries: list[dict[str, Any]]) -> str:
     """Return the Markdown table of several evaluation summaries."""
-    lines = ['| ' + ' | '.join(TABLE_COLUMNS) + ' |',
-             '|' + '|'.join('---' for _ in TABLE_COLUMNS) + '|']
+    lines = [
+        '| ' + ' | '.join(TABLE_COLUMNS) + ' |',
+        '|' + '|'.join('---' for _ in TABLE_COLUMNS) + '|',
+    ]
     lines += ['| ' + ' | '.join(table_row(s)) + ' |' for s in summaries]
     return '\n'.join(lines)
 
@@ -104,8 +143,11 @@ def run(args: argparse.Namespace) -> int:
         names = list(MANOEUVRES)
     elif args.manoeuvre:
         if args.manoeuvre not in MANOEUVRES:
-            print(f'spheroplat evaluate: unknown manoeuvre {args.manoeuvre!r}; known: '
-                  f'{", ".join(MANOEUVRES)}, all', file=sys.stderr)
+            print(
+                f'spheroplat evaluate: unknown manoeuvre {args.manoeuvre!r}; known: '
+                f'{", ".join(MANOEUVRES)}, all',
+                file=sys.stderr,
+            )
             return 2
         names = [args.manoeuvre]
     try:
@@ -129,10 +171,12 @@ def run(args: argparse.Namespace) -> int:
             s['plot'] = str(target)
         if args.json != '-' and not args.table:
             fx = s['channels']['specific_force_x']
-            print(f'{s["manoeuvre"]:14s} {s["mode"]:9s} f_x r {_fmt(fx["correlation"])} '
-                  f'nRMSE {_fmt(fx["normalised_rms_error"])}  false cues {s["false_cues"]:4d}  '
-                  f'tilt {100 * s["workspace"]["tilt_fraction"]:3.0f} %  '
-                  f'{"in" if s["within_workspace"] else "OUTSIDE"} the workspace')
+            print(
+                f'{s["manoeuvre"]:14s} {s["mode"]:9s} f_x r {_fmt(fx["correlation"])} '
+                f'nRMSE {_fmt(fx["normalised_rms_error"])}  false cues {s["false_cues"]:4d}  '
+                f'tilt {100 * s["workspace"]["tilt_fraction"]:3.0f} %  '
+                f'{"in" if s["within_workspace"] else "OUTSIDE"} the workspace'
+            )
     if args.table:
         print(markdown_table(summaries))
     if args.json:

@@ -22,18 +22,36 @@ from typing import Any
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``spheroplat record``."""
     parser.add_argument('--out', type=Path, required=True, help='run folder to write')
-    parser.add_argument('--params', type=Path, default=None,
-                        help='parameters file of the platform (default: the shipped one)')
-    parser.add_argument('--interface', default=None,
-                        help='python-can interface (default: can.interface of the params)')
-    parser.add_argument('--channel', default=None,
-                        help='CAN channel (default: can.channel of the params, vcan0)')
+    parser.add_argument(
+        '--params',
+        type=Path,
+        default=None,
+        help='parameters file of the platform (default: the shipped one)',
+    )
+    parser.add_argument(
+        '--interface',
+        default=None,
+        help='python-can interface (default: can.interface of the params)',
+    )
+    parser.add_argument(
+        '--channel', default=None, help='CAN channel (default: can.channel of the params, vcan0)'
+    )
     parser.add_argument('--no-can', action='store_true', help='record the ROS side only')
-    parser.add_argument('--duration', type=float, default=None, metavar='S',
-                        help='stop after S seconds (default: at Ctrl-C)')
-    parser.add_argument('--start-time', type=float, default=None, metavar='UNIX_S',
-                        help="the run's start (Unix time, s) the CSVs' times count from "
-                             '(default: now; spheroplat demo passes its own)')
+    parser.add_argument(
+        '--duration',
+        type=float,
+        default=None,
+        metavar='S',
+        help='stop after S seconds (default: at Ctrl-C)',
+    )
+    parser.add_argument(
+        '--start-time',
+        type=float,
+        default=None,
+        metavar='UNIX_S',
+        help="the run's start (Unix time, s) the CSVs' times count from "
+        '(default: now; spheroplat demo passes its own)',
+    )
 
 
 def bus_kind(interface: str, channel: str) -> str:
@@ -49,9 +67,15 @@ def _interrupt(signum: int, _frame: Any) -> None:
     raise KeyboardInterrupt(signal.Signals(signum).name)
 
 
-def spin_recorder(params: dict[str, Any], folder: Any, bus: Any, bus_info: Any,
-                  duration_s: float | None, command: str,
-                  start_time_unix_s: float | None = None) -> dict[str, int]:
+def spin_recorder(
+    params: dict[str, Any],
+    folder: Any,
+    bus: Any,
+    bus_info: Any,
+    duration_s: float | None,
+    command: str,
+    start_time_unix_s: float | None = None,
+) -> dict[str, int]:
     """Spin a recorder node until ``duration_s`` (s) or Ctrl-C; write the manifest."""
     import sys
 
@@ -67,8 +91,9 @@ def spin_recorder(params: dict[str, Any], folder: Any, bus: Any, bus_info: Any,
     start = time.time() if start_time_unix_s is None else start_time_unix_s
     context = rclpy.Context()
     rclpy.init(context=context)
-    node = RecorderNode(folder, start, kinematics.neutral_head_position().tolist(), bus,
-                        context=context)
+    node = RecorderNode(
+        folder, start, kinematics.neutral_head_position().tolist(), bus, context=context
+    )
     executor = rclpy.executors.SingleThreadedExecutor(context=context)
     executor.add_node(node)
     bar = ProgressLine('record', duration_s or 1.0)
@@ -80,9 +105,10 @@ def spin_recorder(params: dict[str, Any], folder: Any, bus: Any, bus_info: Any,
         while context.ok() and (duration_s is None or time.time() - start < duration_s):
             executor.spin_once(timeout_sec=0.1)
             rows = node.rows
-            bar.update(min(time.time() - start, duration_s or 0.0),
-                       f'{time.time() - start:6.1f} s  ' + '  '.join(
-                           f'{k} {v}' for k, v in rows.items()))
+            bar.update(
+                min(time.time() - start, duration_s or 0.0),
+                f'{time.time() - start:6.1f} s  ' + '  '.join(f'{k} {v}' for k, v in rows.items()),
+            )
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -98,12 +124,25 @@ def spin_recorder(params: dict[str, Any], folder: Any, bus: Any, bus_info: Any,
         for signum, handler in previous.items():
             signal.signal(signum, handler)
     bar.close(f'{time.time() - start:.1f} s recorded')
-    folder.write_manifest(RunManifest(
-        name=folder.name, command=command, start_time_unix_s=start, bus=bus_info,
-        input={'kind': 'ros', 'topics': ['vehicle/imu', 'platform/setpoint', 'joint_states',
-                                         'platform/head_pose']},
-        durations_s={'recorded': time.time() - start}, counts=counts,
-    ))
+    folder.write_manifest(
+        RunManifest(
+            name=folder.name,
+            command=command,
+            start_time_unix_s=start,
+            bus=bus_info,
+            input={
+                'kind': 'ros',
+                'topics': [
+                    'vehicle/imu',
+                    'platform/setpoint',
+                    'joint_states',
+                    'platform/head_pose',
+                ],
+            },
+            durations_s={'recorded': time.time() - start},
+            counts=counts,
+        )
+    )
     return counts
 
 
@@ -128,14 +167,17 @@ def run(args: argparse.Namespace) -> int:
         try:
             bus = open_bus(interface, channel)
         except (OSError, can.CanError, ValueError) as exc:
-            print(f'spheroplat record: cannot open CAN {interface} {channel}: {exc} '
-                  '(--no-can records the ROS side only)')
+            print(
+                f'spheroplat record: cannot open CAN {interface} {channel}: {exc} '
+                '(--no-can records the ROS side only)'
+            )
             return 1
         print(f'recording CAN bus {interface} {channel} to {folder.can_log}')
     info = BusInfo(bus_kind(interface, channel), interface, channel) if bus else None
     try:
-        counts = spin_recorder(params, folder, bus, info, args.duration, ' '.join(sys.argv),
-                               args.start_time)
+        counts = spin_recorder(
+            params, folder, bus, info, args.duration, ' '.join(sys.argv), args.start_time
+        )
     finally:
         if bus is not None:
             bus.shutdown()

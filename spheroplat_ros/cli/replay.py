@@ -35,28 +35,59 @@ if TYPE_CHECKING:
     import can
 
 
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``spheroplat replay``."""
     parser.add_argument('run', type=Path, help='run folder (with can.log) or a candump log')
-    parser.add_argument('--interface', default='socketcan',
-                        help='python-can interface to play on (default socketcan)')
+    parser.add_argument(
+        '--interface',
+        default='socketcan',
+        help='python-can interface to play on (default socketcan)',
+    )
     parser.add_argument('--channel', default='vcan0', help='CAN channel (default vcan0)')
-    parser.add_argument('--speed', type=_positive_speed, default=1.0,
-                        help='playback speed, 2 = twice as fast (default 1)')
-    parser.add_argument('--start', type=float, default=None, metavar='S',
-                        help='replay from S s after the run started (default: from its start)')
-    parser.add_argument('--duration', type=float, default=None, metavar='S',
-                        help='replay S s of the run (default: to its end)')
-    parser.add_argument('--mix', type=Path, action='append', default=[], metavar='FILE',
-                        help='candump log of foreign traffic to mix in (repeatable)')
-    parser.add_argument('--mix-speedup', type=float, default=1.0, metavar='K',
-                        help='pack the foreign traffic K times denser (default 1)')
-    parser.add_argument('--canplayer', action='store_true',
-                        help="play with can-utils' canplayer (SocketCAN only)")
-    parser.add_argument('--check', action='store_true',
-                        help='replay to a state node here and compare with joint_states.csv'
-                             ' (--interface virtual where there is no vcan0)')
+    parser.add_argument(
+        '--speed',
+        type=_positive_speed,
+        default=1.0,
+        help='playback speed, 2 = twice as fast (default 1)',
+    )
+    parser.add_argument(
+        '--start',
+        type=float,
+        default=None,
+        metavar='S',
+        help='replay from S s after the run started (default: from its start)',
+    )
+    parser.add_argument(
+        '--duration',
+        type=float,
+        default=None,
+        metavar='S',
+        help='replay S s of the run (default: to its end)',
+    )
+    parser.add_argument(
+        '--mix',
+        type=Path,
+        action='append',
+        default=[],
+        metavar='FILE',
+        help='candump log of foreign traffic to mix in (repeatable)',
+    )
+    parser.add_argument(
+        '--mix-speedup',
+        type=float,
+        default=1.0,
+        metavar='K',
+        help='pack the foreign traffic K times denser (default 1)',
+    )
+    parser.add_argument(
+        '--canplayer', action='store_true', help="play with can-utils' canplayer (SocketCAN only)"
+    )
+    parser.add_argument(
+        '--check',
+        action='store_true',
+        help='replay to a state node here and compare with joint_states.csv'
+        ' (--interface virtual where there is no vcan0)',
+    )
 
 
 def log_path(target: Path) -> Path:
@@ -78,9 +109,13 @@ def run_start_s(target: Path, messages: list[can.Message]) -> float:
     return messages[0].timestamp if messages else 0.0
 
 
-def prepare_messages(target: Path, mix: list[Path], start_s: float | None = None,
-                     duration_s: float | None = None,
-                     mix_speedup: float = 1.0) -> list[can.Message]:
+def prepare_messages(
+    target: Path,
+    mix: list[Path],
+    start_s: float | None = None,
+    duration_s: float | None = None,
+    mix_speedup: float = 1.0,
+) -> list[can.Message]:
     """Return the frames to play: the run's log (a window of it), ``mix`` logs laid over."""
     from spheroplat_ros.core.can.can_log import frames_between, mix_foreign_traffic, read_can_log
 
@@ -117,28 +152,42 @@ def check(target: Path, messages: list[can.Message], args: argparse.Namespace) -
     speed = args.speed
     bar = ProgressLine('replay', len(messages))
     replayed, stats = replay_into_state_node(
-        messages, lambda: open_bus(args.interface, args.channel), folder.file(
-            'replay_check'), params, params_file=folder.file(PARAMS_FILE), speed=speed,
-        on_frame=lambda i, _m: bar.update(i + 1, f'frame {i + 1}'))
+        messages,
+        lambda: open_bus(args.interface, args.channel),
+        folder.file('replay_check'),
+        params,
+        params_file=folder.file(PARAMS_FILE),
+        speed=speed,
+        on_frame=lambda i, _m: bar.update(i + 1, f'frame {i + 1}'),
+    )
     bar.close(f'{stats.frames} frames in {stats.wall_s:.1f} s')
     start = run_start_s(target, messages)
     first, last = messages[0].timestamp - start, messages[-1].timestamp - start
     # Joint states in the first cycles of a window may come from TPDO1s before it.
     recorded = folder.read_table('joint_states').between(first + 0.05, last)
     table = replayed.read_table('joint_states')
-    from_log = positions_from_log(table, log_positions(messages, params),
-                                  encoder_tolerances(params))
+    from_log = positions_from_log(
+        table, log_positions(messages, params), encoder_tolerances(params)
+    )
     for item in from_log.values():
-        print(('ok     ' if item.ok() else 'DIFFER ') + 'published positions that a TPDO1 '
-              f'carried: {item.describe()}')
+        print(
+            ('ok     ' if item.ok() else 'DIFFER ') + 'published positions that a TPDO1 '
+            f'carried: {item.describe()}'
+        )
     agreement = joint_state_agreement(recorded, table, encoder_tolerances(params))
     for item in agreement.values():
-        print(('ok     ' if item.ok() else 'DIFFER ') + 'recorded positions reproduced: '
-              + item.describe())
+        print(
+            ('ok     ' if item.ok() else 'DIFFER ')
+            + 'recorded positions reproduced: '
+            + item.describe()
+        )
     good = all(item.ok() for item in agreement.values()) and all(
-        item.ok() for item in from_log.values())
-    print(f'replay {"reproduces" if good else "does NOT reproduce"} the recorded joint states '
-          f'({len(recorded)} rows, {first:.2f}-{last:.2f} s); replayed in {replayed.path}')
+        item.ok() for item in from_log.values()
+    )
+    print(
+        f'replay {"reproduces" if good else "does NOT reproduce"} the recorded joint states '
+        f'({len(recorded)} rows, {first:.2f}-{last:.2f} s); replayed in {replayed.path}'
+    )
     return 0 if good else 1
 
 
@@ -183,8 +232,9 @@ def run(args: argparse.Namespace) -> int:
     from spheroplat_ros.core.runs.run_folder import RunFolderError
 
     try:
-        messages = prepare_messages(args.run, args.mix, args.start, args.duration,
-                                    args.mix_speedup)
+        messages = prepare_messages(
+            args.run, args.mix, args.start, args.duration, args.mix_speedup
+        )
     except (OSError, ValueError, RunFolderError) as exc:
         print(f'spheroplat replay: cannot read the log: {exc}')
         return 1
@@ -192,8 +242,10 @@ def run(args: argparse.Namespace) -> int:
         print(f'spheroplat replay: {log_path(args.run)} holds no frames')
         return 1
     span = messages[-1].timestamp - messages[0].timestamp
-    print(f'replaying {len(messages)} frames ({span:.1f} s of log) on '
-          f'{args.interface} {args.channel}')
+    print(
+        f'replaying {len(messages)} frames ({span:.1f} s of log) on '
+        f'{args.interface} {args.channel}'
+    )
     if args.check:
         return check(args.run, messages, args)
     if args.canplayer:
@@ -206,8 +258,12 @@ def run(args: argparse.Namespace) -> int:
     bar = ProgressLine('replay', len(messages))
     first = messages[0].timestamp
     try:
-        stats = replay(messages, bus, speed=args.speed,
-                       on_frame=lambda i, m: bar.update(i + 1, f'{m.timestamp - first:7.2f} s'))
+        stats = replay(
+            messages,
+            bus,
+            speed=args.speed,
+            on_frame=lambda i, m: bar.update(i + 1, f'{m.timestamp - first:7.2f} s'),
+        )
     except KeyboardInterrupt:
         print()
         return 130

@@ -18,11 +18,23 @@ from pathlib import Path
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``spheroplat urdf``."""
-    parser.add_argument('-o', '--output', type=Path, default=None, metavar='FILE',
-                        help='URDF file to write (default: stdout)')
-    parser.add_argument('--params-file', '--params', dest='params_file', type=Path,
-                        default=None, metavar='YAML',
-                        help='ROS 2 parameters file (default: the shipped config/platform.yaml)')
+    parser.add_argument(
+        '-o',
+        '--output',
+        type=Path,
+        default=None,
+        metavar='FILE',
+        help='URDF file to write (default: stdout)',
+    )
+    parser.add_argument(
+        '--params-file',
+        '--params',
+        dest='params_file',
+        type=Path,
+        default=None,
+        metavar='YAML',
+        help='ROS 2 parameters file (default: the shipped config/platform.yaml)',
+    )
 
 
 def run(args: argparse.Namespace) -> int:

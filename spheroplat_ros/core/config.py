@@ -103,4 +103,4 @@ def load_parameters(
 def subtree(params: Mapping[str, Any], prefix: str) -> dict[str, Any]:
     """Return the parameters under ``prefix.`` with the prefix removed."""
     cut = prefix.rstrip('.') + '.'
-    return {k[len(cut):]: v for k, v in params.items() if k.startswith(cut)}
+    return {k[len(cut) :]: v for k, v in params.items() if k.startswith(cut)}

@@ -39,7 +39,12 @@ ParameterType = type[bool] | type[int] | type[float] | type[str] | type[list[str
 JOINT = '{joint}'
 
 _TYPE_NAMES: dict[Any, str] = {
-    bool: 'bool', int: 'int', float: 'float', str: 'str', StringList: 'list of str'}
+    bool: 'bool',
+    int: 'int',
+    float: 'float',
+    str: 'str',
+    StringList: 'list of str',
+}
 
 
 @dataclass(frozen=True)
@@ -137,8 +142,10 @@ def check_value(spec: ParameterSpec, value: Any) -> str | None:
             return f'{name} must not be empty'
         for item in value:
             if spec.choices and item not in spec.choices:
-                return f"{name}: each must be one of {', '.join(map(repr, spec.choices))}, " \
+                return (
+                    f'{name}: each must be one of {", ".join(map(repr, spec.choices))}, '
                     f'got {item!r}'
+                )
         return None
     if spec.type is float and not math.isfinite(value):
         return f'{name} must be finite, got {value!r}'
@@ -147,7 +154,7 @@ def check_value(spec: ParameterSpec, value: Any) -> str | None:
         unit = f' {spec.unit}' if spec.unit else ''
         return f'{name} = {value!r}{unit} is outside {spec.accepts()}'
     if spec.choices and value not in spec.choices:
-        return f"{name} must be one of {', '.join(map(str, spec.choices))}, got {value!r}"
+        return f'{name} must be one of {", ".join(map(str, spec.choices))}, got {value!r}'
     if spec.type is str and not value and '' not in spec.choices:
         return f'{name} must not be empty'
     return None
@@ -177,9 +184,14 @@ def expand(specs: Iterable[ParameterSpec], joints: Sequence[str]) -> tuple[Param
             templates.append(spec)
             continue
         for joint in joints:
-            out.extend(replace(t, name=t.name.replace(JOINT, joint),
-                               description=t.description.replace(JOINT, joint))
-                       for t in templates)
+            out.extend(
+                replace(
+                    t,
+                    name=t.name.replace(JOINT, joint),
+                    description=t.description.replace(JOINT, joint),
+                )
+                for t in templates
+            )
         templates = []
         if spec is not None:
             out.append(spec)
@@ -218,11 +230,16 @@ def markdown(specs: Iterable[ParameterSpec]) -> str:
         groups.setdefault(spec.name.split('.')[0], []).append(spec)
     lines = []
     for group, members in groups.items():
-        lines += [f'## {group}', '',
-                  '| name | type | unit | accepts | read-only | description |',
-                  '|---|---|---|---|---|---|']
-        lines += [f'| `{s.name}` | {s.type_name} | {_cell(s.unit)} | {_cell(s.accepts())} | '
-                  f"{'yes' if s.read_only else 'no'} | {_cell(s.description)} |"
-                  for s in members]
+        lines += [
+            f'## {group}',
+            '',
+            '| name | type | unit | accepts | read-only | description |',
+            '|---|---|---|---|---|---|',
+        ]
+        lines += [
+            f'| `{s.name}` | {s.type_name} | {_cell(s.unit)} | {_cell(s.accepts())} | '
+            f'{"yes" if s.read_only else "no"} | {_cell(s.description)} |'
+            for s in members
+        ]
         lines.append('')
     return '\n'.join(lines)

@@ -52,10 +52,16 @@ PRIORITY_RANGE = (1, 99)
 #: ``rt.priority``, which the driver, the state node and the simulated drives declare:
 #: 0 (off) or a SCHED_FIFO priority (platform.yaml: 50, the middle, as ros2_control uses).
 RT_PARAMETERS: tuple[ParameterSpec, ...] = (
-    ParameterSpec('rt.priority', int, '',
-                  'SCHED_FIFO priority of the cycle threads (1..99; 0: normal scheduling); '
-                  'refused by the OS, they run normally with a warning', 0, PRIORITY_RANGE[1],
-                  read_only=True),
+    ParameterSpec(
+        'rt.priority',
+        int,
+        '',
+        'SCHED_FIFO priority of the cycle threads (1..99; 0: normal scheduling); '
+        'refused by the OS, they run normally with a warning',
+        0,
+        PRIORITY_RANGE[1],
+        read_only=True,
+    ),
 )
 #: SCHED_FIFO priorities of a node process's other threads (its executor's), below every
 #: cycle thread and above every ordinary process. In CPython a real-time thread is only
@@ -77,6 +83,7 @@ MCL_CURRENT, MCL_FUTURE = 1, 2
 #: switch interval (5 ms by default, longer than the cycle) before the holder is asked
 #: to let go. 0.5 ms keeps that wait well inside a 4 ms cycle.
 REALTIME_SWITCH_INTERVAL_S = 0.0005
+
 
 @dataclass(frozen=True)
 class RealtimeGrant:
@@ -147,14 +154,21 @@ def make_current_thread_realtime(priority: int) -> RealtimeGrant:
     if priority == 0:
         return RealtimeGrant(name, 0, 'SCHED_OTHER', 0, False, 'rt.priority is 0')
     if not hasattr(os, 'sched_setscheduler'):
-        return RealtimeGrant(name, priority, 'SCHED_OTHER', 0, False,
-                             f'no SCHED_FIFO on {sys.platform}')
+        return RealtimeGrant(
+            name, priority, 'SCHED_OTHER', 0, False, f'no SCHED_FIFO on {sys.platform}'
+        )
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except OSError as exc:
-        return RealtimeGrant(name, priority, 'SCHED_OTHER', 0, False,
-                             f'SCHED_FIFO {priority} refused: {exc.strerror}; see '
-                             'docs/realtime.md (rtprio in limits.conf)')
+        return RealtimeGrant(
+            name,
+            priority,
+            'SCHED_OTHER',
+            0,
+            False,
+            f'SCHED_FIFO {priority} refused: {exc.strerror}; see '
+            'docs/realtime.md (rtprio in limits.conf)',
+        )
     if sys.getswitchinterval() > REALTIME_SWITCH_INTERVAL_S:
         sys.setswitchinterval(REALTIME_SWITCH_INTERVAL_S)
     locked, reason = _lock_memory()
@@ -179,8 +193,9 @@ def freeze_heap() -> int:
     return gc.get_freeze_count()
 
 
-def make_process_realtime(cycle_priority: int,
-                          executor_priority: int = BACKGROUND_PRIORITY) -> RealtimeGrant:
+def make_process_realtime(
+    cycle_priority: int, executor_priority: int = BACKGROUND_PRIORITY
+) -> RealtimeGrant:
     """In a node's ``main()``: the calling thread at SCHED_FIFO ``executor_priority``.
 
     Threads it starts afterwards (the executor's) inherit the policy (POSIX threads'
@@ -264,9 +279,16 @@ class ReceiveThread(RealtimeLoop):
     ``poll_s`` bounds how late :meth:`stop` is seen. The bus stays the owner's.
     """
 
-    def __init__(self, bus: can.BusABC, on_frame: Callable[[can.Message], None],
-                 on_error: Callable[[Exception], None], name: str, priority: int,
-                 poll_s: float = 0.05, error_backoff_s: float = 0.01) -> None:
+    def __init__(
+        self,
+        bus: can.BusABC,
+        on_frame: Callable[[can.Message], None],
+        on_error: Callable[[Exception], None],
+        name: str,
+        priority: int,
+        poll_s: float = 0.05,
+        error_backoff_s: float = 0.01,
+    ) -> None:
         super().__init__(name, priority)
         self.bus = bus
         self._on_frame = on_frame

@@ -101,10 +101,10 @@ class CueingNode(Node):
 
         self._publisher = self.create_publisher(JointState, 'platform/setpoint', 10)
         self.create_subscription(Imu, 'vehicle/imu', self._on_imu, qos_profile_sensor_data)
-        self.create_subscription(AccelStamped, 'vehicle/accel', self._on_accel,
-                                 qos_profile_sensor_data)
-        self.create_subscription(Odometry, 'vehicle/odom', self._on_odom,
-                                 qos_profile_sensor_data)
+        self.create_subscription(
+            AccelStamped, 'vehicle/accel', self._on_accel, qos_profile_sensor_data
+        )
+        self.create_subscription(Odometry, 'vehicle/odom', self._on_odom, qos_profile_sensor_data)
         self._next_time: int | None = None  # ns on the node's clock
         self._timer = self.create_timer(config.dt, self._on_timer)
         self.published = 0  #: setpoints published
@@ -113,7 +113,8 @@ class CueingNode(Node):
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
         self.get_logger().info(
             f'cueing in {config.mode} mode, {config.input_convention} input, setpoints at '
-            f'{config.output_rate:g} Hz')
+            f'{config.output_rate:g} Hz'
+        )
 
     # ------------------------------------------------------------------ parameters
     def _values(self, changes: Mapping[str, Any] | None = None) -> dict[str, Any]:
@@ -130,8 +131,9 @@ class CueingNode(Node):
         if not result.successful:
             return result
         try:
-            config = CueingConfig.from_parameters(self._values({p.name: p.value
-                                                                for p in parameters}))
+            config = CueingConfig.from_parameters(
+                self._values({p.name: p.value for p in parameters})
+            )
             washout.check_reconfigure(config)
         except CueingError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
@@ -143,7 +145,8 @@ class CueingNode(Node):
             self._washout.reconfigure(self._pending)
             self._pending = None
             self.get_logger().info(
-                'cueing reconfigured: ' + ', '.join(f'{p.name}={p.value}' for p in parameters))
+                'cueing reconfigured: ' + ', '.join(f'{p.name}={p.value}' for p in parameters)
+            )
 
     # ------------------------------------------------------------------ inputs
     def _now(self) -> float:
@@ -153,7 +156,7 @@ class CueingNode(Node):
         """Whether ``source`` drives the cueing: no higher-priority source is fresh."""
         self._last_seen[source] = now
         timeout = self._washout.config.stale_timeout
-        for better in SOURCES[:SOURCES.index(source)]:
+        for better in SOURCES[: SOURCES.index(source)]:
             seen = self._last_seen.get(better)
             if seen is not None and now - seen <= timeout:
                 return False
@@ -162,8 +165,9 @@ class CueingNode(Node):
     def _submit(self, sample: VehicleSample, source: str) -> None:
         reason = self._washout.submit(sample)
         if reason is not None:
-            self.get_logger().warning(f'vehicle/{source} refused: {reason}',
-                                      throttle_duration_sec=1.0)
+            self.get_logger().warning(
+                f'vehicle/{source} refused: {reason}', throttle_duration_sec=1.0
+            )
 
     def _on_imu(self, message: Imu) -> None:
         now = self._now()
@@ -178,9 +182,9 @@ class CueingNode(Node):
         if not self._preferred('accel', now):
             return
         a = message.accel.linear
-        f, _ = self._convention.to_flu((a.x, a.y, a.z), None,
-                                       gravity_included=self._washout.config
-                                       .accel_includes_gravity)
+        f, _ = self._convention.to_flu(
+            (a.x, a.y, a.z), None, gravity_included=self._washout.config.accel_includes_gravity
+        )
         self._submit(VehicleSample(now, f, None), 'accel')
 
     def _on_odom(self, message: Odometry) -> None:
@@ -190,8 +194,10 @@ class CueingNode(Node):
             return
         v, w = message.twist.twist.linear, message.twist.twist.angular
         stamp = _seconds(message.header.stamp)
-        if self._odometry_time is not None and now - self._odometry_time > \
-                self._washout.config.stale_timeout:
+        if (
+            self._odometry_time is not None
+            and now - self._odometry_time > self._washout.config.stale_timeout
+        ):
             self._odometry.reset()
         self._odometry_time = now
         rates = (w.x, w.y, w.z)
@@ -216,7 +222,9 @@ class CueingNode(Node):
             if self._next_time is not None:
                 self.get_logger().warning(
                     f'cueing fell {(now - self._next_time) * 1e-9:.3f} s behind the clock: '
-                    'skipping', throttle_duration_sec=1.0)
+                    'skipping',
+                    throttle_duration_sec=1.0,
+                )
             self._next_time = now
         steps = 0
         while self._next_time <= now + period // 2:
@@ -239,10 +247,12 @@ class CueingNode(Node):
         now = self._now()
         timeout = self._washout.config.stale_timeout
         fresh = [s for s in SOURCES if now - self._last_seen.get(s, -math.inf) <= timeout]
-        status = DiagnosticStatus(name='cueing: setpoints', hardware_id='cueing',
-                                  level=DiagnosticStatus.OK)
-        status.message = (f'following vehicle/{fresh[0]}' if fresh
-                          else 'no fresh input: returning to neutral')
+        status = DiagnosticStatus(
+            name='cueing: setpoints', hardware_id='cueing', level=DiagnosticStatus.OK
+        )
+        status.message = (
+            f'following vehicle/{fresh[0]}' if fresh else 'no fresh input: returning to neutral'
+        )
         status.values = [
             KeyValue(key='setpoints published', value=str(self.published)),
             KeyValue(key='published late (caught up)', value=str(self.caught_up)),

@@ -46,8 +46,11 @@ class DrivePublisherNode(Node):
         self.time_s: NDArray[np.float64] = np.asarray(time_s, dtype=np.float64)
         self._force = np.asarray(specific_force_mps2, dtype=np.float64).reshape(-1, 3)
         self._rate = np.asarray(angular_velocity_radps, dtype=np.float64).reshape(-1, 3)
-        if not (self.time_s.ndim == 1 and len(self._force) == len(self._rate)
-                == self.time_s.size and self.time_s.size > 0):
+        if not (
+            self.time_s.ndim == 1
+            and len(self._force) == len(self._rate) == self.time_s.size
+            and self.time_s.size > 0
+        ):
             raise ValueError('a drive needs n times and n×3 force and rate samples, n > 0')
         if np.any(np.diff(self.time_s) <= 0.0):
             raise ValueError('drive sample times must increase')

@@ -87,16 +87,20 @@ SETPOINT_WARNING_PERIOD = 1.0
 #: Every parameter the driver reads, by name (values: config/platform.yaml). Geometry,
 #: limits, bus and drives are read-only: changing them under a moving platform makes no
 #: sense (cleanup, edit, configure).
-PARAMETERS = by_name((
-    *GEOMETRY_PARAMETERS,
-    *JOINT_LIMIT_PARAMETERS,
-    *CAN_BUS_PARAMETERS,
-    *CAN_CYCLE_PARAMETERS,
-    *expand((*DRIVE_NODE_ID_PARAMETERS, *SCALING_PARAMETERS, *FOLLOWING_ERROR_PARAMETERS),
-            ACTIVE_JOINTS),
-    *DRIVER_PARAMETERS,
-    *RT_PARAMETERS,
-))
+PARAMETERS = by_name(
+    (
+        *GEOMETRY_PARAMETERS,
+        *JOINT_LIMIT_PARAMETERS,
+        *CAN_BUS_PARAMETERS,
+        *CAN_CYCLE_PARAMETERS,
+        *expand(
+            (*DRIVE_NODE_ID_PARAMETERS, *SCALING_PARAMETERS, *FOLLOWING_ERROR_PARAMETERS),
+            ACTIVE_JOINTS,
+        ),
+        *DRIVER_PARAMETERS,
+        *RT_PARAMETERS,
+    )
+)
 
 
 class DriverNode(LifecycleNode):
@@ -129,22 +133,36 @@ class DriverNode(LifecycleNode):
         self._setpoint_group = MutuallyExclusiveCallbackGroup()
         self._service_group = MutuallyExclusiveCallbackGroup()
 
-        self.create_subscription(JointState, 'platform/setpoint', self._on_setpoint, 10,
-                                 callback_group=self._setpoint_group)
-        for name, handler in (('driver/init', self._on_init), ('driver/halt', self._on_halt),
-                              ('driver/recover', self._on_recover)):
+        self.create_subscription(
+            JointState,
+            'platform/setpoint',
+            self._on_setpoint,
+            10,
+            callback_group=self._setpoint_group,
+        )
+        for name, handler in (
+            ('driver/init', self._on_init),
+            ('driver/halt', self._on_halt),
+            ('driver/recover', self._on_recover),
+        ):
             self.create_service(Trigger, name, handler, callback_group=self._service_group)
         self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_timer(float(self._param('driver.diagnostics_period')),
-                          self._publish_diagnostics, callback_group=self._service_group)
+        self.create_timer(
+            float(self._param('driver.diagnostics_period')),
+            self._publish_diagnostics,
+            callback_group=self._service_group,
+        )
         self._autostart: Timer | None = None
         if self._param('driver.autostart'):
-            self._autostart = self.create_timer(0.0, self._run_autostart,
-                                                callback_group=self._service_group)
+            self._autostart = self.create_timer(
+                0.0, self._run_autostart, callback_group=self._service_group
+            )
             self.get_logger().info('unconfigured; driver.autostart: configuring and activating')
         else:
-            self.get_logger().info('unconfigured; `ros2 lifecycle set /driver configure`, then '
-                                   '`activate` enables the drives')
+            self.get_logger().info(
+                'unconfigured; `ros2 lifecycle set /driver configure`, then '
+                '`activate` enables the drives'
+            )
 
     # ------------------------------------------------------------------ parameters
     def _param(self, name: str) -> Any:
@@ -155,10 +173,14 @@ class DriverNode(LifecycleNode):
         if not result.successful:
             return result
         for parameter in parameters:
-            if parameter.name == 'driver.setpoint_timeout' and self.has_parameter(
-                    'can.cycle_period') and parameter.value < self._param('can.cycle_period'):
+            if (
+                parameter.name == 'driver.setpoint_timeout'
+                and self.has_parameter('can.cycle_period')
+                and parameter.value < self._param('can.cycle_period')
+            ):
                 return SetParametersResult(
-                    successful=False, reason='driver.setpoint_timeout must be >= can.cycle_period')
+                    successful=False, reason='driver.setpoint_timeout must be >= can.cycle_period'
+                )
         return result
 
     def _apply_parameters(self, parameters: list[Parameter]) -> None:
@@ -184,11 +206,14 @@ class DriverNode(LifecycleNode):
             # The kernel's BCM frames reach our raw socket by themselves; python-can's
             # thread-based periodic sender (other interfaces) only with our own messages.
             self._bus = self._injected_bus or open_bus(
-                interface, str(params['can.channel']),
-                receive_own_messages=config.use_bcm_sync and interface != 'socketcan')
+                interface,
+                str(params['can.channel']),
+                receive_own_messages=config.use_bcm_sync and interface != 'socketcan',
+            )
         except (can.CanError, OSError, ValueError) as exc:
-            self.get_logger().error(f"configure: cannot open {interface}:{params['can.channel']}:"
-                                    f' {exc}')
+            self.get_logger().error(
+                f'configure: cannot open {interface}:{params["can.channel"]}: {exc}'
+            )
             return TransitionCallbackReturn.FAILURE
         # The master says each fault once (FAULT ...), through the logging bridge.
         self.master = DriveMaster(self._bus, config)
@@ -202,9 +227,10 @@ class DriverNode(LifecycleNode):
             self._release()
             return TransitionCallbackReturn.FAILURE
         self.get_logger().info(
-            f"configured {', '.join(f'{d.name} (node {d.node_id})' for d in config.drives)} on "
-            f"{interface}:{params['can.channel']}, cycle {config.cycle_period * 1e3:g} ms, "
-            f"SYNC from {'the kernel (BCM)' if config.use_bcm_sync else 'the cycle thread'}")
+            f'configured {", ".join(f"{d.name} (node {d.node_id})" for d in config.drives)} on '
+            f'{interface}:{params["can.channel"]}, cycle {config.cycle_period * 1e3:g} ms, '
+            f'SYNC from {"the kernel (BCM)" if config.use_bcm_sync else "the cycle thread"}'
+        )
         freeze_start_up(self)  # the master, its object dictionaries: kept until cleanup
         return TransitionCallbackReturn.SUCCESS
 
@@ -217,8 +243,9 @@ class DriverNode(LifecycleNode):
         except MasterError as exc:
             self.get_logger().error(f'activate: {exc}; quick stop, cycle stopped')
             return TransitionCallbackReturn.FAILURE
-        self.get_logger().info('active: both drives in operation enabled, following '
-                               'platform/setpoint')
+        self.get_logger().info(
+            'active: both drives in operation enabled, following platform/setpoint'
+        )
         return super().on_activate(state)
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -282,8 +309,9 @@ class DriverNode(LifecycleNode):
         try:
             setpoint = parse_setpoint(msg.name, msg.position, msg.velocity, master.clock())
         except SetpointError as exc:
-            self.get_logger().warning(f'platform/setpoint refused: {exc}',
-                                      throttle_duration_sec=SETPOINT_WARNING_PERIOD)
+            self.get_logger().warning(
+                f'platform/setpoint refused: {exc}', throttle_duration_sec=SETPOINT_WARNING_PERIOD
+            )
             return
         master.set_setpoint(setpoint)
 
@@ -315,8 +343,9 @@ class DriverNode(LifecycleNode):
         response.message = 'quick stop of both drives; driver/recover to resume'
         return response
 
-    def _on_recover(self, _request: Trigger.Request,
-                    response: Trigger.Response) -> Trigger.Response:
+    def _on_recover(
+        self, _request: Trigger.Request, response: Trigger.Response
+    ) -> Trigger.Response:
         master = self.master
         if master is None:
             response.success, response.message = False, 'not configured'
@@ -328,17 +357,22 @@ class DriverNode(LifecycleNode):
             response.success, response.message = False, str(exc)
             return response
         response.success = True
-        response.message = f"recovered from {'; '.join(cleared) or 'no fault'}: " \
-            f'{master.phase.value}'
+        response.message = (
+            f'recovered from {"; ".join(cleared) or "no fault"}: {master.phase.value}'
+        )
         return response
 
     # ------------------------------------------------------------------ diagnostics
     @quiet_at_shutdown
     def _publish_diagnostics(self) -> None:
         master = self.master
-        array = DiagnosticArray(status=diagnostic_statuses(
-            None if master is None else master.status(), str(self._param('can.interface')),
-            str(self._param('can.channel'))))
+        array = DiagnosticArray(
+            status=diagnostic_statuses(
+                None if master is None else master.status(),
+                str(self._param('can.interface')),
+                str(self._param('can.channel')),
+            )
+        )
         array.header.stamp = self.get_clock().now().to_msg()
         self._diagnostics.publish(array)
 
@@ -357,22 +391,27 @@ def _text(value: NmtState | Cia402State | None) -> str:
     return value.value
 
 
-def diagnostic_statuses(status: MasterStatus | None, interface: str,
-                        channel: str) -> list[DiagnosticStatus]:
+def diagnostic_statuses(
+    status: MasterStatus | None, interface: str, channel: str
+) -> list[DiagnosticStatus]:
     """One DiagnosticStatus for the bus and one per drive."""
     bus = DiagnosticStatus(name='driver: bus', hardware_id=f'{interface}:{channel}')
     if status is None:
         bus.level, bus.message = DiagnosticStatus.STALE, 'unconfigured'
         return [bus]
-    bus.level = DiagnosticStatus.ERROR if status.faults or status.bus_state != 'active' \
+    bus.level = (
+        DiagnosticStatus.ERROR
+        if status.faults or status.bus_state != 'active'
         else DiagnosticStatus.OK
+    )
     bus.message = f'{status.bus_state}, {status.phase.value}'
     bus.values = [
         KeyValue(key='bus state', value=status.bus_state),
         KeyValue(key='phase', value=status.phase.value),
         KeyValue(key='cycling', value=str(status.cycling)),
-        KeyValue(key='setpoint', value='fresh' if status.setpoint_fresh
-                 else 'stale: holding neutral'),
+        KeyValue(
+            key='setpoint', value='fresh' if status.setpoint_fresh else 'stale: holding neutral'
+        ),
         KeyValue(key='cycles', value=str(status.cycles)),
         KeyValue(key='SYNCs', value=str(status.syncs)),
         KeyValue(key='faults', value='; '.join(str(f) for f in status.faults) or '-'),
@@ -382,8 +421,10 @@ def diagnostic_statuses(status: MasterStatus | None, interface: str,
         entry = DiagnosticStatus(name=f'driver: {drive.name}', hardware_id=f'node {drive.node_id}')
         if drive.faults:
             entry.level = DiagnosticStatus.ERROR
-        elif status.phase is MasterPhase.ENABLED \
-                and drive.cia402_state is not Cia402State.OPERATION_ENABLED:
+        elif (
+            status.phase is MasterPhase.ENABLED
+            and drive.cia402_state is not Cia402State.OPERATION_ENABLED
+        ):
             entry.level = DiagnosticStatus.WARN
         else:
             entry.level = DiagnosticStatus.OK
@@ -391,10 +432,14 @@ def diagnostic_statuses(status: MasterStatus | None, interface: str,
         entry.values = [
             KeyValue(key='NMT state', value=_text(drive.nmt_state)),
             KeyValue(key='CiA 402 state', value=_text(drive.cia402_state)),
-            KeyValue(key='statusword', value='-' if drive.statusword is None
-                     else f'0x{drive.statusword:04X}'),
-            KeyValue(key='position (rad)', value='-' if drive.position is None
-                     else f'{drive.position:.6f}'),
+            KeyValue(
+                key='statusword',
+                value='-' if drive.statusword is None else f'0x{drive.statusword:04X}',
+            ),
+            KeyValue(
+                key='position (rad)',
+                value='-' if drive.position is None else f'{drive.position:.6f}',
+            ),
             KeyValue(key='target (rad)', value=f'{drive.target:.6f}'),
             KeyValue(key='following error (counts)', value=str(drive.following_error_counts)),
             KeyValue(key='following error (rad)', value=f'{drive.following_error:.6f}'),

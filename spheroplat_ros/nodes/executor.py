@@ -46,8 +46,7 @@ class QueueOnceMultiThreadedExecutor(MultiThreadedExecutor):
     group keeps its meaning. Callback exceptions still propagate out of ``spin``.
     """
 
-    def __init__(self, num_threads: int | None = None, *,
-                 context: Context | None = None) -> None:
+    def __init__(self, num_threads: int | None = None, *, context: Context | None = None) -> None:
         super().__init__(num_threads, context=context)
         self._waiting_changed = threading.Condition()
         self._waiting: set[Task] = set()  # handed to the pool, not returned from it yet
@@ -67,19 +66,27 @@ class QueueOnceMultiThreadedExecutor(MultiThreadedExecutor):
                 self._waiting.discard(task)
                 self._waiting_changed.notify_all()
 
-    def _spin_once_impl(self, timeout_sec: float | TimeoutObject | None = None,
-                        wait_condition: Callable[[], bool] = lambda: False) -> None:
+    def _spin_once_impl(
+        self,
+        timeout_sec: float | TimeoutObject | None = None,
+        wait_condition: Callable[[], bool] = lambda: False,
+    ) -> None:
         try:
             task = self.wait_for_ready_callbacks(timeout_sec, None, wait_condition)[0]
-        except (ExternalShutdownException, ShutdownException, TimeoutException,
-                ConditionReachedException):
+        except (
+            ExternalShutdownException,
+            ShutdownException,
+            TimeoutException,
+            ConditionReachedException,
+        ):
             return  # as rclpy's: spin() checks the context and the shutdown flag
         with self._waiting_changed:
             if task in self._waiting:
                 # Already queued. Let the pool run it rather than spin on the GIL; the
                 # bound keeps a saturated pool from holding off shutdown.
-                self._waiting_changed.wait_for(lambda: task not in self._waiting,
-                                               QUEUED_TASK_WAIT_S)
+                self._waiting_changed.wait_for(
+                    lambda: task not in self._waiting, QUEUED_TASK_WAIT_S
+                )
                 return
             self._waiting.add(task)
         self._executor.submit(self._run, task)

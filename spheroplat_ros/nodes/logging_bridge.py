@@ -61,15 +61,19 @@ class _NodeLogHandler(logging.Handler):
 
     def live(self) -> list[tuple[Any, tuple[str, ...]]]:
         """Return the installed nodes still alive, with their claims, in install order."""
-        return [(node, claims) for node, claims in ((r(), c) for r, c in self.nodes)
-                if node is not None]
+        return [
+            (node, claims)
+            for node, claims in ((r(), c) for r, c in self.nodes)
+            if node is not None
+        ]
 
     def target(self, name: str = '') -> Any | None:
         """Return the logger of the node that gets logger ``name``'s records, or None."""
         best, best_length = None, -1
         for node, claims in self.live():
-            length = max((len(c) for c in claims if name == c or name.startswith(c + '.')),
-                         default=-1)
+            length = max(
+                (len(c) for c in claims if name == c or name.startswith(c + '.')), default=-1
+            )
             if best is None or length > best_length:
                 best, best_length = node, length
         return None if best is None else best.get_logger()

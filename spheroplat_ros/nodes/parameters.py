@@ -31,22 +31,26 @@ from spheroplat_ros.core.parameters import ParameterSpec, check_value
 
 def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
     """Return the ROS descriptor of ``spec``: description with unit, read-only, range."""
-    described = ParameterDescriptor(name=spec.name, description=spec.text,
-                                    read_only=spec.read_only)
+    described = ParameterDescriptor(
+        name=spec.name, description=spec.text, read_only=spec.read_only
+    )
     if spec.choices:
         described.additional_constraints = spec.accepts()
     if spec.low is not None and spec.high is not None:
         if spec.type is int:
-            described.integer_range = [IntegerRange(
-                from_value=int(spec.low), to_value=int(spec.high), step=1)]
+            described.integer_range = [
+                IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)
+            ]
         elif spec.type is float:
-            described.floating_point_range = [FloatingPointRange(
-                from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
+            described.floating_point_range = [
+                FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high), step=0.0)
+            ]
     return described
 
 
-def declare(node: Node, specs: Iterable[ParameterSpec],
-            values: Mapping[str, Any] | None = None) -> dict[str, Any]:
+def declare(
+    node: Node, specs: Iterable[ParameterSpec], values: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
     """Declare ``specs`` on ``node``, valued from ``values`` (default: platform.yaml).
 
     Returns the values the node holds then (its overrides applied). A spec without a
@@ -62,8 +66,9 @@ def declare(node: Node, specs: Iterable[ParameterSpec],
     return {spec.name: node.get_parameter(spec.name).value for spec in specs}
 
 
-def check(specs: Mapping[str, ParameterSpec],
-          parameters: Iterable[Parameter]) -> SetParametersResult:
+def check(
+    specs: Mapping[str, ParameterSpec], parameters: Iterable[Parameter]
+) -> SetParametersResult:
     """Check a set-parameters request against ``specs`` (by name); refused with the reason.
 
     Parameters without a spec (``use_sim_time``) are left to rclpy.

@@ -23,8 +23,7 @@ def freeze_start_up(node: Any) -> None:
     No full garbage collection walks these objects again
     (:func:`~spheroplat_ros.core.realtime.freeze_heap` says why).
     """
-    node.get_logger().info(f'garbage collector: {freeze_heap()} objects of the start-up '
-                           'frozen')
+    node.get_logger().info(f'garbage collector: {freeze_heap()} objects of the start-up frozen')
 
 
 def claim_process_priority(node: Any, executor_priority: int) -> None:
@@ -37,5 +36,8 @@ def claim_process_priority(node: Any, executor_priority: int) -> None:
     """
     freeze_start_up(node)
     priority = int(node.get_parameter('rt.priority').value)
-    log_grant(node.get_logger(), make_process_realtime(priority, executor_priority),
-              'the executor thread')
+    log_grant(
+        node.get_logger(),
+        make_process_realtime(priority, executor_priority),
+        'the executor thread',
+    )

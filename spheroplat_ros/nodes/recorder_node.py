@@ -45,8 +45,7 @@ def _joint_values(message: JointState, names: Sequence[str]) -> list[float]:
         i = index.get(name)
         return float(values[i]) if i is not None and i < len(values) else math.nan
 
-    return [pick(message.position, n) for n in names] + [pick(message.velocity, n)
-                                                           for n in names]
+    return [pick(message.position, n) for n in names] + [pick(message.velocity, n) for n in names]
 
 
 class RecorderNode(Node):
@@ -90,11 +89,13 @@ class RecorderNode(Node):
     def _on_imu(self, message: Imu) -> None:
         f, w = message.linear_acceleration, message.angular_velocity
         self._writers['vehicle'].write_row(
-            [self._time_s(message.header.stamp), f.x, f.y, f.z, w.x, w.y, w.z])
+            [self._time_s(message.header.stamp), f.x, f.y, f.z, w.x, w.y, w.z]
+        )
 
     def _on_setpoint(self, message: JointState) -> None:
         self._writers['setpoint'].write_row(
-            [self._time_s(message.header.stamp), *_joint_values(message, ACTIVE_JOINTS)])
+            [self._time_s(message.header.stamp), *_joint_values(message, ACTIVE_JOINTS)]
+        )
 
     def _on_joint_states(self, message: JointState) -> None:
         values = _joint_values(message, JOINT_NAMES)
@@ -110,7 +111,8 @@ class RecorderNode(Node):
         nx, ny, nz = self._neutral
         deviation = math.sqrt((p.x - nx) ** 2 + (p.y - ny) ** 2 + (p.z - nz) ** 2)
         self._writers['head_pose'].write_row(
-            [self._time_s(message.header.stamp), p.x, p.y, p.z, q.x, q.y, q.z, q.w, deviation])
+            [self._time_s(message.header.stamp), p.x, p.y, p.z, q.x, q.y, q.z, q.w, deviation]
+        )
 
     @property
     def rows(self) -> dict[str, int]:

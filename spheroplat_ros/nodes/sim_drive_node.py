@@ -59,13 +59,22 @@ from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
 CLEAR = CLEAR_FAULTS
 #: Parameters, by name (values: config/platform.yaml, which holds every one of them).
 #: Only the fault injection may change at run time.
-PARAMETERS = by_name((
-    *CAN_BUS_PARAMETERS,
-    *SIM_PARAMETERS,
-    *RT_PARAMETERS,
-    *expand((*DRIVE_NODE_ID_PARAMETERS, *SCALING_PARAMETERS, *MOTOR_LIMIT_PARAMETERS,
-             *SIM_JOINT_PARAMETERS), ACTIVE_JOINTS),
-))
+PARAMETERS = by_name(
+    (
+        *CAN_BUS_PARAMETERS,
+        *SIM_PARAMETERS,
+        *RT_PARAMETERS,
+        *expand(
+            (
+                *DRIVE_NODE_ID_PARAMETERS,
+                *SCALING_PARAMETERS,
+                *MOTOR_LIMIT_PARAMETERS,
+                *SIM_JOINT_PARAMETERS,
+            ),
+            ACTIVE_JOINTS,
+        ),
+    )
+)
 
 
 class SimDriveNode(Node):
@@ -81,21 +90,29 @@ class SimDriveNode(Node):
         joints = list(params['sim.joints'])
 
         self._owns_bus = bus is None
-        self._bus = bus if bus is not None else open_bus(
-            str(params['can.interface']), str(params['can.channel']),
-            receive_own_messages=False)
+        self._bus = (
+            bus
+            if bus is not None
+            else open_bus(
+                str(params['can.interface']),
+                str(params['can.channel']),
+                receive_own_messages=False,
+            )
+        )
         self.drives = SimulatedDrives.from_parameters(self._bus, params, joints)
         for joint in joints:
             for kind in FaultKind:
-                self.create_service(Trigger, f'~/{joint}/inject_{kind.value}',
-                                    self._injector(joint, kind))
+                self.create_service(
+                    Trigger, f'~/{joint}/inject_{kind.value}', self._injector(joint, kind)
+                )
             self.create_service(Trigger, f'~/{joint}/clear_faults', self._injector(joint, None))
         self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_timer(float(params['sim.diagnostic_period']), self._publish_diagnostics)
         grant = self.drives.start(priority=int(params['rt.priority']))
         nodes = ', '.join(f'{j} (node {self.drives[j].node_id})' for j in joints)
         self.get_logger().info(
-            f"simulating {nodes} on {params['can.interface']}:{params['can.channel']}")
+            f'simulating {nodes} on {params["can.interface"]}:{params["can.channel"]}'
+        )
         log_grant(self.get_logger(), grant, 'the drives thread')
 
     # ------------------------------------------------------------------ parameters
@@ -103,8 +120,12 @@ class SimDriveNode(Node):
         drives = getattr(self, 'drives', None)
         for parameter in parameters:
             joint = parameter.name.split('.')[1]
-            if drives is None or not parameter.name.endswith('.inject_fault') \
-                    or joint not in drives.drives or not parameter.value:
+            if (
+                drives is None
+                or not parameter.name.endswith('.inject_fault')
+                or joint not in drives.drives
+                or not parameter.value
+            ):
                 continue
             self._inject(joint, None if parameter.value == CLEAR else FaultKind(parameter.value))
 
@@ -124,6 +145,7 @@ class SimDriveNode(Node):
             response.message = self._inject(joint, kind)
             response.success = True
             return response
+
         return serve
 
     # ------------------------------------------------------------------ diagnostics
@@ -131,18 +153,23 @@ class SimDriveNode(Node):
     def _publish_diagnostics(self) -> None:
         statuses = []
         for joint, snap in self.drives.snapshot().items():
-            status = DiagnosticStatus(name=f'sim_drive: {joint}',
-                                      hardware_id=f'node {self.drives[joint].node_id}')
+            status = DiagnosticStatus(
+                name=f'sim_drive: {joint}', hardware_id=f'node {self.drives[joint].node_id}'
+            )
             faulted = snap.state in (Cia402State.FAULT, Cia402State.FAULT_REACTION_ACTIVE)
-            status.level = DiagnosticStatus.WARN if faulted or snap.injected \
-                else DiagnosticStatus.OK
-            status.message = f"{snap.state.value}, NMT " \
-                f"{snap.nmt_state.name if snap.nmt_state is not None else 'booting'}"
+            status.level = (
+                DiagnosticStatus.WARN if faulted or snap.injected else DiagnosticStatus.OK
+            )
+            status.message = (
+                f'{snap.state.value}, NMT '
+                f'{snap.nmt_state.name if snap.nmt_state is not None else "booting"}'
+            )
             status.values = [
                 KeyValue(key='statusword', value=f'0x{snap.statusword:04X}'),
                 KeyValue(key='position (counts)', value=str(snap.position_counts)),
-                KeyValue(key='following error (counts)',
-                         value=f'{snap.following_error_counts:.0f}'),
+                KeyValue(
+                    key='following error (counts)', value=f'{snap.following_error_counts:.0f}'
+                ),
                 KeyValue(key='error code', value=f'0x{snap.error_code:04X}'),
                 KeyValue(key='injected', value=','.join(sorted(snap.injected)) or '-'),
             ]

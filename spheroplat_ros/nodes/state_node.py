@@ -95,14 +95,16 @@ from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
 _CYCLE_DEPTH = 100
 #: Parameters the node reads, by name (values: config/platform.yaml). The head radius and
 #: the trail length may change at run time.
-PARAMETERS = by_name((
-    *GEOMETRY_PARAMETERS,
-    *HEAD_SPHERE_PARAMETERS,
-    *expand((*SCALING_PARAMETERS, *DRIVE_NODE_ID_PARAMETERS), ACTIVE_JOINTS),
-    *CAN_BUS_PARAMETERS,
-    *STATE_PARAMETERS,
-    *RT_PARAMETERS,
-))
+PARAMETERS = by_name(
+    (
+        *GEOMETRY_PARAMETERS,
+        *HEAD_SPHERE_PARAMETERS,
+        *expand((*SCALING_PARAMETERS, *DRIVE_NODE_ID_PARAMETERS), ACTIVE_JOINTS),
+        *CAN_BUS_PARAMETERS,
+        *STATE_PARAMETERS,
+        *RT_PARAMETERS,
+    )
+)
 
 #: The /diagnostics key of how many readers the joint_states publisher has matched (a
 #: recorder started first knows from it when it will hear every cycle).
@@ -147,33 +149,47 @@ class StateNode(Node):
         # deep enough that a reliable reader gets them all.
         self._joint_pub = self.create_publisher(JointState, 'joint_states', _CYCLE_DEPTH)
         self._pose_pub = self.create_publisher(PoseStamped, 'platform/head_pose', _CYCLE_DEPTH)
-        self._deviation_pub = self.create_publisher(Float64, 'platform/head_deviation',
-                                                    _CYCLE_DEPTH)
+        self._deviation_pub = self.create_publisher(
+            Float64, 'platform/head_deviation', _CYCLE_DEPTH
+        )
         self._marker_pub = self.create_publisher(MarkerArray, 'platform/markers', 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
 
         group = MutuallyExclusiveCallbackGroup()
         self._wake = self.create_guard_condition(self._publish_cycles, callback_group=group)
-        self.create_timer(1.0 / float(params['state.marker_rate']), self._publish_markers,
-                          callback_group=group)
-        self.create_timer(float(params['state.diagnostic_period']), self._publish_diagnostics,
-                          callback_group=group)
+        self.create_timer(
+            1.0 / float(params['state.marker_rate']), self._publish_markers, callback_group=group
+        )
+        self.create_timer(
+            float(params['state.diagnostic_period']),
+            self._publish_diagnostics,
+            callback_group=group,
+        )
 
         self._owns_bus = bus is None
-        self._bus = bus if bus is not None else open_bus(
-            str(params['can.interface']), str(params['can.channel']))
+        self._bus = (
+            bus
+            if bus is not None
+            else open_bus(str(params['can.interface']), str(params['can.channel']))
+        )
         # The receive path on a thread of its own, SCHED_FIFO rt.priority where permitted:
         # a cycle's stamp is its bus time either way, but a receive thread kept off the
         # CPU falls behind the bus; recv timeout 0.1 s: stop() joins it within that.
         self._receive_error: Exception | None = None
-        self._receiver = ReceiveThread(self._bus, self._on_frame, self._on_receive_error,
-                                       'state-receive', int(params['rt.priority']),
-                                       poll_s=0.1).start()
+        self._receiver = ReceiveThread(
+            self._bus,
+            self._on_frame,
+            self._on_receive_error,
+            'state-receive',
+            int(params['rt.priority']),
+            poll_s=0.1,
+        ).start()
         log_grant(self.get_logger(), self._receiver.grant, 'the receive thread')
         self.get_logger().info(
-            f"listening on {params['can.interface']}:{params['can.channel']} for the yaw "
-            f"(node {params['drives.yaw.node_id']}) and crank "
-            f"(node {params['drives.crank.node_id']}) drives")
+            f'listening on {params["can.interface"]}:{params["can.channel"]} for the yaw '
+            f'(node {params["drives.yaw.node_id"]}) and crank '
+            f'(node {params["drives.crank.node_id"]}) drives'
+        )
 
     # ------------------------------------------------------------------ parameters
     def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
@@ -206,8 +222,9 @@ class StateNode(Node):
             if self._cycles_per_publish > 1:
                 first = self._cycles_taken
                 self._cycles_taken += len(cycles)
-                cycles = [c for k, c in enumerate(cycles, first)
-                          if k % self._cycles_per_publish == 0]
+                cycles = [
+                    c for k, c in enumerate(cycles, first) if k % self._cycles_per_publish == 0
+                ]
             if cycles:
                 now = self.get_clock().now()
                 for cycle in cycles:
@@ -227,16 +244,18 @@ class StateNode(Node):
         (:func:`~spheroplat_ros.core.can.frame_time.arrival_time`).
         """
         clock = self.get_clock()
-        if clock.clock_type == ClockType.STEADY_TIME or getattr(clock, 'ros_time_is_active',
-                                                                 False):
+        if clock.clock_type == ClockType.STEADY_TIME or getattr(
+            clock, 'ros_time_is_active', False
+        ):
             return now
         now_s = now.nanoseconds * 1e-9
         stamp_s = arrival_time(cycle.timestamp, wall_now=now_s, now=now_s)
         return Time(nanoseconds=round(stamp_s * 1e9), clock_type=now.clock_type)
 
     # ------------------------------------------------------------------ ROS side
-    def _snapshot(self) -> tuple[tuple[tuple[float, ...], tuple[float, ...]] | None,
-                                 PlatformState | None, str]:
+    def _snapshot(
+        self,
+    ) -> tuple[tuple[tuple[float, ...], tuple[float, ...]] | None, PlatformState | None, str]:
         with self._lock:
             active = self._tracker.active_joints()
             try:
@@ -279,8 +298,13 @@ class StateNode(Node):
         self._deviation_pub.publish(Float64(data=state.head_deviation))
         self._latest = state
 
-    def _publish_joints(self, stamp: Any, names: tuple[str, ...], positions: tuple[float, ...],
-                        velocities: tuple[float, ...]) -> None:
+    def _publish_joints(
+        self,
+        stamp: Any,
+        names: tuple[str, ...],
+        positions: tuple[float, ...],
+        velocities: tuple[float, ...],
+    ) -> None:
         joints = JointState()
         joints.header.stamp = stamp
         joints.name = list(names)
@@ -302,8 +326,9 @@ class StateNode(Node):
             trail = self._trail.points()
             head_radius = self._tracker.head_radius
         stamp = self.get_clock().now().to_msg()
-        specs = platform_markers(self._tracker.kinematics, self._dims, yaw, crank,
-                                 head_radius=head_radius, trail=trail)
+        specs = platform_markers(
+            self._tracker.kinematics, self._dims, yaw, crank, head_radius=head_radius, trail=trail
+        )
         self._marker_pub.publish(MarkerArray(markers=[self._marker(s, stamp) for s in specs]))
 
     def _marker(self, spec: MarkerSpec, stamp: Any) -> Marker:
@@ -331,27 +356,34 @@ class StateNode(Node):
         receive_error = self._receive_error
         drives = DiagnosticStatus(name='spheroplat state: drives', hardware_id='can')
         if receive_error is not None:
-            drives.level, drives.message = DiagnosticStatus.ERROR, \
-                f'CAN receive failed: {receive_error}'
+            drives.level, drives.message = (
+                DiagnosticStatus.ERROR,
+                f'CAN receive failed: {receive_error}',
+            )
         elif active is None:
             drives.level, drives.message = DiagnosticStatus.STALE, 'waiting for both TPDO1s'
         elif dropped > self._dropped_reported:
             drives.level = DiagnosticStatus.WARN
-            drives.message = (f'{dropped - self._dropped_reported} cycle(s) dropped: the '
-                              'executor fell more than state.cycle_backlog cycles behind')
+            drives.message = (
+                f'{dropped - self._dropped_reported} cycle(s) dropped: the '
+                'executor fell more than state.cycle_backlog cycles behind'
+            )
             self.get_logger().warning(drives.message, throttle_duration_sec=5.0)
         elif malformed > self._malformed_reported:
             drives.level = DiagnosticStatus.WARN
-            drives.message = (f'{malformed - self._malformed_reported} frame(s) on a drive '
-                              'identifier refused (wrong length)')
+            drives.message = (
+                f'{malformed - self._malformed_reported} frame(s) on a drive '
+                'identifier refused (wrong length)'
+            )
             self.get_logger().warning(drives.message, throttle_duration_sec=5.0)
         else:
             drives.level, drives.message = DiagnosticStatus.OK, 'receiving'
         self._malformed_reported = malformed
         self._dropped_reported = dropped
         drives.values = [KeyValue(key=k, value=v) for k, v in report.items()]
-        drives.values.append(KeyValue(key=JOINT_STATE_READERS,
-                                      value=str(self._joint_pub.get_subscription_count())))
+        drives.values.append(
+            KeyValue(key=JOINT_STATE_READERS, value=str(self._joint_pub.get_subscription_count()))
+        )
 
         head = DiagnosticStatus(name='spheroplat state: head sphere', hardware_id='platform')
         if state is None:
@@ -360,11 +392,15 @@ class StateNode(Node):
         else:
             inside = state.head_within_radius
             head.level = DiagnosticStatus.OK if inside else DiagnosticStatus.WARN
-            head.message = (f'head {state.head_deviation * 1000.0:.1f} mm from neutral, '
-                            f"{'inside' if inside else 'OUTSIDE'} r = "
-                            f'{state.head_radius * 1000.0:.1f} mm')
-            head.values = [KeyValue(key='head deviation (m)', value=f'{state.head_deviation:.6f}'),
-                           KeyValue(key='tilt (rad)', value=f'{state.tilt:.6f}')]
+            head.message = (
+                f'head {state.head_deviation * 1000.0:.1f} mm from neutral, '
+                f'{"inside" if inside else "OUTSIDE"} r = '
+                f'{state.head_radius * 1000.0:.1f} mm'
+            )
+            head.values = [
+                KeyValue(key='head deviation (m)', value=f'{state.head_deviation:.6f}'),
+                KeyValue(key='tilt (rad)', value=f'{state.tilt:.6f}'),
+            ]
         array = DiagnosticArray(status=[drives, head])
         array.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(array)

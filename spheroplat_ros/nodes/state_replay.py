@@ -62,22 +62,30 @@ def replay_into_state_node(
     kinematics = PlatformKinematics(LinkageGeometry.from_parameters(params))
     # Every cycle, whatever the run's own state.cycles_per_publish: a superset of the
     # recorded joint states, not a subset in another phase.
-    state = StateNode(bus=node_bus, context=context, parameter_overrides=[
-        Parameter('state.cycles_per_publish', value=1)])
-    listener = RecorderNode(folder, time.time(), kinematics.neutral_head_position().tolist(),
-                            context=context)
+    state = StateNode(
+        bus=node_bus,
+        context=context,
+        parameter_overrides=[Parameter('state.cycles_per_publish', value=1)],
+    )
+    listener = RecorderNode(
+        folder, time.time(), kinematics.neutral_head_position().tolist(), context=context
+    )
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(state)
     executor.add_node(listener)
     result: list[ReplayStats] = []
     thread = threading.Thread(
         target=lambda: result.append(replay(messages, player, speed=speed, on_frame=on_frame)),
-        name='replay', daemon=True)
+        name='replay',
+        daemon=True,
+    )
     try:
         # Joint states published before the listener is matched would reach no one.
         end = time.monotonic() + DEADLINE_S
-        while (listener.count_publishers('joint_states') == 0
-               or state.count_subscribers('joint_states') == 0):
+        while (
+            listener.count_publishers('joint_states') == 0
+            or state.count_subscribers('joint_states') == 0
+        ):
             if time.monotonic() > end:
                 raise TimeoutError('the recorder never saw the state node')
             executor.spin_once(timeout_sec=0.01)
@@ -102,8 +110,13 @@ def replay_into_state_node(
     return folder, result[0]
 
 
-def drain_into_recorder(executor: SingleThreadedExecutor, state: StateNode,
-                        listener: RecorderNode, frames: int, limit_s: float = 30.0) -> None:
+def drain_into_recorder(
+    executor: SingleThreadedExecutor,
+    state: StateNode,
+    listener: RecorderNode,
+    frames: int,
+    limit_s: float = 30.0,
+) -> None:
     """Spin until the listener has every cycle the node made of the log (or ``limit_s``).
 
     The node must have taken all ``frames`` frames and published every cycle it closed:
@@ -112,8 +125,11 @@ def drain_into_recorder(executor: SingleThreadedExecutor, state: StateNode,
     end = time.monotonic() + limit_s
     while time.monotonic() < end:
         report = state.tracker_report()
-        if (int(report['frames']) >= frames and report['cycles published'] == report['cycles']
-                and listener.rows['joint_states'] == int(report['cycles published'])):
+        if (
+            int(report['frames']) >= frames
+            and report['cycles published'] == report['cycles']
+            and listener.rows['joint_states'] == int(report['cycles published'])
+        ):
             return
         executor.spin_once(timeout_sec=0.01)
 

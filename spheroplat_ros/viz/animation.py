@@ -146,8 +146,7 @@ def box_faces(spec: MarkerSpec) -> list[FloatArray]:
     half = np.asarray(spec.scale) / 2.0
     signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
     corners = _rotation(spec).apply(signs * half) + np.asarray(spec.position)
-    faces = ((0, 1, 3, 2), (4, 5, 7, 6), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4),
-             (1, 3, 7, 5))
+    faces = ((0, 1, 3, 2), (4, 5, 7, 6), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4), (1, 3, 7, 5))
     return [corners[list(face)] for face in faces]
 
 
@@ -175,8 +174,14 @@ def disc_faces(spec: MarkerSpec, sides: int = 48) -> list[FloatArray]:
     rotation = _rotation(spec)
     faces = []
     for z in (-thickness / 2.0, thickness / 2.0):
-        ring = np.stack([radius_x / 2.0 * np.cos(angles), radius_y / 2.0 * np.sin(angles),
-                         np.full_like(angles, z)], -1)
+        ring = np.stack(
+            [
+                radius_x / 2.0 * np.cos(angles),
+                radius_y / 2.0 * np.sin(angles),
+                np.full_like(angles, z),
+            ],
+            -1,
+        )
         faces.append(rotation.apply(ring) + np.asarray(spec.position))
     return faces
 
@@ -203,10 +208,17 @@ def operator_limbs(
     half_shoulder = dimensions.torso_size[1] * 0.5
     limbs = []
     for side in (-1.0, 1.0):
-        leg = [(0.0, side * half_hip, seat + 0.06), (0.42, side * half_hip, seat + 0.06),
-               (0.50, side * half_hip, seat - 0.40), (0.62, side * half_hip, seat - 0.42)]
-        arm = [(0.0, side * half_shoulder, shoulder), (0.18, side * half_shoulder,
-               shoulder - 0.25), (0.42, side * half_shoulder * 0.8, shoulder - 0.22)]
+        leg = [
+            (0.0, side * half_hip, seat + 0.06),
+            (0.42, side * half_hip, seat + 0.06),
+            (0.50, side * half_hip, seat - 0.40),
+            (0.62, side * half_hip, seat - 0.42),
+        ]
+        arm = [
+            (0.0, side * half_shoulder, shoulder),
+            (0.18, side * half_shoulder, shoulder - 0.25),
+            (0.42, side * half_shoulder * 0.8, shoulder - 0.22),
+        ]
         for polyline in (leg, arm):
             local = np.asarray(polyline, dtype=np.float64)
             limbs.append(chair.apply(local) + points['S'])
@@ -223,9 +235,20 @@ def plane_to_base_many(
 
 #: Drawing order of the bodies (the 3D axes paints in this order, back to front).
 ZORDER = {
-    'floor': 0.0, 'turntable': 1.0, 'ghosts': 1.5, 'posts': 2.0, 'ground_link': 2.0,
-    'paths': 2.5, 'input_crank': 3.0, 'coupler': 3.0, 'output_crank': 3.0, 'chair': 4.0,
-    'operator': 5.0, 'limbs': 6.0, 'head_sphere': 7.0, 'head_centre': 7.5,
+    'floor': 0.0,
+    'turntable': 1.0,
+    'ghosts': 1.5,
+    'posts': 2.0,
+    'ground_link': 2.0,
+    'paths': 2.5,
+    'input_crank': 3.0,
+    'coupler': 3.0,
+    'output_crank': 3.0,
+    'chair': 4.0,
+    'operator': 5.0,
+    'limbs': 6.0,
+    'head_sphere': 7.0,
+    'head_centre': 7.5,
 }
 
 
@@ -237,8 +260,15 @@ def _rgba(colour: Sequence[float], alpha: float | None = None) -> tuple[float, .
 class PlatformScene:
     """The 3D axes' artists, built once and moved each frame (no re-creation)."""
 
-    def __init__(self, ax: Any, series: RunSeries, yaw: FloatArray, crank: FloatArray,
-                 times: FloatArray, envelope_every_s: float) -> None:
+    def __init__(
+        self,
+        ax: Any,
+        series: RunSeries,
+        yaw: FloatArray,
+        crank: FloatArray,
+        times: FloatArray,
+        envelope_every_s: float,
+    ) -> None:
         self.ax = ax
         self.kinematics = kin = series.kinematics
         self.dimensions = BodyDimensions.from_geometry(kin.geometry)
@@ -252,8 +282,11 @@ class PlatformScene:
             'C': plane_to_base_many(kin, yaw, plane.joint_c),
             'H': plane_to_base_many(kin, yaw, plane.head),
         }
-        period = max(1, round(envelope_every_s / max(np.diff(times).mean(), 1e-9))) \
-            if times.size > 1 else 1
+        period = (
+            max(1, round(envelope_every_s / max(np.diff(times).mean(), 1e-9)))
+            if times.size > 1
+            else 1
+        )
         # A ghost every ``period`` frames, unless the linkage has hardly moved since the
         # last one (resting poses would stack up into a dark smear): ghost_upto[i] is how
         # many ghosts frame i shows.
@@ -262,37 +295,56 @@ class PlatformScene:
         last: tuple[float, float] | None = None
         for i in range(times.size):
             pose = (float(yaw[i]), float(crank[i]))
-            if i % period == 0 and (last is None or max(abs(pose[0] - last[0]),
-                                                        abs(pose[1] - last[1])) > GHOST_STEP_RAD):
+            if i % period == 0 and (
+                last is None
+                or max(abs(pose[0] - last[0]), abs(pose[1] - last[1])) > GHOST_STEP_RAD
+            ):
                 self.ghost_segments.append(self._ghost(*pose))
                 last = pose
             self.ghost_upto[i] = len(self.ghost_segments)
         self._path_lines = {
-            name: ax.plot([], [], [], lw=0.9, alpha=0.55, color=colour,
-                          zorder=ZORDER['paths'])[0]
-            for name, colour in (('B', (0.85, 0.3, 0.1)), ('C', (0.2, 0.45, 0.85)),
-                                 ('H', (0.6, 0.1, 0.8)))
+            name: ax.plot([], [], [], lw=0.9, alpha=0.55, color=colour, zorder=ZORDER['paths'])[0]
+            for name, colour in (
+                ('B', (0.85, 0.3, 0.1)),
+                ('C', (0.2, 0.45, 0.85)),
+                ('H', (0.6, 0.1, 0.8)),
+            )
         }
-        self._ghosts = Line3DCollection([], colors=[(0.3, 0.3, 0.3, 0.08)], linewidths=1.0,
-                                        zorder=ZORDER['ghosts'])
+        self._ghosts = Line3DCollection(
+            [], colors=[(0.3, 0.3, 0.3, 0.08)], linewidths=1.0, zorder=ZORDER['ghosts']
+        )
         ax.add_collection3d(self._ghosts, autolim=False)
-        self._limbs = [ax.plot([], [], [], lw=5.0, color=(0.25, 0.35, 0.6),
-                               solid_capstyle='round', zorder=ZORDER['limbs'])[0]
-                       for _ in range(4)]
+        self._limbs = [
+            ax.plot(
+                [],
+                [],
+                [],
+                lw=5.0,
+                color=(0.25, 0.35, 0.6),
+                solid_capstyle='round',
+                zorder=ZORDER['limbs'],
+            )[0]
+            for _ in range(4)
+        ]
         self._set_limits()
 
     def _ghost(self, yaw: float, crank: float) -> list[FloatArray]:
         p = linkage_points(self.kinematics, float(yaw), float(crank))
-        return [np.array([p['A'], p['B'], p['C'], p['D']]),
-                np.array([p['S'], p['H']])]
+        return [np.array([p['A'], p['B'], p['C'], p['D']]), np.array([p['S'], p['H']])]
 
     def _set_limits(self) -> None:
         """Fix the view: equal scale, a floor grid and a height ruler instead of panes."""
         ax = self.ax
         g = self.kinematics.geometry
-        reach = max(self.dimensions.turntable_radius,
-                    float(np.max(np.linalg.norm(self.paths['H'][:, :2], axis=1)))
-                    if len(self.paths['H']) else 0.0) + 0.1
+        reach = (
+            max(
+                self.dimensions.turntable_radius,
+                float(np.max(np.linalg.norm(self.paths['H'][:, :2], axis=1)))
+                if len(self.paths['H'])
+                else 0.0,
+            )
+            + 0.1
+        )
         top = g.rod_centre_height + g.head_height + 0.2
         floor = -self.dimensions.turntable_thickness
         ax.set_xlim(-reach, reach)
@@ -306,54 +358,99 @@ class PlatformScene:
         grid = [np.array([[t, -reach, floor], [t, reach, floor]]) for t in ticks]
         grid += [np.array([[-reach, t, floor], [reach, t, floor]]) for t in ticks]
         floor_z = ZORDER['floor']
-        ax.add_collection3d(Line3DCollection(grid, colors=[(0.6, 0.6, 0.6, 0.35)],
-                                             linewidths=0.6, zorder=floor_z), autolim=False)
+        ax.add_collection3d(
+            Line3DCollection(grid, colors=[(0.6, 0.6, 0.6, 0.35)], linewidths=0.6, zorder=floor_z),
+            autolim=False,
+        )
         # base_link's +x (the yaw reference) as a mark beside the turntable.
         ring = self.dimensions.turntable_radius
-        ax.plot([ring * 1.05, ring * 1.3], [0, 0], [floor, floor], color='tab:red', lw=2.0,
-                zorder=floor_z)
+        ax.plot(
+            [ring * 1.05, ring * 1.3],
+            [0, 0],
+            [floor, floor],
+            color='tab:red',
+            lw=2.0,
+            zorder=floor_z,
+        )
         ax.text(ring * 1.34, 0.0, floor, '+x', color='tab:red', fontsize=8, zorder=floor_z)
         # Height ruler at the left corner, labelled every 0.5 m.
         corner = (-reach, -reach)
-        ax.plot([corner[0]] * 2, [corner[1]] * 2, [0.0, math.floor(top * 2) / 2],
-                color='0.35', lw=1.0, zorder=floor_z)
+        ax.plot(
+            [corner[0]] * 2,
+            [corner[1]] * 2,
+            [0.0, math.floor(top * 2) / 2],
+            color='0.35',
+            lw=1.0,
+            zorder=floor_z,
+        )
         for height in np.arange(0.0, top, 0.5):
-            ax.plot([corner[0], corner[0] + 0.06], [corner[1]] * 2, [height] * 2,
-                    color='0.35', lw=1.0, zorder=floor_z)
-            ax.text(corner[0] + 0.09, corner[1], height, f'{height:.1f} m', fontsize=7,
-                    color='0.3', va='center', zorder=floor_z)
+            ax.plot(
+                [corner[0], corner[0] + 0.06],
+                [corner[1]] * 2,
+                [height] * 2,
+                color='0.35',
+                lw=1.0,
+                zorder=floor_z,
+            )
+            ax.text(
+                corner[0] + 0.09,
+                corner[1],
+                height,
+                f'{height:.1f} m',
+                fontsize=7,
+                color='0.3',
+                va='center',
+                zorder=floor_z,
+            )
         head_z = g.rod_centre_height + g.head_height
-        ax.text2D(0.02, 0.02, f'grid 0.25 m · turntable Ø {2 * ring:.2f} m · head centre '
-                  f'{head_z:.2f} m above base_link', transform=ax.transAxes, fontsize=7,
-                  color='0.35')
+        ax.text2D(
+            0.02,
+            0.02,
+            f'grid 0.25 m · turntable Ø {2 * ring:.2f} m · head centre '
+            f'{head_z:.2f} m above base_link',
+            transform=ax.transAxes,
+            fontsize=7,
+            color='0.35',
+        )
 
-    def _poly(self, key: tuple[str, int], faces: list[FloatArray], colour: tuple[float, ...],
-              edge: bool = False) -> None:
+    def _poly(
+        self,
+        key: tuple[str, int],
+        faces: list[FloatArray],
+        colour: tuple[float, ...],
+        edge: bool = False,
+    ) -> None:
         artist = self._polys.get(key)
         if artist is None:
-            artist = Poly3DCollection(faces, linewidths=0.3 if edge else 0.0,
-                                      edgecolors=(0.1, 0.1, 0.1, 0.4) if edge else 'none',
-                                      zorder=ZORDER.get(key[0], 3.0))
+            artist = Poly3DCollection(
+                faces,
+                linewidths=0.3 if edge else 0.0,
+                edgecolors=(0.1, 0.1, 0.1, 0.4) if edge else 'none',
+                zorder=ZORDER.get(key[0], 3.0),
+            )
             self.ax.add_collection3d(artist, autolim=False)
             self._polys[key] = artist
         else:
             artist.set_verts(faces)
         artist.set_facecolor(colour)
 
-    def _line(self, key: tuple[str, int], points: FloatArray, colour: tuple[float, ...],
-              width: float) -> None:
+    def _line(
+        self, key: tuple[str, int], points: FloatArray, colour: tuple[float, ...], width: float
+    ) -> None:
         artist = self._lines.get(key)
         if artist is None:
-            artist = self.ax.plot([], [], [], lw=width, solid_capstyle='round',
-                                  zorder=ZORDER.get(key[0], 3.0))[0]
+            artist = self.ax.plot(
+                [], [], [], lw=width, solid_capstyle='round', zorder=ZORDER.get(key[0], 3.0)
+            )[0]
             self._lines[key] = artist
         artist.set_data_3d(points[:, 0], points[:, 1], points[:, 2])
         artist.set_color(colour)
 
     def update(self, index: int, yaw: float, crank: float) -> None:
         """Move every body to (yaw, crank) in rad; grow the envelope up to frame ``index``."""
-        specs = platform_markers(self.kinematics, self.dimensions, yaw, crank,
-                                 head_radius=self.head_radius, trail=[])
+        specs = platform_markers(
+            self.kinematics, self.dimensions, yaw, crank, head_radius=self.head_radius, trail=[]
+        )
         for spec in specs:
             key = (spec.namespace, spec.marker_id)
             if spec.shape is Shape.CUBE:
@@ -366,8 +463,9 @@ class PlatformScene:
                 size = 4.0 if spec.namespace == 'head_centre' else 11.0
                 artist = self._lines.get(key)
                 if artist is None:
-                    artist = self.ax.plot([], [], [], ls='none', marker='o', ms=size,
-                                          zorder=ZORDER.get(key[0], 7.0))[0]
+                    artist = self.ax.plot(
+                        [], [], [], ls='none', marker='o', ms=size, zorder=ZORDER.get(key[0], 7.0)
+                    )[0]
                     self._lines[key] = artist
                 artist.set_data_3d(ends[:, 0], ends[:, 1], ends[:, 2])
                 artist.set_color(_rgba(spec.colour, 1.0 if size < 5 else 0.45))
@@ -376,8 +474,9 @@ class PlatformScene:
             elif spec.shape is Shape.CYLINDER:
                 width = 3.0 if spec.namespace in ('posts', 'ground_link') else 5.0
                 self._line(key, cylinder_ends(spec), _rgba(spec.colour), width)
-        for artist, limb in zip(self._limbs, operator_limbs(
-                self.kinematics, self.dimensions, yaw, crank), strict=True):
+        for artist, limb in zip(
+            self._limbs, operator_limbs(self.kinematics, self.dimensions, yaw, crank), strict=True
+        ):
             artist.set_data_3d(limb[:, 0], limb[:, 1], limb[:, 2])
         for name, line in self._path_lines.items():
             path = self.paths[name][: index + 1]
@@ -397,8 +496,16 @@ class HeadCloseUp:
         self.deviation_mm = np.hypot(self.points_mm[:, 0], self.points_mm[:, 1])
         radius_mm = 1000.0 * series.head_radius_m
         span = max(1.3 * radius_mm, 1.1 * float(np.max(np.abs(self.points_mm))), 1.0)
-        ax.add_patch(Circle((0.0, 0.0), radius_mm, facecolor=(0.1, 0.8, 0.2, 0.15),
-                            edgecolor=(0.1, 0.6, 0.2), lw=1.0, label=f'r = {radius_mm:.0f} mm'))
+        ax.add_patch(
+            Circle(
+                (0.0, 0.0),
+                radius_mm,
+                facecolor=(0.1, 0.8, 0.2, 0.15),
+                edgecolor=(0.1, 0.6, 0.2),
+                lw=1.0,
+                label=f'r = {radius_mm:.0f} mm',
+            )
+        )
         self.radius_mm = radius_mm
         self._trace = ax.plot([], [], color=(0.6, 0.1, 0.8), lw=0.9, alpha=0.7)[0]
         self._dot = ax.plot([], [], 'o', color='k', ms=4)[0]
@@ -429,8 +536,9 @@ class HeadCloseUp:
         return [self._trace, self._dot, self._text]
 
 
-def _timeseries_panels(figure: Figure, grid: Any, series: RunSeries,
-                       start: float, end: float) -> list[Line2D]:
+def _timeseries_panels(
+    figure: Figure, grid: Any, series: RunSeries, start: float, end: float
+) -> list[Line2D]:
     cursors: list[Line2D] = []
     axes: list[Any] = []
     for row, panel in enumerate((draw_vehicle_force, draw_tilt, draw_yaw)):
@@ -471,9 +579,18 @@ def render_frames(
     width, height = FRAME_SIZE_PX
     figure = Figure(figsize=(width / _DPI, height / _DPI), dpi=_DPI)
     canvas = FigureCanvasAgg(figure)
-    grid = figure.add_gridspec(4, 2, width_ratios=(1.25, 1.0), height_ratios=(1, 1, 1, 1.5),
-                               left=0.0, right=0.985, top=0.93, bottom=0.07, wspace=0.18,
-                               hspace=0.5)
+    grid = figure.add_gridspec(
+        4,
+        2,
+        width_ratios=(1.25, 1.0),
+        height_ratios=(1, 1, 1, 1.5),
+        left=0.0,
+        right=0.985,
+        top=0.93,
+        bottom=0.07,
+        wspace=0.18,
+        hspace=0.5,
+    )
     ax3d = figure.add_subplot(grid[:, 0], projection='3d', computed_zorder=False)
     scene = PlatformScene(ax3d, series, yaw, crank, times, options.envelope_every_s)
     cursors = _timeseries_panels(figure, grid, series, start, end)
@@ -520,11 +637,34 @@ def mp4_to_gif(mp4: Path, gif: Path, every: int, width_px: int, fps: float) -> N
     palette = gif.with_suffix('.palette.png')
     base = [_ffmpeg(), '-hide_banner', '-loglevel', 'error', '-y', '-i', str(mp4)]
     try:
-        subprocess.run([*base, '-vf', f'{keep},{scale},palettegen=stats_mode=diff',
-                        '-frames:v', '1', '-update', '1', str(palette)], check=True)
-        subprocess.run([*base, '-i', str(palette), '-lavfi',
-                        f'{keep},{scale}[v];[v][1:v]paletteuse=dither=bayer:bayer_scale=4',
-                        '-r', f'{fps / every:.6f}', '-loop', '0', str(gif)], check=True)
+        subprocess.run(
+            [
+                *base,
+                '-vf',
+                f'{keep},{scale},palettegen=stats_mode=diff',
+                '-frames:v',
+                '1',
+                '-update',
+                '1',
+                str(palette),
+            ],
+            check=True,
+        )
+        subprocess.run(
+            [
+                *base,
+                '-i',
+                str(palette),
+                '-lavfi',
+                f'{keep},{scale}[v];[v][1:v]paletteuse=dither=bayer:bayer_scale=4',
+                '-r',
+                f'{fps / every:.6f}',
+                '-loop',
+                '0',
+                str(gif),
+            ],
+            check=True,
+        )
     finally:
         palette.unlink(missing_ok=True)
 
@@ -546,12 +686,17 @@ def animate_run(
     target = mp4 if mp4 is not None else (gif.with_suffix('.tmp.mp4') if gif else None)
     if target is None:
         raise ValueError('animate_run needs an MP4 or a GIF path')
-    writer = imageio.get_writer(target, fps=options.fps, codec='libx264', quality=7,
-                                pixelformat='yuv420p', macro_block_size=16,
-                                ffmpeg_log_level='error')
+    writer = imageio.get_writer(
+        target,
+        fps=options.fps,
+        codec='libx264',
+        quality=7,
+        pixelformat='yuv420p',
+        macro_block_size=16,
+        ffmpeg_log_level='error',
+    )
     try:
-        frames = render_frames(series, options, writer.append_data, title=title,
-                               progress=progress)
+        frames = render_frames(series, options, writer.append_data, title=title, progress=progress)
     finally:
         writer.close()
     gif_frames = 0
@@ -560,5 +705,6 @@ def animate_run(
         gif_frames = gif_frame_count(frames, options.gif_every)
         if mp4 is None:
             target.unlink(missing_ok=True)
-    return AnimationResult(mp4, gif, frames, gif_frames, options.fps,
-                           time.perf_counter() - started)
+    return AnimationResult(
+        mp4, gif, frames, gif_frames, options.fps, time.perf_counter() - started
+    )

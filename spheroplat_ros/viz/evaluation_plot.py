@@ -45,18 +45,38 @@ def plot_evaluation(evaluation: Evaluation, path: str | Path) -> Path:
         k = 1.0 if name.startswith('specific') else 180.0 / math.pi
         c = s['channels'][name]
         ax.plot(t, k * evaluation.vehicle[name], color='0.7', lw=0.8, label='vehicle')
-        ax.plot(t, k * evaluation.platform[name], color='tab:orange', lw=0.8,
-                alpha=0.8, label='platform')
-        ax.plot(t, k * evaluation.vehicle_perceived[name], color='k', lw=1.6,
-                label='vehicle, perceived')
-        ax.plot(t, k * evaluation.platform_perceived[name], color='tab:red', lw=1.6,
-                ls='--', label='platform, perceived')
+        ax.plot(
+            t,
+            k * evaluation.platform[name],
+            color='tab:orange',
+            lw=0.8,
+            alpha=0.8,
+            label='platform',
+        )
+        ax.plot(
+            t,
+            k * evaluation.vehicle_perceived[name],
+            color='k',
+            lw=1.6,
+            label='vehicle, perceived',
+        )
+        ax.plot(
+            t,
+            k * evaluation.platform_perceived[name],
+            color='tab:red',
+            lw=1.6,
+            ls='--',
+            label='platform, perceived',
+        )
         corr = c['correlation']
         rendered = 'rendered' if name in s['rendered_channels'] else 'not rendered'
         ax.set_ylabel(LABELS[name])
-        ax.set_title(f'{name} ({rendered}): RMS error {c["rms_error"]:.3g}, '
-                     f'correlation {"–" if corr is None else f"{corr:.2f}"}, '
-                     f'false cues {c["false_cues"]}', fontsize=9)
+        ax.set_title(
+            f'{name} ({rendered}): RMS error {c["rms_error"]:.3g}, '
+            f'correlation {"–" if corr is None else f"{corr:.2f}"}, '
+            f'false cues {c["false_cues"]}',
+            fontsize=9,
+        )
         ax.grid(alpha=0.3)
     axes[0].legend(loc='upper right', fontsize=8, ncol=4)
     ax = axes[-1]
@@ -69,9 +89,12 @@ def plot_evaluation(evaluation: Evaluation, path: str | Path) -> Path:
     ax.set_xlabel('time, s')
     ax.legend(loc='upper right', fontsize=8)
     ax.grid(alpha=0.3)
-    ax.set_title(f'workspace: tilt {100 * ws["tilt_fraction"]:.0f} % of the limit, crank speed '
-                 f'{100 * ws["crank_velocity_fraction"]:.0f} %, yaw speed '
-                 f'{100 * ws["yaw_velocity_fraction"]:.0f} %', fontsize=9)
+    ax.set_title(
+        f'workspace: tilt {100 * ws["tilt_fraction"]:.0f} % of the limit, crank speed '
+        f'{100 * ws["crank_velocity_fraction"]:.0f} %, yaw speed '
+        f'{100 * ws["yaw_velocity_fraction"]:.0f} %',
+        fontsize=9,
+    )
     fig.suptitle(f'{s["manoeuvre"]} ({s["mode"]} mode): {s["description"]}')
     fig.tight_layout()
     out = Path(path)

@@ -73,7 +73,9 @@ class RunSeries:
         kinematics = PlatformKinematics(LinkageGeometry.from_parameters(params))
         tables = folder.read_tables()
         return cls(
-            params, kinematics, tables,
+            params,
+            kinematics,
+            tables,
             safe_tilt(kinematics, tables['setpoint']['crank_rad']),
             safe_tilt(kinematics, tables['joint_states']['crank_rad']),
         )
@@ -116,8 +118,15 @@ def _deg(values: FloatArray) -> FloatArray:
 
 
 def _no_data(ax: Axes, what: str) -> None:
-    ax.text(0.5, 0.5, f'no {what} recorded', transform=ax.transAxes, ha='center',
-            va='center', color='0.5')
+    ax.text(
+        0.5,
+        0.5,
+        f'no {what} recorded',
+        transform=ax.transAxes,
+        ha='center',
+        va='center',
+        color='0.5',
+    )
 
 
 def draw_vehicle_force(ax: Axes, series: RunSeries, *, legend: bool = True) -> None:
@@ -126,10 +135,20 @@ def draw_vehicle_force(ax: Axes, series: RunSeries, *, legend: bool = True) -> N
     if not len(vehicle):
         _no_data(ax, 'vehicle input')
     else:
-        ax.plot(vehicle.time_s, vehicle['specific_force_x_mps2'], color=COLOUR_FORCE_X,
-                lw=1.0, label='$f_x$ forward')
-        ax.plot(vehicle.time_s, vehicle['specific_force_y_mps2'], color=COLOUR_FORCE_Y,
-                lw=1.0, label='$f_y$ left')
+        ax.plot(
+            vehicle.time_s,
+            vehicle['specific_force_x_mps2'],
+            color=COLOUR_FORCE_X,
+            lw=1.0,
+            label='$f_x$ forward',
+        )
+        ax.plot(
+            vehicle.time_s,
+            vehicle['specific_force_y_mps2'],
+            color=COLOUR_FORCE_Y,
+            lw=1.0,
+            label='$f_y$ left',
+        )
     ax.axhline(0.0, color='0.7', lw=0.6)
     ax.set_ylabel('vehicle\nforce (m/s²)')
     if legend and len(vehicle):
@@ -142,10 +161,20 @@ def draw_vehicle_rate(ax: Axes, series: RunSeries, *, legend: bool = True) -> No
     if not len(vehicle):
         _no_data(ax, 'vehicle input')
     else:
-        ax.plot(vehicle.time_s, _deg(vehicle['angular_velocity_x_radps']),
-                color=COLOUR_RATE_X, lw=1.0, label='$ω_x$ roll')
-        ax.plot(vehicle.time_s, _deg(vehicle['angular_velocity_z_radps']),
-                color=COLOUR_RATE_Z, lw=1.0, label='$ω_z$ yaw')
+        ax.plot(
+            vehicle.time_s,
+            _deg(vehicle['angular_velocity_x_radps']),
+            color=COLOUR_RATE_X,
+            lw=1.0,
+            label='$ω_x$ roll',
+        )
+        ax.plot(
+            vehicle.time_s,
+            _deg(vehicle['angular_velocity_z_radps']),
+            color=COLOUR_RATE_Z,
+            lw=1.0,
+            label='$ω_z$ yaw',
+        )
     ax.axhline(0.0, color='0.7', lw=0.6)
     ax.set_ylabel('vehicle\nrate (deg/s)')
     if legend and len(vehicle):
@@ -156,11 +185,22 @@ def draw_tilt(ax: Axes, series: RunSeries, *, legend: bool = True) -> None:
     """Panel 3: chair tilt θ (deg, + forward) from the crank: setpoint and measured."""
     setpoint, measured = series.tables['setpoint'], series.tables['joint_states']
     if len(measured):
-        ax.plot(measured.time_s, _deg(series.measured_tilt), color=COLOUR_TILT, lw=1.4,
-                label='measured')
+        ax.plot(
+            measured.time_s,
+            _deg(series.measured_tilt),
+            color=COLOUR_TILT,
+            lw=1.4,
+            label='measured',
+        )
     if len(setpoint):
-        ax.plot(setpoint.time_s, _deg(series.setpoint_tilt), color='k', lw=0.9, ls='--',
-                label='setpoint')
+        ax.plot(
+            setpoint.time_s,
+            _deg(series.setpoint_tilt),
+            color='k',
+            lw=0.9,
+            ls='--',
+            label='setpoint',
+        )
     if not (len(setpoint) or len(measured)):
         _no_data(ax, 'setpoint or joint state')
     limit = series.tilt_limit_rad
@@ -177,11 +217,18 @@ def draw_yaw(ax: Axes, series: RunSeries, *, legend: bool = True) -> None:
     """Panel 4: turntable yaw ψ (deg): setpoint and measured."""
     setpoint, measured = series.tables['setpoint'], series.tables['joint_states']
     if len(measured):
-        ax.plot(measured.time_s, _deg(measured['yaw_rad']), color=COLOUR_YAW, lw=1.4,
-                label='measured')
+        ax.plot(
+            measured.time_s, _deg(measured['yaw_rad']), color=COLOUR_YAW, lw=1.4, label='measured'
+        )
     if len(setpoint):
-        ax.plot(setpoint.time_s, _deg(setpoint['yaw_rad']), color='k', lw=0.9, ls='--',
-                label='setpoint')
+        ax.plot(
+            setpoint.time_s,
+            _deg(setpoint['yaw_rad']),
+            color='k',
+            lw=0.9,
+            ls='--',
+            label='setpoint',
+        )
     if not (len(setpoint) or len(measured)):
         _no_data(ax, 'setpoint or joint state')
     ax.axhline(0.0, color='0.7', lw=0.6)
@@ -194,8 +241,13 @@ def draw_deviation(ax: Axes, series: RunSeries, *, legend: bool = True) -> None:
     """Panel 5: head-centre deviation from neutral (mm) against the radius r (mm)."""
     head = series.tables['head_pose']
     if len(head):
-        ax.plot(head.time_s, 1000.0 * head['deviation_m'], color=COLOUR_DEVIATION, lw=1.2,
-                label='head deviation')
+        ax.plot(
+            head.time_s,
+            1000.0 * head['deviation_m'],
+            color=COLOUR_DEVIATION,
+            lw=1.2,
+            label='head deviation',
+        )
     else:
         _no_data(ax, 'head pose')
     radius = series.head_radius_m

@@ -7,11 +7,30 @@ asserted: that is the benchmark's job, on an idle host, rows side by side in one
 
 from conftest import run_bench_tiny
 
-KEYS = {'load', 'folder', 'bus', 'faults', 'recoveries', 'setpoints', 'cycles_dropped',
-        'syncs', 'syncs_excluded', 'tpdo1_frames', 'tpdo_missed', 'tracking',
-        'sync_abs_jitter_ms', 'sync_mean_period_ms', 'latency_ms', 'can_log_gaps',
-        'time_base_offset_s', 'time_base_matched', 'fx_correlation', 'cpu_per_played_s',
-        'durations_s', 'targets'}
+KEYS = {
+    'load',
+    'folder',
+    'bus',
+    'faults',
+    'recoveries',
+    'setpoints',
+    'cycles_dropped',
+    'syncs',
+    'syncs_excluded',
+    'tpdo1_frames',
+    'tpdo_missed',
+    'tracking',
+    'sync_abs_jitter_ms',
+    'sync_mean_period_ms',
+    'latency_ms',
+    'can_log_gaps',
+    'time_base_offset_s',
+    'time_base_matched',
+    'fx_correlation',
+    'cpu_per_played_s',
+    'durations_s',
+    'targets',
+}
 
 
 def test_bench_chain_tiny(ros_env, tmp_path):
@@ -20,10 +39,16 @@ def test_bench_chain_tiny(ros_env, tmp_path):
     (row,) = report['rows']
     assert set(row) == KEYS, set(row) ^ KEYS
     assert row['load'] == 0
-    for count in (row['faults'], row['recoveries'], row['cycles_dropped']['total'],
-                  row['cycles_dropped']['backlog_full'], row['cycles_dropped']['incomplete'],
-                  row['setpoints']['holes'], row['setpoints']['missing'],
-                  *(row['tpdo_missed'][k] for k in ('total', 'yaw', 'crank'))):
+    for count in (
+        row['faults'],
+        row['recoveries'],
+        row['cycles_dropped']['total'],
+        row['cycles_dropped']['backlog_full'],
+        row['cycles_dropped']['incomplete'],
+        row['setpoints']['holes'],
+        row['setpoints']['missing'],
+        *(row['tpdo_missed'][k] for k in ('total', 'yaw', 'crank')),
+    ):
         assert isinstance(count, int) and count >= 0, row
     # The analysis found the drives cycling: SYNCs, both drives' TPDO1s, setpoints due.
     assert row['syncs'] > 0 and row['tpdo1_frames'] > 0, row

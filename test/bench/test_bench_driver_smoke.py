@@ -3,10 +3,14 @@ benchmark's job, on an idle host, side by side in one run)."""
 
 from conftest import run_bench_tiny
 
-ROWS = {'driver node (MT, Python SYNC)', 'driver node (MT, periodic SYNC)',
-        'control timer, SingleThreadedExecutor', 'control timer, EventsExecutor',
-        'CycleRunner thread (no ROS; setpoint by call)',
-        'canopen sync.start + rpdo[1].start (no limiter)'}
+ROWS = {
+    'driver node (MT, Python SYNC)',
+    'driver node (MT, periodic SYNC)',
+    'control timer, SingleThreadedExecutor',
+    'control timer, EventsExecutor',
+    'CycleRunner thread (no ROS; setpoint by call)',
+    'canopen sync.start + rpdo[1].start (no limiter)',
+}
 
 
 def test_bench_driver_tiny(ros_env, tmp_path):

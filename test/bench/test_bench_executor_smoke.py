@@ -7,7 +7,9 @@ from conftest import run_bench_tiny
 def test_bench_executor_tiny(ros_env, tmp_path):
     report, stdout = run_bench_tiny('bench_executor', ros_env, tmp_path)
     assert [row['name'] for row in report['rows']] == [
-        'rclpy MultiThreadedExecutor', 'QueueOnceMultiThreadedExecutor']
+        'rclpy MultiThreadedExecutor',
+        'QueueOnceMultiThreadedExecutor',
+    ]
     for row in report['rows']:
         assert row['cycle_ms'] == 20.0, row
         assert row['setpoints_sent'] > 0 and row['cycles_due'] > 0, row

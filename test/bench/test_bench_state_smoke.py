@@ -3,9 +3,13 @@ benchmark's job, side by side in one run)."""
 
 from conftest import run_bench_tiny
 
-ROWS = ['python-can Notifier, counting frames', '+ PlatformStateTracker',
-        'state node, SingleThreadedExecutor', 'state node, MultiThreadedExecutor',
-        'state node, QueueOnceMultiThreadedExecutor']
+ROWS = [
+    'python-can Notifier, counting frames',
+    '+ PlatformStateTracker',
+    'state node, SingleThreadedExecutor',
+    'state node, MultiThreadedExecutor',
+    'state node, QueueOnceMultiThreadedExecutor',
+]
 
 
 def test_bench_state_tiny(ros_env, tmp_path):

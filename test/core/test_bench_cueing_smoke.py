@@ -25,8 +25,14 @@ def test_run_reports_every_part_and_writes_json(bench, tmp_path, capfd):
     out = tmp_path / 'bench.json'
     assert bench.main(['--steps', '200', '--seconds', '0.3', '--json', str(out)]) == 0
     results = json.loads(out.read_text())
-    for key in ('step_us', 'naive_lfilter_step_us', 'ratio_naive_over_ours',
-                'setpoint_agreement_rad', 'inverse_kinematics', 'executors'):
+    for key in (
+        'step_us',
+        'naive_lfilter_step_us',
+        'ratio_naive_over_ours',
+        'setpoint_agreement_rad',
+        'inverse_kinematics',
+        'executors',
+    ):
         assert key in results
     assert set(results['executors']) == {'single_threaded', 'events'}
     for r in results['executors'].values():

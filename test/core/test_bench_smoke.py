@@ -34,11 +34,30 @@ def test_naive_reference_is_a_real_solve_not_the_closed_form(bench):
 
 def test_run_reports_every_case_and_writes_json(bench, tmp_path, capsys):
     out = tmp_path / 'bench' / 'kinematics.json'
-    assert bench.main(['--size', '200', '--scalar-calls', '5', '--naive-samples', '4',
-                       '--repeats', '1', '--json', str(out)]) == 0
+    assert (
+        bench.main(
+            [
+                '--size',
+                '200',
+                '--scalar-calls',
+                '5',
+                '--naive-samples',
+                '4',
+                '--repeats',
+                '1',
+                '--json',
+                str(out),
+            ]
+        )
+        == 0
+    )
     results = json.loads(out.read_text())
-    assert set(results['speedup_vs_naive']) == {'forward_scalar', 'forward_array',
-                                                'inverse_scalar', 'inverse_array'}
+    assert set(results['speedup_vs_naive']) == {
+        'forward_scalar',
+        'forward_array',
+        'inverse_scalar',
+        'inverse_array',
+    }
     assert all(v > 0.0 for v in results['seconds_per_item'].values())
     assert results['agreement']['forward_max_abs_rad'] < 1e-10
     assert results['agreement']['inverse_max_abs_rad'] < 1e-10

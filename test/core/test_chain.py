@@ -30,17 +30,32 @@ def test_the_chain_starts_drives_before_the_driver_and_only_sim_drive_is_simulat
 
 
 def test_a_node_command_carries_the_parameters_file_and_typed_overrides():
-    overrides = {**bus_parameters('udp_multicast', '239.74.163.1:43201'),
-                 'driver.autostart': True, 'state.frame_id': ''}
+    overrides = {
+        **bus_parameters('udp_multicast', '239.74.163.1:43201'),
+        'driver.autostart': True,
+        'state.frame_id': '',
+    }
     command = node_command(node('driver'), '/run/params.yaml', overrides, python='py')
-    assert command[:6] == ['py', '-m', 'spheroplat_ros.nodes.driver_node', '--ros-args',
-                           '--params-file', '/run/params.yaml']
+    assert command[:6] == [
+        'py',
+        '-m',
+        'spheroplat_ros.nodes.driver_node',
+        '--ros-args',
+        '--params-file',
+        '/run/params.yaml',
+    ]
     pairs = [command[i + 1] for i, arg in enumerate(command) if arg == '-p']
-    assert pairs == ['can.interface:=udp_multicast', 'can.channel:=239.74.163.1:43201',
-                     'driver.use_bcm_sync:=false', 'driver.autostart:=true',
-                     "state.frame_id:=''"]
+    assert pairs == [
+        'can.interface:=udp_multicast',
+        'can.channel:=239.74.163.1:43201',
+        'driver.use_bcm_sync:=false',
+        'driver.autostart:=true',
+        "state.frame_id:=''",
+    ]
     # The cueing does not open the bus: no bus parameter for it.
     cueing = node_command(node('cueing'), 'p.yaml', overrides, python='py')
     assert [cueing[i + 1] for i, arg in enumerate(cueing) if arg == '-p'] == [
-        'driver.autostart:=true', "state.frame_id:=''"]
+        'driver.autostart:=true',
+        "state.frame_id:=''",
+    ]
     assert bus_parameters('socketcan', 'vcan0')['driver.use_bcm_sync'] is True

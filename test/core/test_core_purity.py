@@ -21,8 +21,12 @@ def _imported(path: Path) -> list[str]:
             names += [alias.name for alias in node.names]
         elif isinstance(node, ast.ImportFrom) and node.module:
             names.append(node.module)
-        elif (isinstance(node, ast.Call) and getattr(node.func, 'attr', '') == 'import_module'
-              and node.args and isinstance(node.args[0], ast.Constant)):
+        elif (
+            isinstance(node, ast.Call)
+            and getattr(node.func, 'attr', '') == 'import_module'
+            and node.args
+            and isinstance(node.args[0], ast.Constant)
+        ):
             names.append(str(node.args[0].value))
     return names
 
@@ -33,8 +37,12 @@ def test_the_core_is_where_it_is_looked_for():
 
 
 def _importers(package: str) -> list[str]:
-    return [f'{path.relative_to(CORE)}: {name}' for path in FILES
-            for name in _imported(path) if name.split('.')[0] == package]
+    return [
+        f'{path.relative_to(CORE)}: {name}'
+        for path in FILES
+        for name in _imported(path)
+        if name.split('.')[0] == package
+    ]
 
 
 def test_no_core_module_imports_rclpy():
@@ -49,7 +57,10 @@ def test_no_core_module_is_a_script():
     offenders = []
     for path in FILES:
         for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
-            if isinstance(node, ast.Compare) and isinstance(node.left, ast.Name) \
-                    and node.left.id == '__name__':
+            if (
+                isinstance(node, ast.Compare)
+                and isinstance(node.left, ast.Name)
+                and node.left.id == '__name__'
+            ):
                 offenders.append(str(path.relative_to(CORE)))
     assert not offenders, offenders

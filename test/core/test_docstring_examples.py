@@ -8,13 +8,21 @@ import pytest
 
 CORE = Path(__file__).resolve().parents[2] / 'spheroplat_ros' / 'core'
 #: Every core module with an example, as its dotted name below the core (``motion.limits``).
-MODULES = sorted('.'.join(p.relative_to(CORE).with_suffix('').parts) for p in CORE.rglob('*.py')
-                 if '>>>' in p.read_text())
+MODULES = sorted(
+    '.'.join(p.relative_to(CORE).with_suffix('').parts)
+    for p in CORE.rglob('*.py')
+    if '>>>' in p.read_text()
+)
 
 
 def test_the_core_has_examples():
-    assert {'cueing.washout', 'cueing.filters', 'motion.kinematics', 'motion.limits',
-            'config'} <= set(MODULES)
+    assert {
+        'cueing.washout',
+        'cueing.filters',
+        'motion.kinematics',
+        'motion.limits',
+        'config',
+    } <= set(MODULES)
 
 
 @pytest.mark.parametrize('name', MODULES)

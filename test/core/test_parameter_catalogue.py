@@ -46,8 +46,11 @@ def test_a_catalogue_and_a_file_that_disagree_are_told_apart(tmp_path):
     # The test above can fail: a value out of its range, and a parameter with no spec.
     path = tmp_path / 'platform.yaml'
     text = (REPO_ROOT / 'config' / 'platform.yaml').read_text()
-    path.write_text(text.replace('cycle_backlog: 1000', 'cycle_backlog: 0')
-                    .replace('  demo:\n', '  demo:\n      extra: 1\n'))
+    path.write_text(
+        text.replace('cycle_backlog: 1000', 'cycle_backlog: 0').replace(
+            '  demo:\n', '  demo:\n      extra: 1\n'
+        )
+    )
     edited = load_parameters(path)
     assert 'demo.extra' not in SPECS and 'demo.extra' in edited
     assert check_values(CATALOGUE, edited).startswith('state.cycle_backlog = 0 cycles is outside')

@@ -28,22 +28,31 @@ def test_a_float_is_accepted_exactly_when_finite_and_within_its_bounds(low, span
         assert reason.startswith('x.y ')
 
 
-@given(low=st.integers(-2**31, 2**31), span=st.integers(0, 2**32), value=st.integers())
+@given(low=st.integers(-(2**31), 2**31), span=st.integers(0, 2**32), value=st.integers())
 def test_an_int_is_accepted_exactly_within_its_bounds(low, span, value):
     spec = ParameterSpec('n', int, '', 'a count', low, low + span)
     assert (check_value(spec, value) is None) == (low <= value <= low + span)
 
 
-@given(value=st.one_of(st.booleans(), st.integers(), FINITE, st.text(min_size=1),
-                       st.lists(st.sampled_from(['yaw', 'crank']), min_size=1)))
+@given(
+    value=st.one_of(
+        st.booleans(),
+        st.integers(),
+        FINITE,
+        st.text(min_size=1),
+        st.lists(st.sampled_from(['yaw', 'crank']), min_size=1),
+    )
+)
 def test_a_value_of_another_type_is_refused(value):
     for kind in (bool, int, float, str, StringList):
         spec = ParameterSpec('p', kind, '', 'anything')
-        fits = {bool: isinstance(value, bool),
-                int: isinstance(value, int) and not isinstance(value, bool),
-                float: isinstance(value, int | float) and not isinstance(value, bool),
-                str: isinstance(value, str),
-                StringList: isinstance(value, list)}[kind]
+        fits = {
+            bool: isinstance(value, bool),
+            int: isinstance(value, int) and not isinstance(value, bool),
+            float: isinstance(value, int | float) and not isinstance(value, bool),
+            str: isinstance(value, str),
+            StringList: isinstance(value, list),
+        }[kind]
         assert (check_value(spec, value) is None) == fits, (kind, value)
 
 
@@ -71,19 +80,31 @@ def test_specs_refuse_what_cannot_be_checked():
 
 
 def test_per_joint_specs_expand_per_joint_in_place():
-    specs = [ParameterSpec('g.a', int, '', 'a'),
-             ParameterSpec('d.{joint}.x', int, '', 'x of {joint}'),
-             ParameterSpec('d.{joint}.y', int, '', 'y'),
-             ParameterSpec('g.b', int, '', 'b')]
+    specs = [
+        ParameterSpec('g.a', int, '', 'a'),
+        ParameterSpec('d.{joint}.x', int, '', 'x of {joint}'),
+        ParameterSpec('d.{joint}.y', int, '', 'y'),
+        ParameterSpec('g.b', int, '', 'b'),
+    ]
     assert [s.name for s in expand(specs, ('yaw', 'crank'))] == [
-        'g.a', 'd.yaw.x', 'd.yaw.y', 'd.crank.x', 'd.crank.y', 'g.b']
+        'g.a',
+        'd.yaw.x',
+        'd.yaw.y',
+        'd.crank.x',
+        'd.crank.y',
+        'g.b',
+    ]
     assert expand(specs, ('yaw',))[1].description == 'x of yaw'
 
 
 def test_markdown_is_a_table_per_group():
-    text = markdown([ParameterSpec('a.x', float, 'm', 'x | y', 0.0, 1.0),
-                     ParameterSpec('b.y', str, '', 'y', choices=('p', 'q'), read_only=True),
-                     ParameterSpec('a.z', bool, '', 'z')])
+    text = markdown(
+        [
+            ParameterSpec('a.x', float, 'm', 'x | y', 0.0, 1.0),
+            ParameterSpec('b.y', str, '', 'y', choices=('p', 'q'), read_only=True),
+            ParameterSpec('a.z', bool, '', 'z'),
+        ]
+    )
     assert text.startswith('## a\n') and text.count('## ') == 2
     assert '| `a.x` | float | m | [0, 1] | no | x \\| y |' in text
     assert "| `b.y` | str |  | one of 'p', 'q' | yes | y |" in text

@@ -72,8 +72,10 @@ def test_a_priority_outside_fifo_range_is_refused_before_any_thread_starts(prior
 
 def test_the_receive_thread_hands_every_frame_over_in_order_and_stops():
     channel = f'rt-receive-{os.getpid()}'
-    with can.Bus(interface='virtual', channel=channel) as bus, \
-            can.Bus(interface='virtual', channel=channel) as sender:
+    with (
+        can.Bus(interface='virtual', channel=channel) as bus,
+        can.Bus(interface='virtual', channel=channel) as sender,
+    ):
         frames, errors, done = [], [], threading.Event()
 
         def on_frame(msg: can.Message) -> None:
@@ -92,8 +94,10 @@ def test_the_receive_thread_hands_every_frame_over_in_order_and_stops():
 
 def test_a_receive_error_is_reported_and_the_thread_reads_on():
     channel = f'rt-error-{os.getpid()}'
-    with can.Bus(interface='virtual', channel=channel) as bus, \
-            can.Bus(interface='virtual', channel=channel) as sender:
+    with (
+        can.Bus(interface='virtual', channel=channel) as bus,
+        can.Bus(interface='virtual', channel=channel) as sender,
+    ):
         recv, failures = bus.recv, iter([can.CanOperationError('bus down')])
 
         def flaky_recv(timeout=None):
@@ -104,8 +108,9 @@ def test_a_receive_error_is_reported_and_the_thread_reads_on():
 
         bus.recv = flaky_recv
         frames, errors = [], []
-        receiver = ReceiveThread(bus, frames.append, errors.append, 'rx-err', 0,
-                                 error_backoff_s=0.001).start()
+        receiver = ReceiveThread(
+            bus, frames.append, errors.append, 'rx-err', 0, error_backoff_s=0.001
+        ).start()
         sender.send(can.Message(arbitration_id=0x181, is_extended_id=False))
         for _ in range(500):
             if frames:

@@ -94,8 +94,14 @@ def test_forward_force_on_vehicle_imu_tilts_back_and_nan_is_refused(rig):
         pub.publish(_imu(fx=math.nan if count[0] % 3 == 0 else 2.0))
 
     # leaning back, on its way
-    _spin(executor, 60.0, tick, until=lambda: bool(got) and _tilt(node, got[-1])
-          < -math.radians(0.5) and node.washout.refused > 0)
+    _spin(
+        executor,
+        60.0,
+        tick,
+        until=lambda: (
+            bool(got) and _tilt(node, got[-1]) < -math.radians(0.5) and node.washout.refused > 0
+        ),
+    )
     tilts = [_tilt(node, m) for m in got]
     assert all(math.isfinite(t) for t in tilts)
     dt = node.washout.config.dt
@@ -143,8 +149,9 @@ def _set(node, executor, peer, **values):
     client = peer.create_client(SetParameters, '/cueing/set_parameters')
     assert client.wait_for_service(timeout_sec=5.0)
     request = SetParameters.Request()
-    request.parameters = [Parameter(k.replace('__', '.'), value=v).to_parameter_msg()
-                          for k, v in values.items()]
+    request.parameters = [
+        Parameter(k.replace('__', '.'), value=v).to_parameter_msg() for k, v in values.items()
+    ]
     future = client.call_async(request)
     end = time.monotonic() + DEADLINE
     while not future.done():

@@ -14,7 +14,6 @@ from spheroplat_ros.nodes.drive_publisher_node import DrivePublisherNode
 DEADLINE = 20.0  # s: a safety net against a hang, not a timing check
 
 
-
 def test_publishes_every_sample_as_rep145_imu(context):
     motion = braking_stop()
     keep = motion.time <= 0.3
@@ -39,8 +38,9 @@ def test_publishes_every_sample_as_rep145_imu(context):
     assert node.finished and node.published == t.size
     stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in got])
     np.testing.assert_allclose(stamps - start, t, atol=1e-6)
-    force = np.array([[m.linear_acceleration.x, m.linear_acceleration.y,
-                       m.linear_acceleration.z] for m in got])
+    force = np.array(
+        [[m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z] for m in got]
+    )
     np.testing.assert_allclose(force, f, atol=1e-9)
     assert force[0, 2] == pytest.approx(9.81, abs=0.05)  # gravity included, z up
     assert all(m.orientation_covariance[0] == -1.0 for m in got)

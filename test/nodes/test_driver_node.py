@@ -41,8 +41,7 @@ class Harness:
         # Real-time like the driver's own threads (rt.priority), as in the sim_drive node.
         self.drives.start(priority=int(params['rt.priority']))
         use_bcm = overrides.get('driver.use_bcm_sync', False)
-        self.node_bus = can.Bus(interface='virtual', channel=channel,
-                                receive_own_messages=use_bcm)
+        self.node_bus = can.Bus(interface='virtual', channel=channel, receive_own_messages=use_bcm)
         # The SYNC comes from Python here (a ROS timer, or python-can's periodic thread on
         # the virtual bus) and the simulated drives are a Python thread of this process:
         # either may be late by tens of ms on a loaded 2-core host. At full speed that is
@@ -54,19 +53,29 @@ class Harness:
         # 150 ms apart: the watchdog rightly fired); that was rclpy#1452 (nodes/executor.py).
         # On the queue-once executor, 4 ms with the shipped windows still tripped the
         # simulated drive's following error once in 10 runs (53356 counts, its thread late).
-        overrides = {'can.interface': 'virtual', 'can.channel': channel,
-                     'can.cycle_period': 0.02,
-                     'driver.use_bcm_sync': use_bcm, 'driver.diagnostics_period': 0.1,
-                     'can.tpdo_missing_cycles': 25, 'can.master_heartbeat_period': 1.0,
-                     'can.drive_heartbeat_period': 1.0,
-                     'drives.yaw.following_error_window': 200000,
-                     'drives.crank.following_error_window': 400000, **overrides}
-        self.node = DriverNode(bus=self.node_bus, context=context, parameter_overrides=[
-            Parameter(k, value=v) for k, v in overrides.items()])
+        overrides = {
+            'can.interface': 'virtual',
+            'can.channel': channel,
+            'can.cycle_period': 0.02,
+            'driver.use_bcm_sync': use_bcm,
+            'driver.diagnostics_period': 0.1,
+            'can.tpdo_missing_cycles': 25,
+            'can.master_heartbeat_period': 1.0,
+            'can.drive_heartbeat_period': 1.0,
+            'drives.yaw.following_error_window': 200000,
+            'drives.crank.following_error_window': 400000,
+            **overrides,
+        }
+        self.node = DriverNode(
+            bus=self.node_bus,
+            context=context,
+            parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()],
+        )
         self.client = rclpy.create_node('driver_test_client', context=context)
         self.diagnostics: list[DiagnosticArray] = []
-        self.client.create_subscription(DiagnosticArray, '/diagnostics',
-                                        self.diagnostics.append, 10)
+        self.client.create_subscription(
+            DiagnosticArray, '/diagnostics', self.diagnostics.append, 10
+        )
         self.setpoints = self.client.create_publisher(JointState, 'platform/setpoint', 10)
         self.executor = QueueOnceMultiThreadedExecutor(num_threads=4, context=context)
         self.executor.add_node(self.node)
@@ -91,15 +100,19 @@ class Harness:
         return self._call(Trigger, service, Trigger.Request())
 
     def transition(self, transition_id):
-        return self._call(ChangeState, 'driver/change_state',
-                          ChangeState.Request(transition=Transition(id=transition_id))).success
+        return self._call(
+            ChangeState,
+            'driver/change_state',
+            ChangeState.Request(transition=Transition(id=transition_id)),
+        ).success
 
     def state(self):
         return self._call(GetState, 'driver/get_state', GetState.Request()).current_state.id
 
     def publish(self, names, positions, velocities=()):
-        self.setpoints.publish(JointState(name=list(names), position=list(positions),
-                                          velocity=list(velocities)))
+        self.setpoints.publish(
+            JointState(name=list(names), position=list(positions), velocity=list(velocities))
+        )
 
     def stream_until(self, yaw, crank, condition, what):
         """Publish a setpoint every 10 ms until ``condition()`` (no timing asserted)."""
@@ -218,9 +231,13 @@ def test_emcy_shows_in_diagnostics_and_needs_recover(harness):
     activate(h)
     h.drives.inject_fault('crank', FaultKind.EMCY)
     h.wait(lambda: h.node.master.faults, 'the EMCY fault')
-    h.wait(lambda: 'driver: crank' in h.last_diagnostics()
-           and h.last_diagnostics()['driver: crank'].level == DiagnosticStatus.ERROR,
-           'an ERROR diagnostic')
+    h.wait(
+        lambda: (
+            'driver: crank' in h.last_diagnostics()
+            and h.last_diagnostics()['driver: crank'].level == DiagnosticStatus.ERROR
+        ),
+        'an ERROR diagnostic',
+    )
     values = {kv.key: kv.value for kv in h.last_diagnostics()['driver: crank'].values}
     assert '0x2310' in values['fault'] and '0x2310' in values['last EMCY']
     assert not h.call('driver/init').success  # init does not clear a latched fault
@@ -229,14 +246,21 @@ def test_emcy_shows_in_diagnostics_and_needs_recover(harness):
 
 
 def test_autostart_and_kernel_style_periodic_sync(context):
-    h = Harness(context, **{'driver.autostart': True, 'driver.use_bcm_sync': True,
-                            'can.tpdo_missing_cycles': 100})
+    h = Harness(
+        context,
+        **{'driver.autostart': True, 'driver.use_bcm_sync': True, 'can.tpdo_missing_cycles': 100},
+    )
     try:
-        h.wait(lambda: h.node.master is not None
-               and h.node.master.phase is MasterPhase.ENABLED, 'autostart')
+        h.wait(
+            lambda: h.node.master is not None and h.node.master.phase is MasterPhase.ENABLED,
+            'autostart',
+        )
         h.stream_until(-0.1, 0.05, lambda: h.at(-0.1, 0.05), 'the setpoint reached')
-        rpdo = [decode_rpdo1(m.data) for m in iter(lambda: h.spy.recv(0.0), None)
-                if m.arbitration_id == 0x201]
+        rpdo = [
+            decode_rpdo1(m.data)
+            for m in iter(lambda: h.spy.recv(0.0), None)
+            if m.arbitration_id == 0x201
+        ]
         assert h.node.master.faults == ()
         assert rpdo and {r.controlword for r in rpdo[-10:]} == {0x0F}
     finally:

@@ -48,10 +48,12 @@ class BlockedPool:
             return submit(fn, *args)
 
         pool.submit = counting_submit
-        self.blocker = self.node.create_timer(0.001, self._block,
-                                              callback_group=MutuallyExclusiveCallbackGroup())
-        self.ticker = self.node.create_timer(0.01, self._tick,
-                                             callback_group=MutuallyExclusiveCallbackGroup())
+        self.blocker = self.node.create_timer(
+            0.001, self._block, callback_group=MutuallyExclusiveCallbackGroup()
+        )
+        self.ticker = self.node.create_timer(
+            0.01, self._tick, callback_group=MutuallyExclusiveCallbackGroup()
+        )
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
 
     def _block(self):
@@ -90,7 +92,8 @@ def blocked(context):
 
 
 ONE_THREAD = pytest.mark.filterwarnings(
-    'ignore:MultiThreadedExecutor is used with a single thread')
+    'ignore:MultiThreadedExecutor is used with a single thread'
+)
 
 
 @ONE_THREAD

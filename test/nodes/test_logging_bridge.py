@@ -19,8 +19,9 @@ DEADLINE = 20.0  # s: a safety net against a hang, not a timing check
 SETTLE = 0.5  # s: how long a second copy of a line is waited for
 #: As rclpy's /rosout publisher offers it (reliable, transient local): nothing logged
 #: before the subscription matched is missed.
-ROSOUT_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+ROSOUT_QOS = QoSProfile(
+    depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
 DRIVE_MASTER = logging.getLogger('spheroplat_ros.core.driver.drive_master')
 WASHOUT = logging.getLogger('spheroplat_ros.core.cueing.washout')
 
@@ -86,9 +87,12 @@ def test_core_records_reach_the_node_logger_at_their_severity(context, root_hand
         spin_until(executor, lambda: len(rosout.of('bridge_test')) >= 5, 'five lines')
         settle(executor)
         assert rosout.of('bridge_test') == [
-            (Log.DEBUG, 'a debug line 1'), (Log.INFO, 'both drives in operation enabled'),
-            (Log.WARN, 'no setpoint for 0.250 s'), (Log.ERROR, 'CAN send failed'),
-            (Log.FATAL, 'a critical line')]
+            (Log.DEBUG, 'a debug line 1'),
+            (Log.INFO, 'both drives in operation enabled'),
+            (Log.WARN, 'no setpoint for 0.250 s'),
+            (Log.ERROR, 'CAN send failed'),
+            (Log.FATAL, 'a critical line'),
+        ]
         # Said by the node only: no root handler printed them a second time.
         assert root_handler.records == []
     finally:

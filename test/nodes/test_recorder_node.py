@@ -21,7 +21,6 @@ DEADLINE = 20.0  # s: a safety net against a hang, not a timing check
 NEUTRAL = (0.0, 0.0, 1.82)
 
 
-
 def _stamp(msg, t: float) -> None:
     msg.header.stamp.sec = int(t)
     msg.header.stamp.nanosec = round((t - int(t)) * 1e9)
@@ -52,20 +51,27 @@ def test_every_topic_becomes_rows_and_every_frame_a_log_line(context, tmp_path):
         setpoint = JointState(name=['yaw', 'crank'], position=[0.1, -0.2], velocity=[0.5, 0.0])
         _stamp(setpoint, start + 1.6)
         # Names out of order and without velocities: columns are matched by name.
-        joints = JointState(name=['crank', 'yaw', 'coupler', 'output_crank'],
-                            position=[-0.19, 0.09, 0.01, -0.02])
+        joints = JointState(
+            name=['crank', 'yaw', 'coupler', 'output_crank'], position=[-0.19, 0.09, 0.01, -0.02]
+        )
         _stamp(joints, start + 1.7)
         pose = PoseStamped()
         _stamp(pose, start + 1.8)
         pose.pose.position.x, pose.pose.position.z = 0.003, 1.824
         pose.pose.orientation.w = 1.0
-        frames = [can.Message(arbitration_id=0x181 + i, data=bytes([i] * 6),
-                              is_extended_id=False) for i in range(2)]
+        frames = [
+            can.Message(arbitration_id=0x181 + i, data=bytes([i] * 6), is_extended_id=False)
+            for i in range(2)
+        ]
         end = time.monotonic() + DEADLINE
         while min(recorder.rows.values()) < 1:
             assert time.monotonic() < end, f'rows so far: {recorder.rows}'
-            for key, msg in (('imu', imu), ('setpoint', setpoint), ('joints', joints),
-                             ('pose', pose)):
+            for key, msg in (
+                ('imu', imu),
+                ('setpoint', setpoint),
+                ('joints', joints),
+                ('pose', pose),
+            ):
                 pubs[key].publish(msg)
             for frame in frames:
                 sender_bus.send(frame)
@@ -80,8 +86,9 @@ def test_every_topic_becomes_rows_and_every_frame_a_log_line(context, tmp_path):
 
     vehicle = folder.read_table('vehicle').data[0]
     np.testing.assert_allclose(vehicle, [1.5, -2.0, 0.0, 9.81, 0.0, 0.0, 0.3], atol=1e-6)
-    np.testing.assert_allclose(folder.read_table('setpoint').data[0],
-                               [1.6, 0.1, -0.2, 0.5, 0.0], atol=1e-6)
+    np.testing.assert_allclose(
+        folder.read_table('setpoint').data[0], [1.6, 0.1, -0.2, 0.5, 0.0], atol=1e-6
+    )
     row = folder.read_table('joint_states').data[0]
     np.testing.assert_allclose(row[:5], [1.7, 0.09, -0.19, 0.01, -0.02], atol=1e-6)
     assert all(math.isnan(v) for v in row[5:])

@@ -32,13 +32,15 @@ def _virtual():
 
 @pytest.fixture(scope='module')
 def recorded(tmp_path_factory):
-    return record_state_run(tmp_path_factory.mktemp('recorded') / 'run', _virtual(),
-                            duration_s=0.6)
+    return record_state_run(
+        tmp_path_factory.mktemp('recorded') / 'run', _virtual(), duration_s=0.6
+    )
 
 
 def _replay_into_state_node(messages, out) -> RunFolder:
-    folder, stats = replay_into_state_node(messages, _virtual(), out, PARAMS,
-                                           speed=REPLAY_SPEED, domain_id=next_domain())
+    folder, stats = replay_into_state_node(
+        messages, _virtual(), out, PARAMS, speed=REPLAY_SPEED, domain_id=next_domain()
+    )
     assert stats.frames == len(messages)
     return folder
 

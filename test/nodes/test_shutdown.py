@@ -85,24 +85,42 @@ def test_every_publishing_callback_ends_quietly_after_shutdown(context):
     buses = [_virtual_bus() for _ in range(3)]
     cueing = CueingNode(context=context)
     times = np.arange(0.0, 2.0, 0.01)
-    drive = DrivePublisherNode(times, np.zeros((times.size, 3)), np.zeros((times.size, 3)),
-                               start_time_unix_s=0.0, period_s=0.01, context=context)
+    drive = DrivePublisherNode(
+        times,
+        np.zeros((times.size, 3)),
+        np.zeros((times.size, 3)),
+        start_time_unix_s=0.0,
+        period_s=0.01,
+        context=context,
+    )
     driver = DriverNode(bus=buses[0], context=context)
     sim = SimDriveNode(bus=buses[1], context=context)
     state = StateNode(bus=buses[2], context=context)
     nodes = [cueing, drive, driver, sim, state]
     # A whole drive cycle reaches the state node: it waits in its outbox for publishing.
-    state._on_frame(can.Message(arbitration_id=0x080, data=b'', is_extended_id=False,
-                                timestamp=1.0))
+    state._on_frame(
+        can.Message(arbitration_id=0x080, data=b'', is_extended_id=False, timestamp=1.0)
+    )
     for joint in ('yaw', 'crank'):
         node_id = int(PARAMS[f'drives.{joint}.node_id'])
-        state._on_frame(can.Message(arbitration_id=0x180 + node_id,
-                                    data=encode_tpdo1(0x1627, 1000), is_extended_id=False,
-                                    timestamp=1.001))
+        state._on_frame(
+            can.Message(
+                arbitration_id=0x180 + node_id,
+                data=encode_tpdo1(0x1627, 1000),
+                is_extended_id=False,
+                timestamp=1.001,
+            )
+        )
     assert state.tracker_report()['cycles'] == '1'
-    callbacks = [cueing._on_timer, drive._publish_due, driver._publish_diagnostics,
-                 sim._publish_diagnostics, state._publish_cycles, state._publish_markers,
-                 state._publish_diagnostics]
+    callbacks = [
+        cueing._on_timer,
+        drive._publish_due,
+        driver._publish_diagnostics,
+        sim._publish_diagnostics,
+        state._publish_cycles,
+        state._publish_markers,
+        state._publish_diagnostics,
+    ]
     try:
         rclpy.shutdown(context=context)
         for callback in callbacks:

@@ -25,15 +25,15 @@ DEADLINE = 20.0  # s: a safety net against a hang, not a timing check
 class Harness:
     def __init__(self, context, **overrides):
         channel = f'sim-node-test-{next(_channels)}'
-        self.node_bus = can.Bus(interface='virtual', channel=channel,
-                                receive_own_messages=False)
+        self.node_bus = can.Bus(interface='virtual', channel=channel, receive_own_messages=False)
         self.master = can.Bus(interface='virtual', channel=channel, receive_own_messages=False)
         params = [Parameter(k, value=v) for k, v in overrides.items()]
         self.node = SimDriveNode(bus=self.node_bus, context=context, parameter_overrides=params)
         self.client = rclpy.create_node('sim_drive_test_client', context=context)
         self.diagnostics = []
-        self.client.create_subscription(DiagnosticArray, '/diagnostics',
-                                        self.diagnostics.append, 10)
+        self.client.create_subscription(
+            DiagnosticArray, '/diagnostics', self.diagnostics.append, 10
+        )
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.client)
@@ -48,8 +48,11 @@ class Harness:
                 self.frames.append(msg)
 
     def frames_of(self, function):
-        return [(split_cob_id(m.arbitration_id)[1], m) for m in self.frames
-                if split_cob_id(m.arbitration_id)[0] is function]
+        return [
+            (split_cob_id(m.arbitration_id)[1], m)
+            for m in self.frames
+            if split_cob_id(m.arbitration_id)[0] is function
+        ]
 
     def call(self, service):
         client = self.client.create_client(Trigger, service)
@@ -102,16 +105,15 @@ def test_fault_injection_services(harness):
 
 def test_fault_injection_parameter(harness):
     node = harness.node
-    result, = node.set_parameters([Parameter('sim.yaw.inject_fault', value='smoke')])
+    (result,) = node.set_parameters([Parameter('sim.yaw.inject_fault', value='smoke')])
     assert not result.successful
-    result, = node.set_parameters([Parameter('sim.yaw.inject_fault',
-                                             value='heartbeat_silence')])
+    (result,) = node.set_parameters([Parameter('sim.yaw.inject_fault', value='heartbeat_silence')])
     assert result.successful
     assert node.drives['yaw'].injected == {FaultKind.HEARTBEAT_SILENCE}
     node.set_parameters([Parameter('sim.yaw.inject_fault', value='clear')])
     assert node.drives['yaw'].injected == set()
     # Read-only configuration cannot change under running drives.
-    result, = node.set_parameters([Parameter('drives.yaw.node_id', value=9)])
+    (result,) = node.set_parameters([Parameter('drives.yaw.node_id', value=9)])
     assert not result.successful
 
 
@@ -126,7 +128,10 @@ def test_overrides_and_one_joint(context):
     bus = can.Bus(interface='virtual', channel='unused')
     try:
         with pytest.raises(rclpy.exceptions.InvalidParameterValueException, match=r'sim\.joints'):
-            SimDriveNode(bus=bus, context=context,
-                         parameter_overrides=[Parameter('sim.joints', value=['pitch'])])
+            SimDriveNode(
+                bus=bus,
+                context=context,
+                parameter_overrides=[Parameter('sim.joints', value=['pitch'])],
+            )
     finally:
         bus.shutdown()

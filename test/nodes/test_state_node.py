@@ -46,22 +46,31 @@ class Harness:
         params = [Parameter(k, value=v) for k, v in overrides.items()]
         self.node = StateNode(bus=self.node_bus, context=context, parameter_overrides=params)
         self.listener = rclpy.create_node('state_test_listener', context=context)
-        self.got: dict[str, list] = {'joints': [], 'pose': [], 'deviation': [], 'markers': [],
-                                     'diagnostics': []}
+        self.got: dict[str, list] = {
+            'joints': [],
+            'pose': [],
+            'deviation': [],
+            'markers': [],
+            'diagnostics': [],
+        }
         for kind, topic, got in (
-                (JointState, 'joint_states', 'joints'),
-                (PoseStamped, 'platform/head_pose', 'pose'),
-                (Float64, 'platform/head_deviation', 'deviation'),
-                (MarkerArray, 'platform/markers', 'markers'),
-                (DiagnosticArray, '/diagnostics', 'diagnostics')):
+            (JointState, 'joint_states', 'joints'),
+            (PoseStamped, 'platform/head_pose', 'pose'),
+            (Float64, 'platform/head_deviation', 'deviation'),
+            (MarkerArray, 'platform/markers', 'markers'),
+            (DiagnosticArray, '/diagnostics', 'diagnostics'),
+        ):
             self.listener.create_subscription(kind, topic, self.got[got].append, 50)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.listener)
 
     def send(self, arbitration_id: int, data: bytes, timestamp: float) -> None:
-        self.sender.send(can.Message(arbitration_id=arbitration_id, data=data,
-                                     is_extended_id=False, timestamp=timestamp))
+        self.sender.send(
+            can.Message(
+                arbitration_id=arbitration_id, data=data, is_extended_id=False, timestamp=timestamp
+            )
+        )
 
     def send_pose(self, yaw: float, crank: float, timestamp: float) -> None:
         for joint, angle in (('yaw', yaw), ('crank', crank)):
@@ -101,7 +110,8 @@ def harness():
 
 def _near(values, expected, tol) -> bool:
     return len(values) == len(expected) and all(
-        abs(v - e) <= tol for v, e in zip(values, expected, strict=True))
+        abs(v - e) <= tol for v, e in zip(values, expected, strict=True)
+    )
 
 
 def test_publishes_joint_states_head_pose_deviation_and_markers(harness):
@@ -134,15 +144,19 @@ def test_publishes_joint_states_head_pose_deviation_and_markers(harness):
     assert all(math.isfinite(v) for v in (*joints.position, *joints.velocity))
 
     pose = h.got['pose'][-1]
-    np.testing.assert_allclose([pose.pose.position.x, pose.pose.position.y,
-                                pose.pose.position.z], KIN.head_position(yaw, final_crank),
-                               atol=1e-5)
+    np.testing.assert_allclose(
+        [pose.pose.position.x, pose.pose.position.y, pose.pose.position.z],
+        KIN.head_position(yaw, final_crank),
+        atol=1e-5,
+    )
     assert pose.header.frame_id == 'base_link'
     q = pose.pose.orientation
-    np.testing.assert_allclose([q.x, q.y, q.z, q.w], KIN.chair_quaternion(yaw, final_crank),
-                               atol=1e-5)
+    np.testing.assert_allclose(
+        [q.x, q.y, q.z, q.w], KIN.chair_quaternion(yaw, final_crank), atol=1e-5
+    )
     assert h.got['deviation'][-1].data == pytest.approx(
-        float(KIN.head_deviation(final_crank)), abs=1e-5)
+        float(KIN.head_deviation(final_crank)), abs=1e-5
+    )
 
     def drawn_final():
         if not h.got['markers']:
@@ -156,8 +170,11 @@ def test_publishes_joint_states_head_pose_deviation_and_markers(harness):
     by_ns = {(m.ns, m.id): m for m in markers}
     assert all(m.header.frame_id == 'base_link' for m in markers)
     head_marker = by_ns[('head_centre', 0)].pose.position
-    np.testing.assert_allclose([head_marker.x, head_marker.y, head_marker.z],
-                               KIN.head_position(yaw, final_crank), atol=1e-5)
+    np.testing.assert_allclose(
+        [head_marker.x, head_marker.y, head_marker.z],
+        KIN.head_position(yaw, final_crank),
+        atol=1e-5,
+    )
     sphere = by_ns[('head_sphere', 0)]
     assert sphere.type == Marker.SPHERE
     assert sphere.scale.x == pytest.approx(2 * PARAMS['limits.head_radius'])
@@ -251,8 +268,9 @@ def test_a_silent_drive_still_closes_cycles_at_sync_marked_incomplete(harness):
     _wait_received(h, 20)
     h.spin_until(lambda: len(every) >= 20)
     crank_last = SCALING['crank'].to_rad(sent[9][1])
-    assert _positions(h, every)[10:] == [(SCALING['yaw'].to_rad(y), crank_last)
-                                         for y, _ in sent[10:]]
+    assert _positions(h, every)[10:] == [
+        (SCALING['yaw'].to_rad(y), crank_last) for y, _ in sent[10:]
+    ]
     assert h.node.tracker_report()['incomplete cycles'] == '10'
 
 
@@ -263,14 +281,21 @@ def test_a_full_backlog_drops_the_oldest_cycles_and_says_so(harness):
     _wait_received(h, 50)
 
     def warned():
-        return any(s.level == DiagnosticStatus.WARN and 'dropped' in s.message
-                   for array in h.got['diagnostics'] for s in array.status)
+        return any(
+            s.level == DiagnosticStatus.WARN and 'dropped' in s.message
+            for array in h.got['diagnostics']
+            for s in array.status
+        )
 
     h.spin_until(lambda: len(every) >= 20 and warned())
     expected = _in_rad(sent[30:])
     assert _positions(h, every) == expected  # the newest 20, the oldest 30 counted
-    drives = next(s for a in h.got['diagnostics'] for s in a.status
-                  if 'drives' in s.name and 'dropped' in s.message)
+    drives = next(
+        s
+        for a in h.got['diagnostics']
+        for s in a.status
+        if 'drives' in s.name and 'dropped' in s.message
+    )
     values = {kv.key: kv.value for kv in drives.values}
     assert values['cycles dropped (backlog full)'] == '30'
 
@@ -284,8 +309,11 @@ def test_wrong_length_frame_is_counted_and_reported_not_trusted(harness):
     h.send(0x180 + NODE['yaw'], encode_tpdo1(0x1627, 123456) + b'\x00\x00', 5.01)
 
     def warned():
-        return any(s.level == DiagnosticStatus.WARN and 'refused' in s.message
-                   for array in h.got['diagnostics'] for s in array.status)
+        return any(
+            s.level == DiagnosticStatus.WARN and 'refused' in s.message
+            for array in h.got['diagnostics']
+            for s in array.status
+        )
 
     h.spin_until(warned)
     assert h.node.tracker_report()['malformed frames'] == '1'
@@ -302,8 +330,12 @@ def test_head_radius_can_change_at_run_time_and_bad_values_are_refused(harness):
 
     def head_status(level):
         def check():
-            return any(s.level == level and 'head' in s.name
-                       for a in h.got['diagnostics'][-1:] for s in a.status)
+            return any(
+                s.level == level and 'head' in s.name
+                for a in h.got['diagnostics'][-1:]
+                for s in a.status
+            )
+
         return check
 
     ok = h.node.set_parameters([Parameter('limits.head_radius', value=deviation * 2)])
@@ -321,24 +353,39 @@ def test_head_radius_can_change_at_run_time_and_bad_values_are_refused(harness):
 
 def test_unreachable_crank_publishes_the_drives_and_no_made_up_pose(harness):
     # A linkage with limited crank travel (the shipped drag link turns a full circle).
-    limited = {'geometry.ground_link': 0.5, 'geometry.input_crank': 0.5,
-               'geometry.coupler': 0.9, 'geometry.output_crank': 0.5}
+    limited = {
+        'geometry.ground_link': 0.5,
+        'geometry.input_crank': 0.5,
+        'geometry.coupler': 0.9,
+        'geometry.output_crank': 0.5,
+    }
     h = harness(**{'state.marker_rate': 200.0, 'state.diagnostic_period': 0.1, **limited})
     kin = PlatformKinematics(LinkageGeometry.from_parameters({**PARAMS, **limited}))
     lo, hi = kin.reachable_crank
     assert hi - lo < 2 * math.pi  # limited travel
     h.send_pose(0.0, lo - 0.3, 1.0)
-    h.spin_until(lambda: h.got['joints'] and any(
-        s.level == DiagnosticStatus.ERROR for a in h.got['diagnostics'] for s in a.status))
+    h.spin_until(
+        lambda: (
+            h.got['joints']
+            and any(
+                s.level == DiagnosticStatus.ERROR for a in h.got['diagnostics'] for s in a.status
+            )
+        )
+    )
     assert list(h.got['joints'][-1].name) == ['yaw', 'crank']
     assert h.got['pose'] == [] and h.got['markers'] == []
 
 
-@pytest.mark.parametrize('name, value', [('drives.yaw.direction', 0),
-                                         ('geometry.assembly', 'sideways'),
-                                         ('state.marker_rate', 0.0),
-                                         ('state.cycle_backlog', 0),
-                                         ('drives.crank.node_id', 128)])
+@pytest.mark.parametrize(
+    'name, value',
+    [
+        ('drives.yaw.direction', 0),
+        ('geometry.assembly', 'sideways'),
+        ('state.marker_rate', 0.0),
+        ('state.cycle_backlog', 0),
+        ('drives.crank.node_id', 128),
+    ],
+)
 def test_bad_parameters_are_refused_at_start(name, value):
     from rclpy.exceptions import InvalidParameterValueException
 

@@ -66,8 +66,13 @@ VM_CAN_TIMING = vm_can_timing(CYCLE)
 #: Over the parameters file and the bus, per node of the chain.
 VM_OVERRIDES = {
     'sim_drive': [*VM_CAN_TIMING, '-p', 'sim.integration_step:=0.002'],
-    'driver': [*VM_CAN_TIMING, '-p', 'driver.autostart:=true',
-               '-p', 'driver.setpoint_timeout:=3.0'],
+    'driver': [
+        *VM_CAN_TIMING,
+        '-p',
+        'driver.autostart:=true',
+        '-p',
+        'driver.setpoint_timeout:=3.0',
+    ],
     'state': VM_CAN_TIMING,
     # The test's own 20 Hz IMU stream is late by more than the shipped 0.2 s now and then
     # in the VM (its process shares two emulated cores with four nodes), and beside a
@@ -76,10 +81,15 @@ VM_OVERRIDES = {
     'cueing': ['-p', 'cueing.output_rate:=20.0', '-p', 'cueing.stale_timeout:=5.0'],
 }
 #: Node name -> command line, in the chain's start order.
-NODES = {entry.name: node_command(entry, str(PLATFORM_YAML), BUS,
-                                  extra_ros_args=[*VM_NORMAL_SCHEDULING,
-                                                  *VM_OVERRIDES.get(entry.name, [])])
-         for entry in CHAIN}
+NODES = {
+    entry.name: node_command(
+        entry,
+        str(PLATFORM_YAML),
+        BUS,
+        extra_ros_args=[*VM_NORMAL_SCHEDULING, *VM_OVERRIDES.get(entry.name, [])],
+    )
+    for entry in CHAIN
+}
 REPORT = REPO_ROOT / 'build' / 'vcan' / 'chain_tilt.json'
 
 
@@ -114,9 +124,11 @@ class BusWatch(can.Listener):
         out = {}
         for joint, stamps in self.heartbeats.items():
             times = [since, *(t for t in stamps if t >= since)] if since > -math.inf else stamps
-            out[joint] = {'heartbeats': len(stamps), 'tpdo1s': self.tpdos[joint],
-                          'max_heartbeat_gap_s': max((b - a for a, b in pairwise(times)),
-                                                     default=math.nan)}
+            out[joint] = {
+                'heartbeats': len(stamps),
+                'tpdo1s': self.tpdos[joint],
+                'max_heartbeat_gap_s': max((b - a for a, b in pairwise(times)), default=math.nan),
+            }
         return out
 
     def close(self) -> None:
@@ -141,8 +153,9 @@ class Chain:
         self.driver_faults = '-'
         self.driver_heard: dict[str, str] = {}  # joint -> the driver's TPDO1 count
         self.node.create_subscription(JointState, 'joint_states', self._on_joints, 1000)
-        self.node.create_subscription(Float64, 'platform/head_deviation',
-                                      lambda m: self.deviations.append(m.data), 1000)
+        self.node.create_subscription(
+            Float64, 'platform/head_deviation', lambda m: self.deviations.append(m.data), 1000
+        )
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)
         self.imu = self.node.create_publisher(Imu, 'vehicle/imu', 10)
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -194,16 +207,19 @@ class Chain:
             for name, code in self.procs.exited().items():
                 pytest.fail(f'{name} exited with {code}:\n{self.procs.log(name)}')
             if self.driver_faults != '-':  # nothing more to wait for: say what the bus saw
-                pytest.fail(f'driver fault while waiting for {what}: {self.driver_faults}; '
-                            f'on the bus: {self.bus.summary(self.active_since)}; '
-                            f'TPDO1s the driver heard: {self.driver_heard}')
+                pytest.fail(
+                    f'driver fault while waiting for {what}: {self.driver_faults}; '
+                    f'on the bus: {self.bus.summary(self.active_since)}; '
+                    f'TPDO1s the driver heard: {self.driver_heard}'
+                )
             now = time.monotonic()
             if distance is None:
                 last_progress = now
             elif (current := distance()) < best - 1e-6:
                 best, last_progress = current, now
-            assert now - last_progress < STALL_S, \
+            assert now - last_progress < STALL_S, (
                 f'no progress towards {what} for {STALL_S} s (at {best})'
+            )
             assert now - started < HANG_S, f'timed out waiting for {what}'
             if force is not None and time.monotonic() >= next_publish:
                 message = Imu()
@@ -246,14 +262,23 @@ def chain():
 def test_a_sustained_forward_force_tilts_the_platform_back_and_it_returns(chain):
     # ... and the cueing matched to this test's IMU publisher: beside a loaded host, DDS
     # discovery in the VM took longer than a minute, and an IMU nobody hears tilts nothing.
-    chain.wait(lambda: chain.driver_bus.startswith('active') and len(chain.joints) > 5
-               and chain.imu.get_subscription_count() >= 1,
-               'the driver active, joint states from the state node, the cueing listening')
+    chain.wait(
+        lambda: (
+            chain.driver_bus.startswith('active')
+            and len(chain.joints) > 5
+            and chain.imu.get_subscription_count() >= 1
+        ),
+        'the driver active, joint states from the state node, the cueing listening',
+    )
     assert abs(chain.tilt()) < 1e-3  # at neutral before any input
     target = -math.asin(float(PARAMS['cueing.tilt.gain']) * FORCE / STANDARD_GRAVITY)
     start, started = len(chain.joints), time.monotonic()
-    chain.wait(lambda: chain.tilt() < 0.98 * target, 'the measured tilt toward asin(gain·2/g)',
-               force=FORCE, distance=lambda: chain.tilt() - target)
+    chain.wait(
+        lambda: chain.tilt() < 0.98 * target,
+        'the measured tilt toward asin(gain·2/g)',
+        force=FORCE,
+        distance=lambda: chain.tilt() - target,
+    )
     tilt_s = time.monotonic() - started
     tilts = np.array([tilt_of(c) for _, c in chain.joints[start:]])
     assert np.all(tilts <= 1e-3), tilts.max()  # backwards only: the sign is right
@@ -261,15 +286,26 @@ def test_a_sustained_forward_force_tilts_the_platform_back_and_it_returns(chain)
     yaw = np.array([y for y, _ in chain.joints])
     assert np.max(np.abs(yaw)) < 1e-3  # no rotation in the input, none of the turntable
     back = len(chain.joints)
-    chain.wait(lambda: abs(chain.tilt()) < math.radians(0.05), 'the return to neutral',
-               distance=lambda: abs(chain.tilt()))
+    chain.wait(
+        lambda: abs(chain.tilt()) < math.radians(0.05),
+        'the return to neutral',
+        distance=lambda: abs(chain.tilt()),
+    )
     assert max(tilt_of(c) for _, c in chain.joints[back:]) < math.radians(0.5)
     radius = float(PARAMS['limits.head_radius'])
     assert chain.deviations and max(chain.deviations) <= radius
     assert chain.driver_bus.startswith('active'), chain.driver_bus  # no fault on the way
     REPORT.parent.mkdir(parents=True, exist_ok=True)
-    REPORT.write_text(json.dumps({
-        'target_tilt_deg': math.degrees(target), 'min_tilt_deg': math.degrees(tilts.min()),
-        'seconds_to_98_percent': tilt_s, 'joint_states': len(chain.joints),
-        'bus since the driver was active': chain.bus.summary(chain.active_since),
-        'max_head_deviation_mm': 1e3 * max(chain.deviations)}, indent=2))
+    REPORT.write_text(
+        json.dumps(
+            {
+                'target_tilt_deg': math.degrees(target),
+                'min_tilt_deg': math.degrees(tilts.min()),
+                'seconds_to_98_percent': tilt_s,
+                'joint_states': len(chain.joints),
+                'bus since the driver was active': chain.bus.summary(chain.active_since),
+                'max_head_deviation_mm': 1e3 * max(chain.deviations),
+            },
+            indent=2,
+        )
+    )

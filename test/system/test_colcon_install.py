@@ -33,19 +33,37 @@ NODE_EXECUTABLES = {
 HOST_OVERRIDES = ['-p', 'can.interface:=virtual']
 #: What each node logs last before it spins (the chain's own description of its nodes).
 READY_LINES = {entry.executable: entry.ready_line for entry in CHAIN}
-_SKIP_DIRS = {'.venv', 'build', 'install', 'log', 'runs', '.git', '__pycache__',
-              '.hypothesis', '.mypy_cache', '.ruff_cache', '.pytest_cache'}
+_SKIP_DIRS = {
+    '.venv',
+    'build',
+    'install',
+    'log',
+    'runs',
+    '.git',
+    '__pycache__',
+    '.hypothesis',
+    '.mypy_cache',
+    '.ruff_cache',
+    '.pytest_cache',
+}
 
 
 @pytest.fixture(scope='module')
 def colcon_install(tmp_path_factory) -> Path:
     workspace = tmp_path_factory.mktemp('ws')
-    shutil.copytree(REPO_ROOT, workspace / 'src' / PACKAGE,
-                    ignore=lambda _dir, names: [n for n in names if n in _SKIP_DIRS])
+    shutil.copytree(
+        REPO_ROOT,
+        workspace / 'src' / PACKAGE,
+        ignore=lambda _dir, names: [n for n in names if n in _SKIP_DIRS],
+    )
     colcon = Path(sys.executable).with_name('colcon')
     result = subprocess.run(
         [str(colcon), 'build', '--base-paths', 'src', '--event-handlers', 'console_direct-'],
-        cwd=workspace, capture_output=True, text=True, timeout=300, check=False,
+        cwd=workspace,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
     )
     assert result.returncode == 0, result.stdout[-4000:] + result.stderr[-4000:]
     return workspace / 'install'
@@ -56,7 +74,8 @@ def _installed_env(install: Path) -> dict[str, str]:
     prefix = install / PACKAGE
     env = fresh_domain_env()
     env['AMENT_PREFIX_PATH'] = os.pathsep.join(
-        [str(prefix)] + [p for p in env.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p])
+        [str(prefix)] + [p for p in env.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    )
     site = prefix / 'lib' / f'python{sys.version_info.major}.{sys.version_info.minor}'
     env['PYTHONPATH'] = str(site / 'site-packages')
     return env
@@ -65,10 +84,13 @@ def _installed_env(install: Path) -> dict[str, str]:
 def _ros2_run_path(install: Path, executable: str) -> Path:
     """Resolve an executable the way `ros2 run` does: ament index → prefix/lib/PKG/EXE."""
     env = _installed_env(install)
-    code = ('from ament_index_python.packages import get_package_prefix; '
-            f'print(get_package_prefix({PACKAGE!r}))')
-    prefix = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True,
-                            text=True, check=True, cwd='/').stdout.strip()
+    code = (
+        'from ament_index_python.packages import get_package_prefix; '
+        f'print(get_package_prefix({PACKAGE!r}))'
+    )
+    prefix = subprocess.run(
+        [sys.executable, '-c', code], env=env, capture_output=True, text=True, check=True, cwd='/'
+    ).stdout.strip()
     return Path(prefix) / 'lib' / PACKAGE / executable
 
 
@@ -89,23 +111,37 @@ def test_install_layout_is_what_ros2_run_needs(colcon_install):
 
 def test_cli_runs_from_the_install_found_through_the_ament_index(colcon_install):
     exe = _ros2_run_path(colcon_install, 'spheroplat')
-    result = subprocess.run([str(exe), '--help'], env=_installed_env(colcon_install),
-                            capture_output=True, text=True, timeout=60, cwd='/', check=False)
+    result = subprocess.run(
+        [str(exe), '--help'],
+        env=_installed_env(colcon_install),
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd='/',
+        check=False,
+    )
     assert result.returncode == 0, result.stderr
     assert 'usage: spheroplat' in result.stdout
     # It must run the installed copy, not the source tree.
     assert str(REPO_ROOT) not in result.stderr
 
 
-@pytest.mark.parametrize('executable', [
-    name for name, module in NODE_EXECUTABLES.items() if (REPO_ROOT / module).is_file()
-])
+@pytest.mark.parametrize(
+    'executable',
+    [name for name, module in NODE_EXECUTABLES.items() if (REPO_ROOT / module).is_file()],
+)
 def test_node_starts_from_the_install_and_stops_cleanly(colcon_install, executable):
     exe = _ros2_run_path(colcon_install, executable)
     params = colcon_install / PACKAGE / 'share' / PACKAGE / 'config' / 'platform.yaml'
     cmd = [str(exe), '--ros-args', '--params-file', str(params), *HOST_OVERRIDES]
-    proc = subprocess.Popen(cmd, env=_installed_env(colcon_install), cwd='/',
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        cmd,
+        env=_installed_env(colcon_install),
+        cwd='/',
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
     reader.start()

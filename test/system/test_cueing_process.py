@@ -34,9 +34,14 @@ def _tilt(crank):
 
 
 def test_sustained_forward_force_over_dds_tilts_back_at_the_rate_limit_and_returns(ros_env):
-    proc = subprocess.Popen([str(CUEING), '--ros-args', '--params-file', str(PLATFORM_YAML)],
-                            env=ros_env, cwd=REPO_ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        [str(CUEING), '--ros-args', '--params-file', str(PLATFORM_YAML)],
+        env=ros_env,
+        cwd=REPO_ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     ctx = Context()
     rclpy.init(context=ctx, domain_id=int(ros_env['ROS_DOMAIN_ID']))
     node = rclpy.create_node('cueing_process_test', context=ctx)
@@ -67,8 +72,11 @@ def test_sustained_forward_force_over_dds_tilts_back_at_the_rate_limit_and_retur
         spin_until(lambda: len(got) > 20, 'the first setpoints')
         assert abs(_tilt(got[-1].position[1])) < 1e-9  # neutral before any input
         start = len(got)
-        spin_until(lambda: _tilt(got[-1].position[1]) < 0.98 * target,
-                   'the tilt toward asin(gain·2/g)', publish=True)
+        spin_until(
+            lambda: _tilt(got[-1].position[1]) < 0.98 * target,
+            'the tilt toward asin(gain·2/g)',
+            publish=True,
+        )
         # a moment more of the same: settled at the coordinated tilt, not beyond
         settle = time.monotonic() + 1.0
         spin_until(lambda: time.monotonic() > settle, 'settling', publish=True)

@@ -29,9 +29,15 @@ COMMAND_TIMEOUT_S = 300  # a guard against a hang, not a timing check
 
 
 def _spheroplat(args, env) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, '-m', 'spheroplat_ros.cli.main', *args], env=env,
-                          cwd=REPO_ROOT, capture_output=True, text=True,
-                          timeout=COMMAND_TIMEOUT_S, check=False)
+    return subprocess.run(
+        [sys.executable, '-m', 'spheroplat_ros.cli.main', *args],
+        env=env,
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=COMMAND_TIMEOUT_S,
+        check=False,
+    )
 
 
 @pytest.fixture(scope='module')
@@ -39,8 +45,10 @@ def demo_run(tmp_path_factory):
     out = tmp_path_factory.mktemp('demo') / 'run'
     hog = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
     try:
-        result = _spheroplat(['demo', '--duration', str(DRIVE_S), '--out', str(out),
-                              '--fps', '4'], fresh_domain_env())
+        result = _spheroplat(
+            ['demo', '--duration', str(DRIVE_S), '--out', str(out), '--fps', '4'],
+            fresh_domain_env(),
+        )
     finally:
         hog.kill()
         hog.wait()
@@ -60,9 +68,19 @@ def test_the_demo_says_which_bus_and_where_the_run_folder_is(demo_run):
 
 def test_the_run_folder_has_everything(demo_run):
     folder, _ = demo_run
-    for name in ('run.json', 'params.yaml', 'can.log', 'vehicle.csv', 'setpoint.csv',
-                 'joint_states.csv', 'head_pose.csv', 'evaluation.json', 'plot.png',
-                 'animation.mp4', 'animation.gif'):
+    for name in (
+        'run.json',
+        'params.yaml',
+        'can.log',
+        'vehicle.csv',
+        'setpoint.csv',
+        'joint_states.csv',
+        'head_pose.csv',
+        'evaluation.json',
+        'plot.png',
+        'animation.mp4',
+        'animation.gif',
+    ):
         assert folder.has(name), name
     manifest = folder.read_manifest()
     counts = manifest.counts
@@ -75,10 +93,20 @@ def test_the_run_folder_has_everything(demo_run):
     params = folder.read_parameters()
     shipped = load_parameters(PLATFORM_YAML)
     assert set(manifest.extra['demo_overrides']) <= {
-        'can.interface', 'can.channel', 'driver.use_bcm_sync', 'driver.autostart'}
-    for name in ('can.cycle_period', 'can.tpdo_missing_cycles', 'can.master_heartbeat_period',
-                 'can.drive_heartbeat_period', 'driver.setpoint_timeout',
-                 'drives.yaw.following_error_window', 'drives.crank.following_error_window'):
+        'can.interface',
+        'can.channel',
+        'driver.use_bcm_sync',
+        'driver.autostart',
+    }
+    for name in (
+        'can.cycle_period',
+        'can.tpdo_missing_cycles',
+        'can.master_heartbeat_period',
+        'can.drive_heartbeat_period',
+        'driver.setpoint_timeout',
+        'drives.yaw.following_error_window',
+        'drives.crank.following_error_window',
+    ):
         assert params[name] == shipped[name], name
     assert params['driver.autostart'] is True
     assert params['can.channel'] == manifest.bus.channel
@@ -94,10 +122,16 @@ def test_every_process_logged_into_the_run_folder_and_ended_cleanly(demo_run):
         assert log.startswith('$ ') and 'Traceback' not in log, (name, log[-2000:])
     # Each cycle thread said what scheduling it got (real-time here: the tests run as
     # root; elsewhere the same line says why not).
-    for name, thread in (('driver', 'drive-cycle'), ('driver', 'drive-receive'),
-                         ('state', 'state-receive'), ('sim_drive', 'sim_drives')):
-        assert re.search(rf'{thread}: (SCHED_FIFO priority 50|normal scheduling \()',
-                         folder.file(f'logs/{name}.log').read_text()), (name, thread)
+    for name, thread in (
+        ('driver', 'drive-cycle'),
+        ('driver', 'drive-receive'),
+        ('state', 'state-receive'),
+        ('sim_drive', 'sim_drives'),
+    ):
+        assert re.search(
+            rf'{thread}: (SCHED_FIFO priority 50|normal scheduling \()',
+            folder.file(f'logs/{name}.log').read_text(),
+        ), (name, thread)
 
 
 def test_measured_joints_follow_the_setpoints(demo_run):
@@ -109,8 +143,15 @@ def test_measured_joints_follow_the_setpoints(demo_run):
     # a lag found here (at most 0.2 s), within 0.5°.
     lags = np.arange(0.0, 0.2, 0.002)  # s
     for joint in ('yaw_rad', 'crank_rad'):
-        worst = [np.max(np.abs(joints[joint][inside] - np.interp(
-            joints.time_s[inside] - lag, setpoint.time_s, setpoint[joint]))) for lag in lags]
+        worst = [
+            np.max(
+                np.abs(
+                    joints[joint][inside]
+                    - np.interp(joints.time_s[inside] - lag, setpoint.time_s, setpoint[joint])
+                )
+            )
+            for lag in lags
+        ]
         assert min(worst) < np.radians(0.5), (joint, np.degrees(worst[0]), min(worst))
     # The pull-away moves the chair (tilt back), so "follow" is not "both stay at 0".
     assert np.ptp(setpoint['crank_rad']) > np.radians(0.2)
@@ -130,14 +171,20 @@ def test_the_measured_motion_cues_as_the_simulated_cueing_did(demo_run):
     folder, result = demo_run
     scores = json.loads(folder.file('evaluation.json').read_text())
     simulated, measured = scores['cueing']['channels'], scores['measured_cueing']['channels']
-    assert re.search(r'^cueing \w+: perceived correlation -?[0-9.]+, false cues \d+; '
-                     r'measured -?[0-9.]+, false cues \d+, [+-][0-9.]+ s behind$',
-                     result.stdout, re.MULTILINE), result.stdout
+    assert re.search(
+        r'^cueing \w+: perceived correlation -?[0-9.]+, false cues \d+; '
+        r'measured -?[0-9.]+, false cues \d+, [+-][0-9.]+ s behind$',
+        result.stdout,
+        re.MULTILINE,
+    ), result.stdout
     force, force_measured = simulated['specific_force_x'], measured['specific_force_x']
     assert force_measured['correlation'] == pytest.approx(force['correlation'], abs=0.05)
     assert -0.02 <= force_measured['delay_s'] - force['delay_s'] <= 0.25
-    others = [name for name in scores['cueing']['rendered_channels']
-              if name != 'specific_force_x' and simulated[name]['correlation'] is not None]
+    others = [
+        name
+        for name in scores['cueing']['rendered_channels']
+        if name != 'specific_force_x' and simulated[name]['correlation'] is not None
+    ]
     assert others  # the pitch rate of the tilt coordination, at least
     for name in others:
         assert measured[name]['correlation'] > 0.6 * simulated[name]['correlation'] > 0, name
@@ -157,17 +204,28 @@ def test_replaying_the_demo_log_reproduces_its_joint_states(demo_run, ros_env):
     # The last 1.5 s of the drive, which starts once the platform is up (the vehicle's
     # first sample; times are from the run's start).
     drive_start_s = float(folder.read_table('vehicle')['time_s'][0])
-    result = _spheroplat(['replay', str(folder.path), '--check', '--interface', 'virtual',
-                          '--channel', 'demo-replay',
-                          '--start', str(drive_start_s + DRIVE_S - 1.5),
-                          '--duration', '1.0'], ros_env)
+    result = _spheroplat(
+        [
+            'replay',
+            str(folder.path),
+            '--check',
+            '--interface',
+            'virtual',
+            '--channel',
+            'demo-replay',
+            '--start',
+            str(drive_start_s + DRIVE_S - 1.5),
+            '--duration',
+            '1.0',
+        ],
+        ros_env,
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     assert 'replay reproduces the recorded joint states' in result.stdout
 
 
 @pytest.mark.parametrize('speed', ['0', '-2', 'nan', 'fast'])
-def test_a_replay_speed_that_is_not_above_zero_is_refused_before_playing(speed, ros_env,
-                                                                         tmp_path):
+def test_a_replay_speed_that_is_not_above_zero_is_refused_before_playing(speed, ros_env, tmp_path):
     result = _spheroplat(['replay', str(tmp_path), '--speed', speed], ros_env)
     assert result.returncode == 2
     assert '--speed: must be a finite number above 0' in result.stderr
@@ -205,15 +263,19 @@ def test_the_recorded_joint_states_hold_every_published_cycle_of_the_log(demo_ru
     for message in read_can_log(folder.can_log):
         tracker.feed_message(message)
         for cycle in tracker.take_cycles():
-            pair = (scaling['yaw'].to_counts(cycle.positions[0]),
-                    scaling['crank'].to_counts(cycle.positions[1]))
+            pair = (
+                scaling['yaw'].to_counts(cycle.positions[0]),
+                scaling['crank'].to_counts(cycle.positions[1]),
+            )
             index.setdefault(pair, []).append(tracker.cycles_closed - 1)
-    rows = [(scaling['yaw'].to_counts(y), scaling['crank'].to_counts(c))
-            for y, c in zip(joints['yaw_rad'], joints['crank_rad'], strict=True)]
+    rows = [
+        (scaling['yaw'].to_counts(y), scaling['crank'].to_counts(c))
+        for y, c in zip(joints['yaw_rad'], joints['crank_rad'], strict=True)
+    ]
     # Every recorded row is a cycle of the log (rows after the log was cut aside), and the
     # node closed as many cycles as the log holds (a few more: the log was cut first).
     logged = [pair in index for pair in rows]
-    assert sum(logged) >= len(rows) - 100 and all(logged[:len(rows) // 2])
+    assert sum(logged) >= len(rows) - 100 and all(logged[: len(rows) // 2])
     # The node's socket and the recorder's are two readers of one udp_multicast bus: beside
     # the busy loop, the state node's socket once dropped 34 of 1846 cycles while its
     # process stalled (the recorder's log held them). Not a loss between the node and the
@@ -233,8 +295,19 @@ def test_the_recorded_joint_states_hold_every_published_cycle_of_the_log(demo_ru
 
 def test_the_one_process_demo_on_the_virtual_bus_still_runs(tmp_path):
     # --bus virtual: every node in the demo's process, for when no bus crosses processes.
-    result = _spheroplat(['demo', '--bus', 'virtual', '--duration', '2', '--out',
-                          str(tmp_path / 'run'), '--no-animation'], fresh_domain_env())
+    result = _spheroplat(
+        [
+            'demo',
+            '--bus',
+            'virtual',
+            '--duration',
+            '2',
+            '--out',
+            str(tmp_path / 'run'),
+            '--no-animation',
+        ],
+        fresh_domain_env(),
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     assert 'python-can virtual bus' in result.stdout.splitlines()[0]
     manifest = RunFolder(tmp_path / 'run', create=False).read_manifest()

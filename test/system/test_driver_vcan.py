@@ -106,8 +106,9 @@ class Recorder(can.Listener):
             return
         with self._lock:
             self._seq += 1
-            frame = Frame(self._seq, msg.timestamp, time.monotonic(), msg.arbitration_id,
-                          bytes(msg.data))
+            frame = Frame(
+                self._seq, msg.timestamp, time.monotonic(), msg.arbitration_id, bytes(msg.data)
+            )
             self.by_id.setdefault(msg.arbitration_id, []).append(frame)
 
     def on_error(self, exc: Exception) -> None:
@@ -144,10 +145,13 @@ class System:
         self.driver_expected = True  #: False once the test kills it
         # A coarser motor model step: the same dynamics for a 50 ms cycle, less CPU. The
         # driver only once the drives' process is up: see test_chain_vcan's Chain.start.
-        self._start('sim_drive', [*BUS, *VM_NORMAL_SCHEDULING,
-                                  '-p', 'sim.integration_step:=0.002'])
-        self._start('driver', [*BUS, *VM_TIMING, '-p', 'driver.autostart:=true',
-                               '-p', 'driver.use_bcm_sync:=true'])
+        self._start(
+            'sim_drive', [*BUS, *VM_NORMAL_SCHEDULING, '-p', 'sim.integration_step:=0.002']
+        )
+        self._start(
+            'driver',
+            [*BUS, *VM_TIMING, '-p', 'driver.autostart:=true', '-p', 'driver.use_bcm_sync:=true'],
+        )
         self.context = Context()
         rclpy.init(context=self.context, domain_id=int(self.env['ROS_DOMAIN_ID']))
         self.node = rclpy.create_node('driver_vcan_test', context=self.context)
@@ -161,8 +165,18 @@ class System:
     def _start(self, name: str, extra: list[str]) -> None:
         """Start the chain node ``name`` and wait until it is up."""
         entry = node(name)
-        self.procs.start(name, [sys.executable, '-m', entry.module, '--ros-args',
-                                '--params-file', str(PLATFORM_YAML), *extra])
+        self.procs.start(
+            name,
+            [
+                sys.executable,
+                '-m',
+                entry.module,
+                '--ros-args',
+                '--params-file',
+                str(PLATFORM_YAML),
+                *extra,
+            ],
+        )
         end = time.monotonic() + DEADLINE
         while not self.procs.ready(entry):
             self.alive()
@@ -178,16 +192,16 @@ class System:
             values = {v.key: v.value for v in status.values}
             if status.name == 'driver: bus' and 'cycles' in values:
                 stamp = message.header.stamp.sec + 1e-9 * message.header.stamp.nanosec
-                self.counts.append(CycleCount(stamp, int(values['cycles']),
-                                              int(values['SYNCs'])))
+                self.counts.append(CycleCount(stamp, int(values['cycles']), int(values['SYNCs'])))
 
     def alive(self) -> None:
         for name, code in self.procs.exited().items():
             if name != 'driver' or self.driver_expected:
                 pytest.fail(f'{name} exited with {code}:\n{self.procs.log(name)}')
 
-    def wait(self, condition: Callable[[], bool], what: str,
-             publish: tuple[float, float] | None = None) -> None:
+    def wait(
+        self, condition: Callable[[], bool], what: str, publish: tuple[float, float] | None = None
+    ) -> None:
         """Spin (and publish a setpoint, if given, each cycle) until ``condition()``."""
         end = time.monotonic() + DEADLINE
         while not condition():
@@ -226,14 +240,16 @@ class System:
         """Both drives' last few RPDO1s since ``mark`` carry ``controlword``."""
         for joint in NODES:
             frames = self.recorder.since(mark, CobFunction.RPDO1, NODES[joint])[-3:]
-            if len(frames) < 3 or {pdo.decode_rpdo1(f.data).controlword for f in frames} \
-                    != {controlword}:
+            if len(frames) < 3 or {pdo.decode_rpdo1(f.data).controlword for f in frames} != {
+                controlword
+            }:
                 return False
         return True
 
     def enabled(self, mark: int) -> bool:
         return self.commanding(ENABLE_OPERATION, mark) and all(
-            self.state(mark, j) is Cia402State.OPERATION_ENABLED for j in NODES)
+            self.state(mark, j) is Cia402State.OPERATION_ENABLED for j in NODES
+        )
 
     def position(self, mark: int, joint: str) -> float | None:
         tpdo = self.last_tpdo(mark, joint)
@@ -272,24 +288,31 @@ def recover(system: System, cause: str) -> None:
     response = system.call('driver/recover')
     assert response.success, response.message
     assert cause in response.message, response.message
-    system.wait(lambda: system.enabled(mark), 'both drives enabled again after recover',
-                publish=(0.0, 0.0))
+    system.wait(
+        lambda: system.enabled(mark), 'both drives enabled again after recover', publish=(0.0, 0.0)
+    )
 
 
 def quick_stop_seen(system: System, mark: int, what: str) -> None:
-    system.wait(lambda: system.commanding(QUICK_STOP, mark),
-                f'quick stop of both drives on {what}')
+    system.wait(
+        lambda: system.commanding(QUICK_STOP, mark), f'quick stop of both drives on {what}'
+    )
 
 
 # ---------------------------------------------------------------------------- the tests
 def test_boot_up_to_operation_enabled(system):
     system.wait(lambda: system.enabled(0), 'both drives in operation enabled (autostart)')
     for joint, node_id in NODES.items():
-        boot_ups = [f for f in system.recorder.since(0, CobFunction.HEARTBEAT, node_id)
-                    if f.data == b'\x00']
+        boot_ups = [
+            f
+            for f in system.recorder.since(0, CobFunction.HEARTBEAT, node_id)
+            if f.data == b'\x00'
+        ]
         assert len(boot_ups) >= 1, f'{joint}: no boot-up seen'
-        words = [pdo.decode_rpdo1(f.data).controlword
-                 for f in system.recorder.since(0, CobFunction.RPDO1, node_id)]
+        words = [
+            pdo.decode_rpdo1(f.data).controlword
+            for f in system.recorder.since(0, CobFunction.RPDO1, node_id)
+        ]
         steps = [w for w, v in zip(words, [None, *words], strict=False) if w != v]
         assert steps[-3:] == [0x06, 0x07, 0x0F], steps
     nmt = [f.data for f in system.recorder.since(0, CobFunction.NMT)]
@@ -310,9 +333,11 @@ def test_follows_a_setpoint_stream_with_the_kernels_sync(system, record_property
     assert len(periods_ms) > 50, f'{len(syncs)} SYNCs in 6 s'
     jitter = [abs(p - 1e3 * CYCLE) for p in periods_ms]
     report = {
-        'cycle_ms': 1e3 * CYCLE, 'source': 'kernel BCM (driver.use_bcm_sync) on vcan0',
+        'cycle_ms': 1e3 * CYCLE,
+        'source': 'kernel BCM (driver.use_bcm_sync) on vcan0',
         'where': os.environ.get('VCAN_VM_GUEST', 'unknown'),
-        'syncs': len(syncs), 'mean_period_ms': statistics.fmean(periods_ms),
+        'syncs': len(syncs),
+        'mean_period_ms': statistics.fmean(periods_ms),
         'stdev_ms': statistics.pstdev(periods_ms),
         'p99_abs_jitter_ms': sorted(jitter)[int(0.99 * (len(jitter) - 1))],
         'max_abs_jitter_ms': max(jitter),
@@ -330,11 +355,18 @@ def test_follows_a_setpoint_stream_with_the_kernels_sync(system, record_property
     period = float(PARAMS['driver.diagnostics_period'])
     late_s = max(abs((b.stamp - a.stamp) - period) for a, b in pairwise(window))
     slack = 2 + math.ceil(late_s / CYCLE)
-    on_bus = {j: sum(first.stamp < f.timestamp <= last.stamp for f in frames)
-              for j, frames in rpdos.items()}
+    on_bus = {
+        j: sum(first.stamp < f.timestamp <= last.stamp for f in frames)
+        for j, frames in rpdos.items()
+    }
     bus_syncs = sum(first.stamp < t <= last.stamp for t in syncs)
-    report.update(driver_cycles=ran, driver_syncs_seen=saw, bus_syncs_in_window=bus_syncs,
-                  rpdos_in_window=on_bus, count_slack=slack)
+    report.update(
+        driver_cycles=ran,
+        driver_syncs_seen=saw,
+        bus_syncs_in_window=bus_syncs,
+        rpdos_in_window=on_bus,
+        count_slack=slack,
+    )
     REPORT.parent.mkdir(parents=True, exist_ok=True)
     REPORT.write_text(json.dumps(report, indent=2))
     for key, value in report.items():
@@ -352,8 +384,10 @@ def test_follows_a_setpoint_stream_with_the_kernels_sync(system, record_property
     for joint, ratio in report['rpdo_per_sync'].items():
         assert ratio <= 1.05, (joint, ratio)
         assert abs(on_bus[joint] - ran) <= slack, (joint, on_bus[joint], ran, slack)
-    targets = {j: [SCALING[j].to_rad(pdo.decode_rpdo1(f.data).target_counts) for f in frames]
-               for j, frames in rpdos.items()}
+    targets = {
+        j: [SCALING[j].to_rad(pdo.decode_rpdo1(f.data).target_counts) for f in frames]
+        for j, frames in rpdos.items()
+    }
     assert max(targets['yaw']) > 0.08 and min(targets['yaw']) < -0.08
     words = {pdo.decode_rpdo1(f.data).controlword for f in rpdos['yaw'] + rpdos['crank']}
     assert words == {ENABLE_OPERATION}
@@ -362,15 +396,22 @@ def test_follows_a_setpoint_stream_with_the_kernels_sync(system, record_property
 
 
 def test_a_stale_setpoint_ramps_to_neutral(system):
-    system.wait(lambda: abs((system.position(0, 'yaw') or 0.0) - 0.15) < 0.01,
-                'yaw at 0.15 rad', publish=(0.15, 0.0))
+    system.wait(
+        lambda: abs((system.position(0, 'yaw') or 0.0) - 0.15) < 0.01,
+        'yaw at 0.15 rad',
+        publish=(0.15, 0.0),
+    )
     mark = system.recorder.mark()
     stopped = time.monotonic()
-    system.wait(lambda: abs(system.position(mark, 'yaw') or 1.0) < 1e-3,
-                'yaw back at neutral without setpoints')
+    system.wait(
+        lambda: abs(system.position(mark, 'yaw') or 1.0) < 1e-3,
+        'yaw back at neutral without setpoints',
+    )
     assert time.monotonic() - stopped > PARAMS['driver.setpoint_timeout']
-    targets = [pdo.decode_rpdo1(f.data).target_counts
-               for f in system.recorder.since(mark, CobFunction.RPDO1, NODES['yaw'])]
+    targets = [
+        pdo.decode_rpdo1(f.data).target_counts
+        for f in system.recorder.since(mark, CobFunction.RPDO1, NODES['yaw'])
+    ]
     assert targets[-1] == SCALING['yaw'].to_counts(0.0)
     assert system.commanding(ENABLE_OPERATION, mark)  # a ramp, not a quick stop
 
@@ -378,9 +419,11 @@ def test_a_stale_setpoint_ramps_to_neutral(system):
 def test_lost_heartbeat_quick_stops_then_recover(system):
     mark = system.recorder.mark()
     assert system.call('sim_drive/crank/inject_heartbeat_silence').success
-    quick_stop_seen(system, mark, 'the crank drive\'s lost heartbeat')
-    system.wait(lambda: system.state(mark, 'yaw') is Cia402State.QUICK_STOP_ACTIVE,
-                'the yaw drive in quick stop active')
+    quick_stop_seen(system, mark, "the crank drive's lost heartbeat")
+    system.wait(
+        lambda: system.state(mark, 'yaw') is Cia402State.QUICK_STOP_ACTIVE,
+        'the yaw drive in quick stop active',
+    )
     assert system.call('sim_drive/crank/clear_faults').success
     recover(system, 'heartbeat lost')
 
@@ -388,9 +431,11 @@ def test_lost_heartbeat_quick_stops_then_recover(system):
 def test_emcy_quick_stops_then_recover(system):
     mark = system.recorder.mark()
     assert system.call('sim_drive/yaw/inject_emcy').success
-    quick_stop_seen(system, mark, 'the yaw drive\'s EMCY')
-    emcys = [pdo.decode_emcy(f.data) for f in
-             system.recorder.since(mark, CobFunction.EMCY, NODES['yaw'])]
+    quick_stop_seen(system, mark, "the yaw drive's EMCY")
+    emcys = [
+        pdo.decode_emcy(f.data)
+        for f in system.recorder.since(mark, CobFunction.EMCY, NODES['yaw'])
+    ]
     assert any(e.error_code == 0x2310 for e in emcys), emcys
     recover(system, 'emergency message')
 
@@ -410,18 +455,31 @@ def test_a_killed_driver_leaves_the_drives_to_stop_by_themselves(system):
     system.driver.send_signal(signal.SIGKILL)
     system.driver.wait(timeout=30)
     killed = time.monotonic()
-    system.wait(lambda: {split_cob_id(f.arbitration_id)[1] for f in
-                         system.recorder.since(mark, CobFunction.EMCY)} >= set(NODES.values()),
-                'both drives\' EMCY after the master died')
+    system.wait(
+        lambda: (
+            {
+                split_cob_id(f.arbitration_id)[1]
+                for f in system.recorder.since(mark, CobFunction.EMCY)
+            }
+            >= set(NODES.values())
+        ),
+        "both drives' EMCY after the master died",
+    )
     for joint, node_id in NODES.items():
-        emcys = [pdo.decode_emcy(f.data) for f in
-                 system.recorder.since(mark, CobFunction.EMCY, node_id)]
+        emcys = [
+            pdo.decode_emcy(f.data) for f in system.recorder.since(mark, CobFunction.EMCY, node_id)
+        ]
         assert any(e.error_code == 0x8130 for e in emcys), (joint, emcys)
     # The BCM task died with the driver's socket: no SYNC a moment after the kill.
     time.sleep(1.0)
     late = [f for f in system.recorder.since(mark, CobFunction.SYNC) if f.seen > killed + 0.5]
     assert late == [], f'{len(late)} SYNCs after the driver was killed'
     # Each drive then says pre-operational in its heartbeats (one a heartbeat period on).
-    system.wait(lambda: all(
-        (beats := system.recorder.since(mark, CobFunction.HEARTBEAT, n)) and
-        beats[-1].data == b'\x7f' for n in NODES.values()), 'both drives pre-operational')
+    system.wait(
+        lambda: all(
+            (beats := system.recorder.since(mark, CobFunction.HEARTBEAT, n))
+            and beats[-1].data == b'\x7f'
+            for n in NODES.values()
+        ),
+        'both drives pre-operational',
+    )

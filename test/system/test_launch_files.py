@@ -32,16 +32,73 @@ OTHER_EXECUTABLES = {('robot_state_publisher', 'robot_state_publisher')}
 
 
 # ---------------------------------------------------------------- real Jazzy signatures
-def _node(*, package=None, executable, name=None, namespace=None, exec_name=None,
-          parameters=None, remappings=None, ros_arguments=None, arguments=None,
-          output='log', condition=None, respawn=False, respawn_delay=None,
-          emulate_tty=False, additional_env=None, prefix=None): ...
+def _node(
+    *,
+    package=None,
+    executable,
+    name=None,
+    namespace=None,
+    exec_name=None,
+    parameters=None,
+    remappings=None,
+    ros_arguments=None,
+    arguments=None,
+    output='log',
+    condition=None,
+    respawn=False,
+    respawn_delay=None,
+    emulate_tty=False,
+    additional_env=None,
+    prefix=None,
+): ...
 
 
-def _lifecycle_node(*, name, namespace, package=None, executable, exec_name=None,
-                    parameters=None, remappings=None, ros_arguments=None, arguments=None,
-                    output='log', condition=None, respawn=False, respawn_delay=None,
-                    emulate_tty=False, additional_env=None, prefix=None): ...
+def _lifecycle_node(
+    *,
+    name,
+    namespace,
+    package=None,
+    executable,
+    exec_name=None,
+    parameters=None,
+    remappings=None,
+    ros_arguments=None,
+    arguments=None,
+    output='log',
+    condition=None,
+    respawn=False,
+    respawn_delay=None,
+    emulate_tty=False,
+    additional_env=None,
+    prefix=None,
+): ...
+
+
+def _declare_launch_argument(
+    name, *, default_value=None, description=None, choices=None, condition=None
+): ...
+
+
+def _include_launch_description(
+    launch_description_source, *, launch_arguments=None, condition=None
+): ...
+
+
+def _group_action(
+    actions, *, scoped=True, forwarding=True, launch_configurations=None, condition=None
+): ...
+
+
+def _on_state_transition(
+    *,
+    target_lifecycle_node=None,
+    transition=None,
+    start_state=None,
+    goal_state=None,
+    entities=None,
+    matcher=None,
+    handle_once=False,
+): ...
 
 
 SIGNATURES = {
@@ -49,15 +106,12 @@ SIGNATURES = {
         'LaunchDescription': lambda initial_entities=None, *, deprecated_reason=None: None,
     },
     'launch.actions': {
-        'DeclareLaunchArgument': lambda name, *, default_value=None, description=None,
-        choices=None, condition=None: None,
-        'IncludeLaunchDescription': lambda launch_description_source, *,
-        launch_arguments=None, condition=None: None,
+        'DeclareLaunchArgument': _declare_launch_argument,
+        'IncludeLaunchDescription': _include_launch_description,
         'EmitEvent': lambda *, event, condition=None: None,
         'RegisterEventHandler': lambda event_handler, *, condition=None: None,
         'LogInfo': lambda *, msg, condition=None: None,
-        'GroupAction': lambda actions, *, scoped=True, forwarding=True,
-        launch_configurations=None, condition=None: None,
+        'GroupAction': _group_action,
     },
     'launch.conditions': {
         'IfCondition': lambda predicate_expression: None,
@@ -80,9 +134,7 @@ SIGNATURES = {
         'ChangeState': lambda *, lifecycle_node_matcher, transition_id: None,
     },
     'launch_ros.event_handlers': {
-        'OnStateTransition': lambda *, target_lifecycle_node=None, transition=None,
-        start_state=None, goal_state=None, entities=None, matcher=None,
-        handle_once=False: None,
+        'OnStateTransition': _on_state_transition,
     },
     'launch_ros.substitutions': {'FindPackageShare': lambda package: None},
     'launch_ros.parameter_descriptions': {
@@ -157,8 +209,7 @@ def installed(tmp_path, monkeypatch):
 
 def _load(path: Path):
     assert path.is_file(), f'{path} is not installed by setup.py data_files'
-    spec = importlib.util.spec_from_file_location(f'_launch_{path.stem.replace(".", "_")}',
-                                                  path)
+    spec = importlib.util.spec_from_file_location(f'_launch_{path.stem.replace(".", "_")}', path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     description = module.generate_launch_description()
@@ -227,8 +278,11 @@ def chain_entries(launch_file: str) -> list[chain.ChainNode]:
 
 LAUNCH_FILES = ['platform.launch.py', 'sim.launch.py']
 #: The launch argument each bus parameter comes from, on every node that takes the bus.
-BUS_ARGUMENTS = {'can.interface': 'can_interface', 'can.channel': 'can_channel',
-                 'driver.use_bcm_sync': 'use_bcm_sync'}
+BUS_ARGUMENTS = {
+    'can.interface': 'can_interface',
+    'can.channel': 'can_channel',
+    'driver.use_bcm_sync': 'use_bcm_sync',
+}
 
 
 def _overrides(node: Recorded) -> dict:
@@ -255,7 +309,8 @@ def test_the_launch_files_start_the_chain_as_chain_describes_it(installed, launc
     entries = chain_entries(launch_file)
     assert set(ours) == {e.executable for e in entries}
     others = {(n['package'], n['executable']) for n in loaded.nodes()} - {
-        (PACKAGE, executable) for executable in ours}
+        (PACKAGE, executable) for executable in ours
+    }
     assert others == OTHER_EXECUTABLES
     for entry in entries:
         node = ours[entry.executable]
@@ -263,8 +318,9 @@ def test_the_launch_files_start_the_chain_as_chain_describes_it(installed, launc
         assert node.kind == ('LifecycleNode' if entry.lifecycle else 'Node'), entry
         overrides = _overrides(node)
         if entry.takes_bus:
-            assert {k: v['variable_name'] for k, v in overrides.items()
-                    if k in BUS_ARGUMENTS} == BUS_ARGUMENTS, entry
+            assert {
+                k: v['variable_name'] for k, v in overrides.items() if k in BUS_ARGUMENTS
+            } == BUS_ARGUMENTS, entry
         else:
             assert not set(overrides) & set(BUS_ARGUMENTS), entry
     # Each lifecycle node is configured at start and activated when asked.
@@ -297,8 +353,14 @@ def test_every_launch_argument_is_declared_with_a_default(installed, launch_file
             assert argument['default_value'] in argument['choices'], argument
     used = {r['variable_name'] for r in loaded.of('LaunchConfiguration')}
     assert used <= set(declared), f'used but not declared: {used - set(declared)}'
-    assert {'params_file', 'can_interface', 'can_channel', 'use_bcm_sync', 'activate_driver',
-            'imu_topic'} <= set(declared)
+    assert {
+        'params_file',
+        'can_interface',
+        'can_channel',
+        'use_bcm_sync',
+        'activate_driver',
+        'imu_topic',
+    } <= set(declared)
     # The kernel's SYNC on the default socketcan; a boolean either way.
     assert declared['use_bcm_sync']['default_value'] == 'true'
     assert sorted(declared['use_bcm_sync']['choices']) == ['false', 'true']
@@ -335,8 +397,9 @@ def test_platform_remaps_the_simulator_topics_and_guards_driver_activation(insta
     cueing_source = REPO_ROOT / 'spheroplat_ros' / 'nodes' / 'cueing_node.py'
     if cueing_source.is_file():
         # The remapped name must be one the cueing node really uses.
-        assert re.search(rf"['\"]{re.escape(imu_sources[0])}['\"]", cueing_source.read_text()), \
+        assert re.search(rf"['\"]{re.escape(imu_sources[0])}['\"]", cueing_source.read_text()), (
             f'cueing_node.py has no topic {imu_sources[0]!r}'
+        )
     driver = next(n for n in loaded.nodes() if n['executable'] == 'driver')
     assert driver.kind == 'LifecycleNode'
     # Hardware: configured at start, activated (drives enabled) only when asked.
@@ -348,8 +411,10 @@ def test_platform_remaps_the_simulator_topics_and_guards_driver_activation(insta
     assert handler['event_handler']['goal_state'] == 'inactive'
     transitions = [e['event']['transition_id'] for e in loaded.of('EmitEvent')]
     from lifecycle_msgs.msg import Transition
-    assert sorted(transitions) == sorted([Transition.TRANSITION_CONFIGURE,
-                                          Transition.TRANSITION_ACTIVATE])
+
+    assert sorted(transitions) == sorted(
+        [Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE]
+    )
     # The handler is registered before the configure event is emitted, or it misses it.
     entities = _load(share / 'launch' / 'platform.launch.py')['initial_entities']
     kinds = [e.kind for e in entities]
@@ -377,6 +442,7 @@ def test_sim_activates_by_default_and_shares_the_bus(installed):
 
 def test_a_stand_in_refuses_what_the_real_api_would(installed):
     from launch_ros.actions import Node
+
     with pytest.raises(TypeError):
         Node(package=PACKAGE, executable='state', paramters=[])  # misspelt keyword
     with pytest.raises(ImportError):

@@ -22,15 +22,31 @@ DEADLINE = 60.0  # s: a guard against a hang, not a timing
 
 @pytest.mark.parametrize('stop', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
 def test_the_recorder_closes_its_run_folder_on_a_stop_signal_even_when_sigint_was_ignored(
-        stop, ros_env, tmp_path):
+    stop, ros_env, tmp_path
+):
     out = tmp_path / 'run'
-    record = [sys.executable, '-m', 'spheroplat_ros.cli.main', 'record', '--no-can',
-              '--out', str(out)]
+    record = [
+        sys.executable,
+        '-m',
+        'spheroplat_ros.cli.main',
+        'record',
+        '--no-can',
+        '--out',
+        str(out),
+    ]
     # SIGINT ignored, then exec (which keeps it ignored): as `cmd &` in a script starts it.
-    ignoring = ('import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); '
-                f'os.execv(sys.executable, {record!r})')
-    proc = subprocess.Popen([sys.executable, '-c', ignoring], env=ros_env, cwd=REPO_ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    ignoring = (
+        'import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); '
+        f'os.execv(sys.executable, {record!r})'
+    )
+    proc = subprocess.Popen(
+        [sys.executable, '-c', ignoring],
+        env=ros_env,
+        cwd=REPO_ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     deadline = time.monotonic() + DEADLINE
     while not (out / 'vehicle.csv').is_file():  # the recorder is up: its tables are open
         assert proc.poll() is None, proc.stdout.read()

@@ -64,8 +64,9 @@ def replay_speed(messages) -> float:
     """The speed that spaces the log's SYNC cycles REPLAY_CYCLE_S apart, its frames at
     most REPLAY_MAX_FRAME_RATE a second (at most 1)."""
     span = messages[-1].timestamp - messages[0].timestamp
-    return min(1.0, _sync_period(messages) / REPLAY_CYCLE_S,
-               REPLAY_MAX_FRAME_RATE * span / len(messages))
+    return min(
+        1.0, _sync_period(messages) / REPLAY_CYCLE_S, REPLAY_MAX_FRAME_RATE * span / len(messages)
+    )
 
 
 def at_nominal_pace(messages) -> list:
@@ -80,19 +81,33 @@ def _vcan0() -> can.BusABC:
 @pytest.fixture(scope='module')
 def recorded(tmp_path_factory):
     """A short run recorded on vcan0: the recorder's can.log and the state node's states."""
-    return record_state_run(tmp_path_factory.mktemp('vcan_run') / 'run', _vcan0,
-                            duration_s=0.3)
+    return record_state_run(tmp_path_factory.mktemp('vcan_run') / 'run', _vcan0, duration_s=0.3)
 
 
 class StateProcess:
     """The state node as a process on vcan0, and this process's DDS side to listen."""
 
     def __init__(self, run: RunFolder, env) -> None:
-        command = [sys.executable, '-m', 'spheroplat_ros.nodes.state_node', '--ros-args',
-                   '--params-file', str(run.file('params.yaml')),
-                   '-p', 'can.interface:=socketcan', '-p', 'can.channel:=vcan0']
-        self.proc = subprocess.Popen(command, env=env, cwd=REPO_ROOT, stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, text=True)
+        command = [
+            sys.executable,
+            '-m',
+            'spheroplat_ros.nodes.state_node',
+            '--ros-args',
+            '--params-file',
+            str(run.file('params.yaml')),
+            '-p',
+            'can.interface:=socketcan',
+            '-p',
+            'can.channel:=vcan0',
+        ]
+        self.proc = subprocess.Popen(
+            command,
+            env=env,
+            cwd=REPO_ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         self.context = Context()
         rclpy.init(context=self.context, domain_id=int(env['ROS_DOMAIN_ID']))
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -113,8 +128,9 @@ class StateProcess:
         log = tmp_path / 'replay.log'
         write_can_log(log, time_scaled(messages, replay_speed(messages)))
         folder = RunFolder(tmp_path / 'replayed')
-        listener = RecorderNode(folder, time.time(), KIN.neutral_head_position().tolist(),
-                                context=self.context)
+        listener = RecorderNode(
+            folder, time.time(), KIN.neutral_head_position().tolist(), context=self.context
+        )
         # The node's own counts, from its /diagnostics: cycles closed and published.
         counts: dict[str, int] = {}
 
@@ -122,21 +138,28 @@ class StateProcess:
             for status in array.status:
                 if status.name == 'spheroplat state: drives':
                     values = {kv.key: kv.value for kv in status.values}
-                    counts.update(closed=int(values.get('cycles', '0')),
-                                  published=int(values.get('cycles published', '0')),
-                                  frames=int(values.get('frames', '0')))
+                    counts.update(
+                        closed=int(values.get('cycles', '0')),
+                        published=int(values.get('cycles published', '0')),
+                        frames=int(values.get('frames', '0')),
+                    )
 
         listener.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
         self.executor.add_node(listener)
         try:
             # Published before our reader is matched, the first states would reach no one.
-            self.spin_until(lambda: listener.count_publishers('joint_states') > 0
-                            and bool(counts), 'the state node never appeared on DDS')
+            self.spin_until(
+                lambda: listener.count_publishers('joint_states') > 0 and bool(counts),
+                'the state node never appeared on DDS',
+            )
             self.spin_for(2.0)
             before = dict(counts)
-            player = subprocess.Popen(canplayer_command(log, 'vcan0', log_channels(messages)),
-                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                      text=True)
+            player = subprocess.Popen(
+                canplayer_command(log, 'vcan0', log_channels(messages)),
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+            )
             self.spin_until(lambda: player.poll() is not None, 'canplayer did not finish')
             assert player.returncode == 0, player.stdout.read()
             # Every cycle of the log reached the node (no frame lost on vcan0), was
@@ -144,18 +167,21 @@ class StateProcess:
             expected = log_cycles(messages)
 
             def delivered() -> bool:
-                return (counts['closed'] - before['closed'] == expected
-                        and counts['published'] - before['published'] == expected
-                        and listener.rows['joint_states'] == expected)
+                return (
+                    counts['closed'] - before['closed'] == expected
+                    and counts['published'] - before['published'] == expected
+                    and listener.rows['joint_states'] == expected
+                )
 
             end = time.monotonic() + 60.0
             while not delivered() and time.monotonic() < end:
                 self.spin_for(0.5)
             got = {k: counts[k] - before[k] for k in counts}
             assert delivered(), (
-                f"{len(messages)} frames, {expected} cycles in the log; the node received "
-                f"{got['frames']} frames, closed {got['closed']} cycles and published "
-                f"{got['published']}; {listener.rows['joint_states']} arrived")
+                f'{len(messages)} frames, {expected} cycles in the log; the node received '
+                f'{got["frames"]} frames, closed {got["closed"]} cycles and published '
+                f'{got["published"]}; {listener.rows["joint_states"]} arrived'
+            )
         finally:
             listener.close()
             self.executor.remove_node(listener)
@@ -185,8 +211,7 @@ def state_process(recorded):
     assert 'Traceback' not in output, output
 
 
-def test_canplayer_replay_reproduces_the_recorded_joint_states(recorded, state_process,
-                                                               tmp_path):
+def test_canplayer_replay_reproduces_the_recorded_joint_states(recorded, state_process, tmp_path):
     assert shutil.which('canplayer'), 'can-utils is missing (tools/vcan_vm.sh installs it)'
     messages = read_can_log(recorded.can_log)
     assert log_channels(messages) == ['vcan0']

@@ -66,8 +66,9 @@ class Watcher:
                 out.append(msg)
         return out
 
-    def wait(self, condition: Callable[[], bool], what: str,
-             proc: subprocess.Popen | None = None) -> None:
+    def wait(
+        self, condition: Callable[[], bool], what: str, proc: subprocess.Popen | None = None
+    ) -> None:
         end = time.monotonic() + DEADLINE
         while not condition():
             assert proc is None or proc.poll() is None, f'sim_drive exited:\n{proc.stdout.read()}'
@@ -75,8 +76,7 @@ class Watcher:
             self.pump(0.05)
 
     def send(self, arbitration_id: int, data: bytes = b'') -> None:
-        self.bus.send(can.Message(arbitration_id=arbitration_id, data=data,
-                                  is_extended_id=False))
+        self.bus.send(can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False))
 
 
 def _cycle(watcher: Watcher, controlword: int, positions: dict[int, int]) -> dict[int, pdo.Tpdo1]:
@@ -84,9 +84,11 @@ def _cycle(watcher: Watcher, controlword: int, positions: dict[int, int]) -> dic
     start = len(watcher.frames)
     watcher.send(0x080)
     watcher.pump(0.02)
-    answers = {split_cob_id(m.arbitration_id)[1]: pdo.decode_tpdo1(m.data)
-               for m in watcher.frames[start:]
-               if split_cob_id(m.arbitration_id)[0] is CobFunction.TPDO1}
+    answers = {
+        split_cob_id(m.arbitration_id)[1]: pdo.decode_tpdo1(m.data)
+        for m in watcher.frames[start:]
+        if split_cob_id(m.arbitration_id)[0] is CobFunction.TPDO1
+    }
     for node_id, position in positions.items():
         watcher.send(0x200 + node_id, pdo.encode_rpdo1(controlword, position))
     return answers
@@ -94,16 +96,34 @@ def _cycle(watcher: Watcher, controlword: int, positions: dict[int, int]) -> dic
 
 def test_sim_drive_process_boots_answers_sync_and_stops_when_the_master_dies(ros_env):
     watcher = Watcher()  # open before the process starts: see the boot-ups
-    command = [sys.executable, '-m', 'spheroplat_ros.nodes.sim_drive_node', '--ros-args',
-               '--params-file', str(PLATFORM_YAML),
-               '-p', 'can.interface:=socketcan', '-p', 'can.channel:=vcan0']
-    proc = subprocess.Popen(command, env=ros_env, cwd=REPO_ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    command = [
+        sys.executable,
+        '-m',
+        'spheroplat_ros.nodes.sim_drive_node',
+        '--ros-args',
+        '--params-file',
+        str(PLATFORM_YAML),
+        '-p',
+        'can.interface:=socketcan',
+        '-p',
+        'can.channel:=vcan0',
+    ]
+    proc = subprocess.Popen(
+        command,
+        env=ros_env,
+        cwd=REPO_ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     beat = None
     network = canopen.Network(bus=can.Bus(interface='socketcan', channel='vcan0'))
     try:
-        watcher.wait(lambda: all(watcher.of(CobFunction.HEARTBEAT, n) for n in NODES.values()),
-                     'the boot-up messages', proc)
+        watcher.wait(
+            lambda: all(watcher.of(CobFunction.HEARTBEAT, n) for n in NODES.values()),
+            'the boot-up messages',
+            proc,
+        )
         for node_id in NODES.values():
             assert bytes(watcher.of(CobFunction.HEARTBEAT, node_id)[0].data) == b'\x00'
 
@@ -115,31 +135,40 @@ def test_sim_drive_process_boots_answers_sync_and_stops_when_the_master_dies(ros
             node.sdo.RESPONSE_TIMEOUT = 5.0  # an emulated VM on a loaded host
             node.sdo['Modes of operation'].raw = 8
             node.sdo['Producer heartbeat time'].raw = 50
-            node.sdo['Consumer heartbeat time']['Consumer heartbeat time 1'].raw = \
+            node.sdo['Consumer heartbeat time']['Consumer heartbeat time 1'].raw = (
                 MASTER_ID << 16 | HEARTBEAT_TIMEOUT_MS
+            )
             assert node.sdo['Modes of operation display'].raw == 8
 
         # The master's heartbeat, from a process of its own through the kernel's BCM.
-        beat = subprocess.Popen([sys.executable, '-c', MASTER_HEARTBEAT], cwd=REPO_ROOT,
-                                stdout=subprocess.PIPE, text=True)
+        beat = subprocess.Popen(
+            [sys.executable, '-c', MASTER_HEARTBEAT],
+            cwd=REPO_ROOT,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
         assert beat.stdout.readline().strip() == 'beating'
         watcher.send(0x000, pdo.encode_nmt(NmtCommand.START, 0))
 
         # SYNC is answered by TPDO1; enable both drives through 0x06 -> 0x07 -> 0x0F.
         positions = dict.fromkeys(NODES.values(), 0)
-        for controlword, goal in ((0x06, Cia402State.READY_TO_SWITCH_ON),
-                                  (0x07, Cia402State.SWITCHED_ON),
-                                  (0x0F, Cia402State.OPERATION_ENABLED)):
+        for controlword, goal in (
+            (0x06, Cia402State.READY_TO_SWITCH_ON),
+            (0x07, Cia402State.SWITCHED_ON),
+            (0x0F, Cia402State.OPERATION_ENABLED),
+        ):
             end = time.monotonic() + DEADLINE
             while True:
                 answers = _cycle(watcher, controlword, positions)
                 positions.update({n: a.position_counts for n, a in answers.items()})
                 if set(answers) == set(NODES.values()) and all(
-                        decode_state(a.statusword) is goal for a in answers.values()):
+                    decode_state(a.statusword) is goal for a in answers.values()
+                ):
                     break
                 assert time.monotonic() < end, f'drives not {goal.value}: {answers}'
-        assert {split_cob_id(m.arbitration_id)[1] for m in watcher.of(CobFunction.TPDO1)} \
-            == set(NODES.values())
+        assert {split_cob_id(m.arbitration_id)[1] for m in watcher.of(CobFunction.TPDO1)} == set(
+            NODES.values()
+        )
         assert not watcher.of(CobFunction.EMCY)
 
         # The master dies: SIGKILL takes its BCM heartbeat with it. Each drive notices
@@ -147,9 +176,11 @@ def test_sim_drive_process_boots_answers_sync_and_stops_when_the_master_dies(ros
         beat.send_signal(signal.SIGKILL)
         beat.wait(timeout=30)
         killed = time.monotonic()
-        watcher.wait(lambda: len(watcher.of(CobFunction.EMCY)) >= 2, 'the drives\' EMCY')
-        emcys = {split_cob_id(m.arbitration_id)[1]: pdo.decode_emcy(m.data)
-                 for m in watcher.of(CobFunction.EMCY)}
+        watcher.wait(lambda: len(watcher.of(CobFunction.EMCY)) >= 2, "the drives' EMCY")
+        emcys = {
+            split_cob_id(m.arbitration_id)[1]: pdo.decode_emcy(m.data)
+            for m in watcher.of(CobFunction.EMCY)
+        }
         assert set(emcys) == set(NODES.values())
         assert all(e.error_code == 0x8130 for e in emcys.values()), emcys
         print(f'EMCY {time.monotonic() - killed:.3f} s after the kill')

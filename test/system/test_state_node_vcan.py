@@ -35,22 +35,43 @@ DEADLINE = 90.0  # s: a guard against a hang (the VM may emulate the CPU), not a
 
 def test_state_node_on_vcan0_publishes_the_drives_positions(ros_env):
     yaw, crank = -0.7, 0.5 * KIN.crank_limits(PARAMS['limits.tilt'])[1]
-    frames = [can.Message(arbitration_id=0x180 + NODE[j], is_extended_id=False,
-                          data=encode_tpdo1(0x1627, SCALING[j].to_counts(a)))
-              for j, a in (('yaw', yaw), ('crank', crank))]
+    frames = [
+        can.Message(
+            arbitration_id=0x180 + NODE[j],
+            is_extended_id=False,
+            data=encode_tpdo1(0x1627, SCALING[j].to_counts(a)),
+        )
+        for j, a in (('yaw', yaw), ('crank', crank))
+    ]
     foreign = [
         can.Message(arbitration_id=0x701, data=b'\x05', is_extended_id=False),  # heartbeat
         can.Message(arbitration_id=0x702, is_remote_frame=True, is_extended_id=False),
         can.Message(arbitration_id=0x18F, data=bytes(8), is_extended_id=False),
-        can.Message(arbitration_id=0x605, data=bytes([0x40, 0, 0x10, 0, 0, 0, 0, 0]),
-                    is_extended_id=False),
+        can.Message(
+            arbitration_id=0x605, data=bytes([0x40, 0, 0x10, 0, 0, 0, 0, 0]), is_extended_id=False
+        ),
         can.Message(arbitration_id=0x181, data=bytes(8), is_extended_id=False),  # refused
     ]
-    command = [sys.executable, '-m', 'spheroplat_ros.nodes.state_node', '--ros-args',
-               '--params-file', str(PLATFORM_YAML),
-               '-p', 'can.interface:=socketcan', '-p', 'can.channel:=vcan0']
-    proc = subprocess.Popen(command, env=ros_env, cwd=REPO_ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    command = [
+        sys.executable,
+        '-m',
+        'spheroplat_ros.nodes.state_node',
+        '--ros-args',
+        '--params-file',
+        str(PLATFORM_YAML),
+        '-p',
+        'can.interface:=socketcan',
+        '-p',
+        'can.channel:=vcan0',
+    ]
+    proc = subprocess.Popen(
+        command,
+        env=ros_env,
+        cwd=REPO_ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     context = Context()
     rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']))
     bus = can.Bus(interface='socketcan', channel='vcan0')
@@ -76,8 +97,9 @@ def test_state_node_on_vcan0_publishes_the_drives_positions(ros_env):
         coupler, output = KIN.passive_joints(crank)
         np.testing.assert_allclose(state.position[2:], [coupler, output], atol=1e-5)
         head = poses[-1].pose.position
-        np.testing.assert_allclose([head.x, head.y, head.z], KIN.head_position(yaw, crank),
-                                   atol=1e-5)
+        np.testing.assert_allclose(
+            [head.x, head.y, head.z], KIN.head_position(yaw, crank), atol=1e-5
+        )
         assert poses[-1].header.frame_id == 'base_link'
     finally:
         executor.shutdown()

@@ -38,9 +38,13 @@ def test_frame_times_cover_the_span_at_the_frame_rate():
 def test_mp4_and_gif_have_the_expected_frames(tiny_run, tmp_path):
     series = RunSeries.from_folder(tiny_run)
     done = []
-    result = animate_run(series, tmp_path / 'a.mp4', tmp_path / 'a.gif',
-                         AnimationOptions(fps=8.0, gif_every=2, gif_width_px=320),
-                         progress=lambda i, n: done.append((i, n)))
+    result = animate_run(
+        series,
+        tmp_path / 'a.mp4',
+        tmp_path / 'a.gif',
+        AnimationOptions(fps=8.0, gif_every=2, gif_width_px=320),
+        progress=lambda i, n: done.append((i, n)),
+    )
     assert result.frames == 9 and result.gif_frames == 5
     assert done[-1] == (9, 9)
     video = _mp4_frames(tmp_path / 'a.mp4')
@@ -57,8 +61,9 @@ def test_mp4_and_gif_have_the_expected_frames(tiny_run, tmp_path):
 
 
 def test_the_cli_renders_into_the_run_folder(tiny_run, capsys):
-    assert main(['animate', str(tiny_run.path), '--fps', '6', '--duration', '0.5',
-                 '--no-gif']) == 0
+    assert (
+        main(['animate', str(tiny_run.path), '--fps', '6', '--duration', '0.5', '--no-gif']) == 0
+    )
     assert 'animation:' in capsys.readouterr().out
     assert len(_mp4_frames(tiny_run.file('animation.mp4'))) == 4
     assert not tiny_run.has('animation.gif')
@@ -78,6 +83,10 @@ def test_the_run_plot_is_written(tiny_run, tmp_path):
 def test_a_run_without_joint_states_animates_its_setpoints(tmp_path):
     folder = write_synthetic_run(tmp_path / 'run', duration_s=0.5)
     folder.table_path('joint_states').unlink()
-    result = animate_run(RunSeries.from_folder(RunFolder(folder.path)), tmp_path / 'b.mp4',
-                         None, AnimationOptions(fps=4.0))
+    result = animate_run(
+        RunSeries.from_folder(RunFolder(folder.path)),
+        tmp_path / 'b.mp4',
+        None,
+        AnimationOptions(fps=4.0),
+    )
     assert result.frames == 3 and result.gif is None

@@ -35,31 +35,69 @@ from spheroplat_ros.core.parameters import ParameterSpec
 
 #: ``can.interface`` and ``can.channel``: the bus every node and tool opens (read-only).
 CAN_BUS_PARAMETERS: tuple[ParameterSpec, ...] = (
-    ParameterSpec('can.interface', str, '',
-                  'python-can interface: socketcan, udp_multicast, or virtual (one process)',
-                  read_only=True),
-    ParameterSpec('can.channel', str, '',
-                  'CAN channel: vcan0 (nothing real), can0 on the platform; udp_multicast: '
-                  'GROUP[:PORT]', read_only=True),
+    ParameterSpec(
+        'can.interface',
+        str,
+        '',
+        'python-can interface: socketcan, udp_multicast, or virtual (one process)',
+        read_only=True,
+    ),
+    ParameterSpec(
+        'can.channel',
+        str,
+        '',
+        'CAN channel: vcan0 (nothing real), can0 on the platform; udp_multicast: GROUP[:PORT]',
+        read_only=True,
+    ),
 )
 #: The CANopen cycle on that bus, which the driver keeps (read-only: cleanup, edit,
 #: configure).
 CAN_CYCLE_PARAMETERS: tuple[ParameterSpec, ...] = (
-    ParameterSpec('can.cycle_period', float, 's',
-                  'SYNC/RPDO cycle period (0.004: 250 Hz; 0.001 must work)', 0.0005, 0.1,
-                  read_only=True),
-    ParameterSpec('can.master_node_id', int, '',
-                  "the driver's CANopen node id (its heartbeat is 0x700 + id)", NODE_ID_MIN,
-                  NODE_ID_MAX, read_only=True),
-    ParameterSpec('can.master_heartbeat_period', float, 's',
-                  "the driver's heartbeat period; the drives consume it (0x1016)", 0.01, 10.0,
-                  read_only=True),
-    ParameterSpec('can.drive_heartbeat_period', float, 's',
-                  "each drive's heartbeat period (0x1017); lost after 3 periods", 0.01, 10.0,
-                  read_only=True),
-    ParameterSpec('can.tpdo_missing_cycles', int, 'cycles',
-                  'SYNC cycles without a TPDO1 before the driver quick-stops', 1, 1000,
-                  read_only=True),
+    ParameterSpec(
+        'can.cycle_period',
+        float,
+        's',
+        'SYNC/RPDO cycle period (0.004: 250 Hz; 0.001 must work)',
+        0.0005,
+        0.1,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'can.master_node_id',
+        int,
+        '',
+        "the driver's CANopen node id (its heartbeat is 0x700 + id)",
+        NODE_ID_MIN,
+        NODE_ID_MAX,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'can.master_heartbeat_period',
+        float,
+        's',
+        "the driver's heartbeat period; the drives consume it (0x1016)",
+        0.01,
+        10.0,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'can.drive_heartbeat_period',
+        float,
+        's',
+        "each drive's heartbeat period (0x1017); lost after 3 periods",
+        0.01,
+        10.0,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'can.tpdo_missing_cycles',
+        int,
+        'cycles',
+        'SYNC cycles without a TPDO1 before the driver quick-stops',
+        1,
+        1000,
+        read_only=True,
+    ),
 )
 
 UDP_MULTICAST = 'udp_multicast'
@@ -74,12 +112,14 @@ def split_udp_channel(channel: str) -> tuple[str, int]:
         address = ipaddress.IPv4Address(group)
         port = int(port_text) if port_text else UDP_DEFAULT_PORT
     except ValueError as exc:
-        raise ValueError(f'{UDP_MULTICAST} channel {channel!r}: want an IPv4 multicast '
-                         f'group and optionally a port, e.g. 239.74.163.1:43201 ({exc})'
-                         ) from exc
+        raise ValueError(
+            f'{UDP_MULTICAST} channel {channel!r}: want an IPv4 multicast '
+            f'group and optionally a port, e.g. 239.74.163.1:43201 ({exc})'
+        ) from exc
     if not address.is_multicast:
-        raise ValueError(f'{UDP_MULTICAST} channel {channel!r}: {group} is not a multicast '
-                         'group (224.0.0.0/4)')
+        raise ValueError(
+            f'{UDP_MULTICAST} channel {channel!r}: {group} is not a multicast group (224.0.0.0/4)'
+        )
     if not 1 <= port <= 65535:
         raise ValueError(f'{UDP_MULTICAST} channel {channel!r}: the port must be 1..65535')
     return group, port

@@ -236,4 +236,3 @@ def canplayer_command(
     ['canplayer', '-I', 'run/can.log', 'vcan0=can0']
     """
     return ['canplayer', '-I', str(log_path), *(f'{interface}={c}' for c in log_channels_)]
-

@@ -31,8 +31,15 @@ _STANDARD_ID_MAX = 0x7FF
 
 #: ``drives.<joint>.node_id``: where each drive answers on the bus (read-only everywhere).
 DRIVE_NODE_ID_PARAMETERS: tuple[ParameterSpec, ...] = (
-    ParameterSpec('drives.{joint}.node_id', int, '', 'CANopen node id of the {joint} drive',
-                  NODE_ID_MIN, NODE_ID_MAX, read_only=True),
+    ParameterSpec(
+        'drives.{joint}.node_id',
+        int,
+        '',
+        'CANopen node id of the {joint} drive',
+        NODE_ID_MIN,
+        NODE_ID_MAX,
+        read_only=True,
+    ),
 )
 
 
@@ -93,15 +100,31 @@ COB_ID_BASES: dict[CobFunction, int] = {
     CobFunction.LSS_MASTER: 0x7E5,
 }
 
-_PER_NODE = frozenset({
-    CobFunction.EMCY, CobFunction.TPDO1, CobFunction.RPDO1, CobFunction.TPDO2,
-    CobFunction.RPDO2, CobFunction.TPDO3, CobFunction.RPDO3, CobFunction.TPDO4,
-    CobFunction.RPDO4, CobFunction.SDO_TX, CobFunction.SDO_RX, CobFunction.HEARTBEAT,
-})
+_PER_NODE = frozenset(
+    {
+        CobFunction.EMCY,
+        CobFunction.TPDO1,
+        CobFunction.RPDO1,
+        CobFunction.TPDO2,
+        CobFunction.RPDO2,
+        CobFunction.TPDO3,
+        CobFunction.RPDO3,
+        CobFunction.TPDO4,
+        CobFunction.RPDO4,
+        CobFunction.SDO_TX,
+        CobFunction.SDO_RX,
+        CobFunction.HEARTBEAT,
+    }
+)
 _BROADCAST_IDS = {
     COB_ID_BASES[f]: f
-    for f in (CobFunction.NMT, CobFunction.SYNC, CobFunction.TIME, CobFunction.LSS_SLAVE,
-              CobFunction.LSS_MASTER)
+    for f in (
+        CobFunction.NMT,
+        CobFunction.SYNC,
+        CobFunction.TIME,
+        CobFunction.LSS_SLAVE,
+        CobFunction.LSS_MASTER,
+    )
 }
 #: Function code (bits 10..7) -> per-node object; EMCY shares its code with SYNC.
 _PER_NODE_BY_CODE = {COB_ID_BASES[f] >> 7: f for f in _PER_NODE}

@@ -153,8 +153,11 @@ class Cia402State(Enum):
     @property
     def power_enabled(self) -> bool:
         """True where the drive powers the motor: operation enabled, quick stop, fault reaction."""
-        return self in (Cia402State.OPERATION_ENABLED, Cia402State.QUICK_STOP_ACTIVE,
-                        Cia402State.FAULT_REACTION_ACTIVE)
+        return self in (
+            Cia402State.OPERATION_ENABLED,
+            Cia402State.QUICK_STOP_ACTIVE,
+            Cia402State.FAULT_REACTION_ACTIVE,
+        )
 
 
 class BitPattern(NamedTuple):
@@ -246,8 +249,14 @@ TRANSITIONS: dict[tuple[Cia402State, Trigger], tuple[Cia402State, int]] = {
     (_S.QUICK_STOP_ACTIVE, _E.QUICK_STOP_DONE): (_S.SWITCH_ON_DISABLED, 12),
     **{
         (state, _E.FAULT): (_S.FAULT_REACTION_ACTIVE, 13)
-        for state in (_S.NOT_READY_TO_SWITCH_ON, _S.SWITCH_ON_DISABLED, _S.READY_TO_SWITCH_ON,
-                      _S.SWITCHED_ON, _S.OPERATION_ENABLED, _S.QUICK_STOP_ACTIVE)
+        for state in (
+            _S.NOT_READY_TO_SWITCH_ON,
+            _S.SWITCH_ON_DISABLED,
+            _S.READY_TO_SWITCH_ON,
+            _S.SWITCHED_ON,
+            _S.OPERATION_ENABLED,
+            _S.QUICK_STOP_ACTIVE,
+        )
     },
     (_S.FAULT_REACTION_ACTIVE, _E.FAULT_REACTION_DONE): (_S.FAULT, 14),
     (_S.FAULT, _C.FAULT_RESET): (_S.SWITCH_ON_DISABLED, 15),
@@ -314,15 +323,22 @@ def _first_commands() -> Mapping[tuple[Cia402State, Cia402State], Cia402Command]
     """For every (from, to) pair: the command of the first step of a shortest path."""
     edges: dict[Cia402State, list[tuple[Cia402Command, Cia402State]]] = {s: [] for s in _S}
     # Order of preference among equally short paths: the table's command order.
-    for command in (_C.DISABLE_VOLTAGE, _C.FAULT_RESET, _C.SHUTDOWN, _C.SWITCH_ON,
-                    _C.ENABLE_OPERATION, _C.QUICK_STOP):
+    for command in (
+        _C.DISABLE_VOLTAGE,
+        _C.FAULT_RESET,
+        _C.SHUTDOWN,
+        _C.SWITCH_ON,
+        _C.ENABLE_OPERATION,
+        _C.QUICK_STOP,
+    ):
         for (source, trigger), (target, _number) in TRANSITIONS.items():
             if trigger is command and (command, target) not in edges[source]:
                 edges[source].append((command, target))
     table: dict[tuple[Cia402State, Cia402State], Cia402Command] = {}
     for origin in _S:
         queue: deque[tuple[Cia402State, Cia402Command]] = deque(
-            (target, command) for command, target in edges[origin])
+            (target, command) for command, target in edges[origin]
+        )
         seen = {origin}
         while queue:
             reached, first = queue.popleft()

@@ -17,8 +17,13 @@ import math
 MAX_FRAME_AGE = 1.0
 
 
-def arrival_time(frame_timestamp: float, wall_now: float, now: float,
-                 not_before: float = -math.inf, max_age: float = MAX_FRAME_AGE) -> float:
+def arrival_time(
+    frame_timestamp: float,
+    wall_now: float,
+    now: float,
+    not_before: float = -math.inf,
+    max_age: float = MAX_FRAME_AGE,
+) -> float:
     """When (on the local clock, s) a frame stamped ``frame_timestamp`` arrived.
 
     ``wall_now`` is the present on the frames' time base (Unix time, s) and ``now`` on

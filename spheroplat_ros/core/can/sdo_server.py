@@ -214,8 +214,12 @@ class SdoServer:
                 return self._upload_segment(command)
             raise SdoAbort(SdoAbortCode.COMMAND_SPECIFIER_INVALID, f'specifier {specifier}')
         except SdoAbort as abort:
-            key = self._transfer.key if self._transfer is not None and specifier in (
-                _CCS_DOWNLOAD_SEGMENT, _CCS_UPLOAD_SEGMENT) else (index, sub)
+            key = (
+                self._transfer.key
+                if self._transfer is not None
+                and specifier in (_CCS_DOWNLOAD_SEGMENT, _CCS_UPLOAD_SEGMENT)
+                else (index, sub)
+            )
             self._transfer = None
             logger.debug('%s', abort)
             return _REQUEST.pack(_ABORT, key[0], key[1], _SIZE.pack(int(abort.code)))
@@ -224,8 +228,11 @@ class SdoServer:
     def _entry(self, key: ObjectKey) -> ObjectEntry:
         entry = self.objects.get(key)
         if entry is None:
-            code = (SdoAbortCode.SUBINDEX_DOES_NOT_EXIST if key[0] in self._indices
-                    else SdoAbortCode.OBJECT_DOES_NOT_EXIST)
+            code = (
+                SdoAbortCode.SUBINDEX_DOES_NOT_EXIST
+                if key[0] in self._indices
+                else SdoAbortCode.OBJECT_DOES_NOT_EXIST
+            )
             raise SdoAbort(code, f'0x{key[0]:04X}:{key[1]}')
         return entry
 
@@ -235,8 +242,7 @@ class SdoServer:
             raise SdoAbort(SdoAbortCode.WRITE_READ_ONLY, entry.name)
         size = entry.data_type.size
         if size is not None and len(raw) != size:
-            code = (SdoAbortCode.LENGTH_TOO_HIGH if len(raw) > size
-                    else SdoAbortCode.LENGTH_TOO_LOW)
+            code = SdoAbortCode.LENGTH_TOO_HIGH if len(raw) > size else SdoAbortCode.LENGTH_TOO_LOW
             raise SdoAbort(code, f'{entry.name}: {len(raw)} bytes, needs {size}')
         self._write(key[0], key[1], entry.check(entry.data_type.decode(raw)))
 
@@ -267,7 +273,7 @@ class SdoServer:
         if toggle != transfer.toggle:
             raise SdoAbort(SdoAbortCode.TOGGLE_BIT_NOT_ALTERNATED, 'download segment')
         unused = (command >> 1) & 0x07
-        transfer.data += payload[:_SEGMENT_DATA - unused]
+        transfer.data += payload[: _SEGMENT_DATA - unused]
         transfer.toggle ^= _TOGGLE
         if command & _LAST_SEGMENT:
             self._transfer = None
@@ -285,8 +291,9 @@ class SdoServer:
             command = _SCS_INITIATE_UPLOAD | unused << 2 | _EXPEDITED | _SIZE_INDICATED
             return _REQUEST.pack(command, key[0], key[1], data.ljust(_EXPEDITED_DATA, b'\0'))
         self._transfer = _Transfer(key, upload=True, data=data)
-        return _REQUEST.pack(_SCS_INITIATE_UPLOAD | _SIZE_INDICATED, key[0], key[1],
-                             _SIZE.pack(len(data)))
+        return _REQUEST.pack(
+            _SCS_INITIATE_UPLOAD | _SIZE_INDICATED, key[0], key[1], _SIZE.pack(len(data))
+        )
 
     def _upload_segment(self, command: int) -> bytes:
         transfer = self._transfer
@@ -300,8 +307,12 @@ class SdoServer:
         last = not transfer.data
         if last:
             self._transfer = None
-        response = (_SCS_UPLOAD_SEGMENT | toggle | (_SEGMENT_DATA - len(chunk)) << 1
-                    | (_LAST_SEGMENT if last else 0))
+        response = (
+            _SCS_UPLOAD_SEGMENT
+            | toggle
+            | (_SEGMENT_DATA - len(chunk)) << 1
+            | (_LAST_SEGMENT if last else 0)
+        )
         return bytes([response]) + chunk.ljust(_SEGMENT_DATA, b'\0')
 
 

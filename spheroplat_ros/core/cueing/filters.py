@@ -130,13 +130,15 @@ class TransferFunction:
                 period = 2.0 * math.tan(w0 * dt / 2.0) / w0
             ad, bd, cd, dd, _ = signal.cont2discrete((a, b, c2, d2), period, method='bilinear')
         return DiscreteFilter(
-            np.asarray(ad, dtype=float), np.asarray(bd, dtype=float).reshape(-1),
-            np.asarray(cd, dtype=float), np.asarray(dd, dtype=float).reshape(-1), dt, self,
+            np.asarray(ad, dtype=float),
+            np.asarray(bd, dtype=float).reshape(-1),
+            np.asarray(cd, dtype=float),
+            np.asarray(dd, dtype=float).reshape(-1),
+            dt,
+            self,
         )
 
-    def filter_series(
-        self, u: ArrayLike, dt: float, method: Discretisation = 'zoh'
-    ) -> FloatArray:
+    def filter_series(self, u: ArrayLike, dt: float, method: Discretisation = 'zoh') -> FloatArray:
         """Filter a whole sampled series ``u`` (period ``dt`` s, held) from rest; vectorised."""
         b, a = self.discretise(dt, method).coefficients()
         return np.asarray(signal.lfilter(b, a, np.asarray(u, dtype=float)), dtype=np.float64)
@@ -248,8 +250,21 @@ class FilterStepper:
     """
 
     __slots__ = (
-        '_a00', '_a01', '_a10', '_a11', '_b0', '_b1', '_c00', '_c01', '_c10', '_c11',
-        '_d0', '_d1', '_x0', '_x1', 'filter',
+        '_a00',
+        '_a01',
+        '_a10',
+        '_a11',
+        '_b0',
+        '_b1',
+        '_c00',
+        '_c01',
+        '_c10',
+        '_c11',
+        '_d0',
+        '_d1',
+        '_x0',
+        '_x1',
+        'filter',
     )
 
     def __init__(self, discrete: DiscreteFilter) -> None:
@@ -278,8 +293,10 @@ class FilterStepper:
 
     def output(self, u: float) -> tuple[float, float]:
         """(y, ẏ) that ``step(u)`` would return, without advancing."""
-        return (self._c00 * self._x0 + self._c01 * self._x1 + self._d0 * u,
-                self._c10 * self._x0 + self._c11 * self._x1 + self._d1 * u)
+        return (
+            self._c00 * self._x0 + self._c01 * self._x1 + self._d0 * u,
+            self._c10 * self._x0 + self._c11 * self._x1 + self._d1 * u,
+        )
 
     def reset(self) -> None:
         """Back to rest (zero state)."""

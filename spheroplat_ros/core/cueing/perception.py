@@ -84,7 +84,8 @@ THRESHOLDS: dict[str, float] = {
 
 
 def perceived_specific_force(
-    f: ArrayLike, dt: float,
+    f: ArrayLike,
+    dt: float,
     adapted_to: tuple[float, float, float] = (0.0, 0.0, STANDARD_GRAVITY),
 ) -> NDArray[np.float64]:
     """Perceived specific force (m/s²) of a series ``f`` (N, 3) sampled every ``dt`` s.
@@ -100,8 +101,9 @@ def perceived_angular_velocity(w: ArrayLike, dt: float) -> NDArray[np.float64]:
     return _filter_columns(CANAL.transfer_function(), w, dt, (0.0, 0.0, 0.0))
 
 
-def _filter_columns(tf: TransferFunction, x: ArrayLike, dt: float,
-                    adapted_to: tuple[float, float, float]) -> NDArray[np.float64]:
+def _filter_columns(
+    tf: TransferFunction, x: ArrayLike, dt: float, adapted_to: tuple[float, float, float]
+) -> NDArray[np.float64]:
     """Filter each column, starting at equilibrium for ``adapted_to``."""
     series = np.asarray(x, dtype=np.float64)
     out = np.empty_like(series)

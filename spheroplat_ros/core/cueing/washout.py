@@ -102,10 +102,12 @@ class CueingError(ValueError):
 def _filter_parameters(prefix: str, what: str, gain_unit: str) -> list[ParameterSpec]:
     return [
         ParameterSpec(f'{prefix}.order', int, '', f'{what}: filter order', 1, 2),
-        ParameterSpec(f'{prefix}.frequency', float, 'rad/s', f'{what}: natural frequency ω',
-                      0.01, 100.0),
-        ParameterSpec(f'{prefix}.damping', float, '', f'{what}: damping ratio ζ (order 2)',
-                      0.05, 10.0),
+        ParameterSpec(
+            f'{prefix}.frequency', float, 'rad/s', f'{what}: natural frequency ω', 0.01, 100.0
+        ),
+        ParameterSpec(
+            f'{prefix}.damping', float, '', f'{what}: damping ratio ζ (order 2)', 0.05, 10.0
+        ),
         ParameterSpec(f'{prefix}.gain', float, gain_unit, f'{what}: gain k', 0.0, 2.0),
     ]
 
@@ -114,55 +116,156 @@ def _filter_parameters(prefix: str, what: str, gain_unit: str) -> list[Parameter
 #: input convention and the output rate may change at run time
 #: (:meth:`ClassicalWashout.check_reconfigure` says which changes the cueing can take).
 CUEING_PARAMETERS: tuple[ParameterSpec, ...] = (
-    ParameterSpec('cueing.mode', str, '',
-                  'heading: yaw follows the vehicle, crank renders longitudinal cues; '
-                  'spherical: the plane turns toward the horizontal force (telexistence '
-                  'with a heading-compensating HMD)', choices=('heading', 'spherical'),
-                  read_only=True),
-    ParameterSpec('cueing.input_convention', str, '',
-                  'frame, gravity and sign convention of the inputs (a preset name)',
-                  choices=tuple(PRESETS), read_only=True),
-    ParameterSpec('cueing.accel_includes_gravity', bool, '',
-                  'vehicle/accel carries specific force with gravity (true) or kinematic '
-                  'acceleration (false)'),
-    ParameterSpec('cueing.output_rate', float, 'Hz', 'rate of platform/setpoint', 10.0, 2000.0,
-                  read_only=True),
-    ParameterSpec('cueing.interpolation', str, '',
-                  'hold: each input sample held; linear: ramped to over one input interval',
-                  choices=('hold', 'linear')),
-    ParameterSpec('cueing.discretisation', str, '',
-                  'zoh (exact for held input) or tustin (prewarped at each ω)',
-                  choices=tuple(DISCRETISATIONS)),
-    ParameterSpec('cueing.stale_timeout', float, 's',
-                  'input older than this is stale: return to neutral', 0.01, 5.0),
-    ParameterSpec('cueing.stale_return_time', float, 's',
-                  'shortest return to neutral of the rotational channels', 0.1, 60.0),
-    ParameterSpec('cueing.stale_yaw_rate', float, 'rad/s',
-                  'turntable speed of the return to neutral', 0.005, 1.5),
-    ParameterSpec('cueing.max_specific_force', float, 'm/s²',
-                  'larger |specific force| is refused as absurd', 1.0, 1000.0),
-    ParameterSpec('cueing.max_angular_velocity', float, 'rad/s',
-                  'larger |angular velocity| is refused as absurd', 0.1, 1000.0),
-    ParameterSpec('cueing.tilt_rate_limit', float, 'rad/s',
-                  'tilt-coordination rate limit, below the perception threshold', 0.001, 1.0),
-    ParameterSpec('cueing.tilt_acceleration_limit', float, 'rad/s²',
-                  'tilt-coordination acceleration limit', 0.001, 20.0),
-    ParameterSpec('cueing.saturation_knee', float, '',
-                  'soft saturation starts at this fraction of a limit', 0.1, 0.99),
-    *_filter_parameters('cueing.tilt', 'tilt coordination low-pass of f_x',
-                        'rendered / vehicle force'),
+    ParameterSpec(
+        'cueing.mode',
+        str,
+        '',
+        'heading: yaw follows the vehicle, crank renders longitudinal cues; '
+        'spherical: the plane turns toward the horizontal force (telexistence '
+        'with a heading-compensating HMD)',
+        choices=('heading', 'spherical'),
+        read_only=True,
+    ),
+    ParameterSpec(
+        'cueing.input_convention',
+        str,
+        '',
+        'frame, gravity and sign convention of the inputs (a preset name)',
+        choices=tuple(PRESETS),
+        read_only=True,
+    ),
+    ParameterSpec(
+        'cueing.accel_includes_gravity',
+        bool,
+        '',
+        'vehicle/accel carries specific force with gravity (true) or kinematic '
+        'acceleration (false)',
+    ),
+    ParameterSpec(
+        'cueing.output_rate',
+        float,
+        'Hz',
+        'rate of platform/setpoint',
+        10.0,
+        2000.0,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'cueing.interpolation',
+        str,
+        '',
+        'hold: each input sample held; linear: ramped to over one input interval',
+        choices=('hold', 'linear'),
+    ),
+    ParameterSpec(
+        'cueing.discretisation',
+        str,
+        '',
+        'zoh (exact for held input) or tustin (prewarped at each ω)',
+        choices=tuple(DISCRETISATIONS),
+    ),
+    ParameterSpec(
+        'cueing.stale_timeout',
+        float,
+        's',
+        'input older than this is stale: return to neutral',
+        0.01,
+        5.0,
+    ),
+    ParameterSpec(
+        'cueing.stale_return_time',
+        float,
+        's',
+        'shortest return to neutral of the rotational channels',
+        0.1,
+        60.0,
+    ),
+    ParameterSpec(
+        'cueing.stale_yaw_rate',
+        float,
+        'rad/s',
+        'turntable speed of the return to neutral',
+        0.005,
+        1.5,
+    ),
+    ParameterSpec(
+        'cueing.max_specific_force',
+        float,
+        'm/s²',
+        'larger |specific force| is refused as absurd',
+        1.0,
+        1000.0,
+    ),
+    ParameterSpec(
+        'cueing.max_angular_velocity',
+        float,
+        'rad/s',
+        'larger |angular velocity| is refused as absurd',
+        0.1,
+        1000.0,
+    ),
+    ParameterSpec(
+        'cueing.tilt_rate_limit',
+        float,
+        'rad/s',
+        'tilt-coordination rate limit, below the perception threshold',
+        0.001,
+        1.0,
+    ),
+    ParameterSpec(
+        'cueing.tilt_acceleration_limit',
+        float,
+        'rad/s²',
+        'tilt-coordination acceleration limit',
+        0.001,
+        20.0,
+    ),
+    ParameterSpec(
+        'cueing.saturation_knee',
+        float,
+        '',
+        'soft saturation starts at this fraction of a limit',
+        0.1,
+        0.99,
+    ),
+    *_filter_parameters(
+        'cueing.tilt', 'tilt coordination low-pass of f_x', 'rendered / vehicle force'
+    ),
     *_filter_parameters('cueing.onset', 'onset high-pass of f_x', ''),
-    *_filter_parameters('cueing.pitch', 'rotational high-pass of the pitch rate',
-                        'rad of tilt per rad of vehicle pitch'),
-    *_filter_parameters('cueing.yaw', 'yaw washout high-pass of the yaw rate',
-                        'rad of turntable per rad of vehicle yaw'),
-    ParameterSpec('cueing.spherical.yaw_rate_limit', float, 'rad/s',
-                  'spherical mode: turntable rate limit, below the yaw threshold', 0.001, 1.5),
-    ParameterSpec('cueing.spherical.yaw_acceleration_limit', float, 'rad/s²',
-                  'spherical mode: turntable acceleration limit', 0.001, 3.0),
-    ParameterSpec('cueing.spherical.deadband', float, 'm/s²',
-                  'spherical mode: below this horizontal force the plane holds its heading',
-                  0.0, 5.0),
+    *_filter_parameters(
+        'cueing.pitch',
+        'rotational high-pass of the pitch rate',
+        'rad of tilt per rad of vehicle pitch',
+    ),
+    *_filter_parameters(
+        'cueing.yaw',
+        'yaw washout high-pass of the yaw rate',
+        'rad of turntable per rad of vehicle yaw',
+    ),
+    ParameterSpec(
+        'cueing.spherical.yaw_rate_limit',
+        float,
+        'rad/s',
+        'spherical mode: turntable rate limit, below the yaw threshold',
+        0.001,
+        1.5,
+    ),
+    ParameterSpec(
+        'cueing.spherical.yaw_acceleration_limit',
+        float,
+        'rad/s²',
+        'spherical mode: turntable acceleration limit',
+        0.001,
+        3.0,
+    ),
+    ParameterSpec(
+        'cueing.spherical.deadband',
+        float,
+        'm/s²',
+        'spherical mode: below this horizontal force the plane holds its heading',
+        0.0,
+        5.0,
+    ),
 )
 
 PARAMETERS_BY_NAME = {p.name: p for p in CUEING_PARAMETERS}
@@ -174,7 +277,6 @@ CHANNELS: dict[str, tuple[FilterKind, bool]] = {
     'pitch': ('highpass', True),
     'yaw': ('highpass', True),
 }
-
 
 
 @dataclass(frozen=True)
@@ -277,8 +379,9 @@ class VehicleSample:
     angular_velocity: Vector | None = None
 
 
-def check_sample(sample: VehicleSample, max_specific_force: float,
-                 max_angular_velocity: float) -> str | None:
+def check_sample(
+    sample: VehicleSample, max_specific_force: float, max_angular_velocity: float
+) -> str | None:
     """Return why ``sample`` must be refused (NaN, inf, absurd), or ``None`` if it is fine."""
     if not math.isfinite(sample.time):
         return f'sample time {sample.time!r} is not finite'
@@ -287,16 +390,20 @@ def check_sample(sample: VehicleSample, max_specific_force: float,
         return f'specific force {tuple(f)!r} m/s² is not finite'
     norm = math.hypot(*f)
     if norm > max_specific_force:
-        return (f'|specific force| = {norm:.3g} m/s² exceeds cueing.max_specific_force '
-                f'= {max_specific_force:g} m/s²')
+        return (
+            f'|specific force| = {norm:.3g} m/s² exceeds cueing.max_specific_force '
+            f'= {max_specific_force:g} m/s²'
+        )
     w = sample.angular_velocity
     if w is not None:
         if len(w) != 3 or not all(math.isfinite(v) for v in w):
             return f'angular velocity {tuple(w)!r} rad/s is not finite'
         norm = math.hypot(*w)
         if norm > max_angular_velocity:
-            return (f'|angular velocity| = {norm:.3g} rad/s exceeds '
-                    f'cueing.max_angular_velocity = {max_angular_velocity:g} rad/s')
+            return (
+                f'|angular velocity| = {norm:.3g} rad/s exceeds '
+                f'cueing.max_angular_velocity = {max_angular_velocity:g} rad/s'
+            )
     return None
 
 
@@ -375,8 +482,9 @@ class TiltToCrank:
     tests check it against the closed form).
     """
 
-    def __init__(self, kinematics: PlatformKinematics, tilt_limit: float,
-                 points: int = 1025) -> None:
+    def __init__(
+        self, kinematics: PlatformKinematics, tilt_limit: float, points: int = 1025
+    ) -> None:
         self.tilt_limit = tilt_limit
         grid = np.linspace(-tilt_limit, tilt_limit, points)
         crank = kinematics.crank_from_tilt(grid)
@@ -398,10 +506,18 @@ class TiltToCrank:
         p0, p1 = self._crank[i], self._crank[i + 1]
         m0, m1 = self._slope[i] * h, self._slope[i + 1] * h
         s2, s3 = s * s, s * s * s
-        value = ((2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * m0
-                 + (-2 * s3 + 3 * s2) * p1 + (s3 - s2) * m1)
-        slope = ((6 * s2 - 6 * s) * p0 + (3 * s2 - 4 * s + 1) * m0
-                 + (-6 * s2 + 6 * s) * p1 + (3 * s2 - 2 * s) * m1) / h
+        value = (
+            (2 * s3 - 3 * s2 + 1) * p0
+            + (s3 - 2 * s2 + s) * m0
+            + (-2 * s3 + 3 * s2) * p1
+            + (s3 - s2) * m1
+        )
+        slope = (
+            (6 * s2 - 6 * s) * p0
+            + (3 * s2 - 4 * s + 1) * m0
+            + (-6 * s2 + 6 * s) * p1
+            + (3 * s2 - 2 * s) * m1
+        ) / h
         return value, slope
 
 
@@ -433,8 +549,9 @@ class Fade:
         return value, rate
 
     @classmethod
-    def of(cls, now: float, position: float, velocity: float, min_duration: float,
-           max_rate: float) -> Fade:
+    def of(
+        cls, now: float, position: float, velocity: float, min_duration: float, max_rate: float
+    ) -> Fade:
         """Return a fade from (position, velocity) whose rate stays within ``max_rate``.
 
         The rate never exceeds ``max_rate`` (rad/s), or the starting ``velocity`` if that
@@ -497,12 +614,19 @@ def _steppers(config: CueingConfig) -> _Channels:
         tf = spec.transfer_function()
         return tf.discretise(config.dt, config.discretisation, prewarp).stepper()
 
-    return _Channels(make(config.tilt), make(config.onset), make(config.tilt),
-                     make(config.onset), make(config.pitch), make(config.yaw))
+    return _Channels(
+        make(config.tilt),
+        make(config.onset),
+        make(config.tilt),
+        make(config.onset),
+        make(config.pitch),
+        make(config.yaw),
+    )
 
 
-def _aligned_component(fx: float, fy: float, fx_rate: float, fy_rate: float, psi: float,
-                       psi_rate: float) -> tuple[float, float]:
+def _aligned_component(
+    fx: float, fy: float, fx_rate: float, fy_rate: float, psi: float, psi_rate: float
+) -> tuple[float, float]:
     """Force (m/s²) to render along the linkage plane at ψ, and its rate, in spherical mode.
 
     The plain projection a = F·e(ψ) would, while the plane is still turning toward F,
@@ -541,8 +665,13 @@ class ClassicalWashout:
     (rad). Every :meth:`step` returns setpoints within the joint limits.
     """
 
-    def __init__(self, config: CueingConfig, kinematics: PlatformKinematics,
-                 limits: Mapping[str, JointLimits], tilt_limit: float) -> None:
+    def __init__(
+        self,
+        config: CueingConfig,
+        kinematics: PlatformKinematics,
+        limits: Mapping[str, JointLimits],
+        tilt_limit: float,
+    ) -> None:
         self.kinematics = kinematics
         self.limits = dict(limits)
         self.tilt_limit = float(tilt_limit)
@@ -564,8 +693,9 @@ class ClassicalWashout:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_parameters(cls, params: Mapping[str, Any],
-                        config: CueingConfig | None = None) -> ClassicalWashout:
+    def from_parameters(
+        cls, params: Mapping[str, Any], config: CueingConfig | None = None
+    ) -> ClassicalWashout:
         """Build from the flat parameters of ``config/platform.yaml``.
 
         Geometry, limits and cueing come from ``params``; ``config`` overrides the
@@ -612,13 +742,16 @@ class ClassicalWashout:
         cfg = self.config
         reason = check_sample(sample, cfg.max_specific_force, cfg.max_angular_velocity)
         if reason is None and self._input.time is not None and sample.time < self._input.time:
-            reason = (f'sample time {sample.time:.6f} s is older than the last one '
-                      f'({self._input.time:.6f} s)')
+            reason = (
+                f'sample time {sample.time:.6f} s is older than the last one '
+                f'({self._input.time:.6f} s)'
+            )
         if reason is not None:
             self.refused += 1
             return reason
-        continuing = (self._input.time is not None
-                      and sample.time - self._input.time <= cfg.stale_timeout)
+        continuing = (
+            self._input.time is not None and sample.time - self._input.time <= cfg.stale_timeout
+        )
         self._input.submit(sample, continuing and not self._stale)
         return None
 
@@ -637,10 +770,20 @@ class ClassicalWashout:
         cfg, ch = self.config, self._channels
         tilt, tilt_rate = self._tilt_fade.at(now)
         yaw, yaw_rate = self._yaw_fade.at(now)
-        self._tilt_fade = Fade.of(now, tilt + ch.last_pitch[0], tilt_rate + ch.last_pitch[1],
-                                  cfg.stale_return_time, cfg.tilt_rate_limit)
-        self._yaw_fade = Fade.of(now, yaw + ch.last_yaw[0], yaw_rate + ch.last_yaw[1],
-                                 cfg.stale_return_time, cfg.stale_yaw_rate)
+        self._tilt_fade = Fade.of(
+            now,
+            tilt + ch.last_pitch[0],
+            tilt_rate + ch.last_pitch[1],
+            cfg.stale_return_time,
+            cfg.tilt_rate_limit,
+        )
+        self._yaw_fade = Fade.of(
+            now,
+            yaw + ch.last_yaw[0],
+            yaw_rate + ch.last_yaw[1],
+            cfg.stale_return_time,
+            cfg.stale_yaw_rate,
+        )
         ch.last_pitch = ch.last_yaw = (0.0, 0.0)
 
     def _resume(self, now: float) -> None:
@@ -668,7 +811,8 @@ class ClassicalWashout:
             raise CueingError('cueing.spherical.yaw_rate_limit exceeds limits.yaw_velocity')
         if config.spherical_yaw_acceleration_limit > yaw.max_acceleration:
             raise CueingError(
-                'cueing.spherical.yaw_acceleration_limit exceeds limits.yaw_acceleration')
+                'cueing.spherical.yaw_acceleration_limit exceeds limits.yaw_acceleration'
+            )
 
     def reconfigure(self, config: CueingConfig) -> None:
         """Take new settings at run time without a jump in the setpoints.
@@ -694,8 +838,12 @@ class ClassicalWashout:
             for stepper, y in ((ch.tilt_x, lp_out[0]), (ch.tilt_y, lp_out[1])):
                 if stepper.filter.continuous.dc_gain != 0.0:
                     stepper.reset_to_output(y)
-            for stepper, u in ((ch.onset_x, f[0]), (ch.onset_y, f[1]), (ch.pitch, w[1]),
-                               (ch.yaw, w[2])):
+            for stepper, u in (
+                (ch.onset_x, f[0]),
+                (ch.onset_y, f[1]),
+                (ch.pitch, w[1]),
+                (ch.yaw, w[2]),
+            ):
                 if stepper.filter.continuous.dc_gain == 0.0:
                     stepper.reset_to_equilibrium(u)  # output 0: no kick from the change
         self._tilt_limiter = self._carry(self._tilt_limiter, self._make_tilt_limiter(config))
@@ -712,8 +860,7 @@ class ClassicalWashout:
     def step(self, now: float) -> CueingOutput:
         """Advance one output period ending at ``now`` (s); return the setpoints."""
         cfg = self.config
-        fresh = (self._input.time is not None
-                 and now - self._input.time <= cfg.stale_timeout)
+        fresh = self._input.time is not None and now - self._input.time <= cfg.stale_timeout
         if fresh and self._stale:
             self._resume(now)
         elif not fresh and not self._stale:
@@ -750,8 +897,9 @@ class ClassicalWashout:
         yaw_rate = ch.last_yaw[1] + yaw_fade_rate
         rng = self.limits['yaw'].range
         if not rng.continuous:  # washout beyond a turntable end stop: squeeze, never clip
-            yaw, slope = soft_clamp_with_slope(yaw, rng.lower, rng.upper,
-                                               self.config.saturation_knee)
+            yaw, slope = soft_clamp_with_slope(
+                yaw, rng.lower, rng.upper, self.config.saturation_knee
+            )
             yaw_rate *= slope
         return tilt, tilt_rate, yaw, yaw_rate
 
@@ -773,7 +921,8 @@ class ClassicalWashout:
                 plane_target = self._plane_target(math.atan2(fy, fx), psi)
             else:  # hold: brake to the nearest stop
                 plane_target = psi + psi_rate * abs(psi_rate) / (
-                    2.0 * self._plane.limits.max_acceleration)
+                    2.0 * self._plane.limits.max_acceleration
+                )
         else:
             target = target_rate = 0.0
             plane_target = 0.0
@@ -792,8 +941,11 @@ class ClassicalWashout:
         for candidate in (direction, direction + math.pi):
             near = psi + math.remainder(candidate - psi, 2.0 * math.pi)
             if not rng.continuous:
-                inside = [near + k * 2.0 * math.pi for k in (-1, 0, 1)
-                          if rng.contains(near + k * 2.0 * math.pi)]
+                inside = [
+                    near + k * 2.0 * math.pi
+                    for k in (-1, 0, 1)
+                    if rng.contains(near + k * 2.0 * math.pi)
+                ]
                 near = min(inside, key=lambda a: abs(a - psi)) if inside else rng.clamp(near)
             options.append(near)
         errors = [abs(a - psi) for a in options]
@@ -801,4 +953,3 @@ class ClassicalWashout:
         if errors[other] < errors[self._plane_choice] - math.radians(20.0):
             self._plane_choice = other
         return options[self._plane_choice]
-

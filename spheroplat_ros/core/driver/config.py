@@ -42,26 +42,64 @@ TICKS_PER_HEARTBEAT = 4
 #: ``driver.*``: the CANopen master's own parameters; only the setpoint timeout may change
 #: at run time (the node applies it to the running master).
 DRIVER_PARAMETERS: tuple[ParameterSpec, ...] = (
-    ParameterSpec('driver.setpoint_timeout', float, 's',
-                  'without a platform/setpoint for this long the joints ramp to neutral, then '
-                  'hold', 0.001, 10.0),
-    ParameterSpec('driver.use_bcm_sync', bool, '',
-                  "SYNC from the kernel's broadcast manager (socketcan only), not from Python",
-                  read_only=True),
-    ParameterSpec('driver.startup_timeout', float, 's',
-                  'allowed for boot-up, SDO configuration and enabling, each', 0.1, 600.0,
-                  read_only=True),
-    ParameterSpec('driver.sdo_timeout', float, 's',
-                  'the SDO client waits this long for each response (start-up only)', 0.01,
-                  60.0, read_only=True),
-    ParameterSpec('driver.quick_stop_option', int, '',
-                  '0x605A written to the drives; 6: quick-stop ramp, then stay in quick stop '
-                  'active', 0, 8, read_only=True),
-    ParameterSpec('driver.autostart', bool, '',
-                  'configure and activate at start, without a lifecycle manager',
-                  read_only=True),
-    ParameterSpec('driver.diagnostics_period', float, 's', "period of the driver's /diagnostics",
-                  0.01, 60.0, read_only=True),
+    ParameterSpec(
+        'driver.setpoint_timeout',
+        float,
+        's',
+        'without a platform/setpoint for this long the joints ramp to neutral, then hold',
+        0.001,
+        10.0,
+    ),
+    ParameterSpec(
+        'driver.use_bcm_sync',
+        bool,
+        '',
+        "SYNC from the kernel's broadcast manager (socketcan only), not from Python",
+        read_only=True,
+    ),
+    ParameterSpec(
+        'driver.startup_timeout',
+        float,
+        's',
+        'allowed for boot-up, SDO configuration and enabling, each',
+        0.1,
+        600.0,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'driver.sdo_timeout',
+        float,
+        's',
+        'the SDO client waits this long for each response (start-up only)',
+        0.01,
+        60.0,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'driver.quick_stop_option',
+        int,
+        '',
+        '0x605A written to the drives; 6: quick-stop ramp, then stay in quick stop active',
+        0,
+        8,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'driver.autostart',
+        bool,
+        '',
+        'configure and activate at start, without a lifecycle manager',
+        read_only=True,
+    ),
+    ParameterSpec(
+        'driver.diagnostics_period',
+        float,
+        's',
+        "period of the driver's /diagnostics",
+        0.01,
+        60.0,
+        read_only=True,
+    ),
 )
 
 
@@ -109,8 +147,14 @@ class MasterConfig:
     realtime_priority: int = 0
 
     def __post_init__(self) -> None:
-        positive = ('cycle_period', 'master_heartbeat_period', 'drive_heartbeat_period',
-                    'setpoint_timeout', 'startup_timeout', 'sdo_timeout')
+        positive = (
+            'cycle_period',
+            'master_heartbeat_period',
+            'drive_heartbeat_period',
+            'setpoint_timeout',
+            'startup_timeout',
+            'sdo_timeout',
+        )
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0.0):

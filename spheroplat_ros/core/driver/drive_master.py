@@ -174,15 +174,20 @@ class DriveMaster:
         self._network = canopen.Network(bus)
         self._drives: list[_Drive] = []
         for drive in config.drives:
-            sdo = SdoClient(cob_id(CobFunction.SDO_RX, drive.node_id),
-                            cob_id(CobFunction.SDO_TX, drive.node_id), ObjectDictionary())
+            sdo = SdoClient(
+                cob_id(CobFunction.SDO_RX, drive.node_id),
+                cob_id(CobFunction.SDO_TX, drive.node_id),
+                ObjectDictionary(),
+            )
             sdo.network = self._network
             sdo.RESPONSE_TIMEOUT = config.sdo_timeout
             self._network.subscribe(sdo.tx_cobid, sdo.on_response)
             obs = DriveObservation(
-                drive.name, drive.node_id,
+                drive.name,
+                drive.node_id,
                 following_error_window_counts=drive.following_error_window_counts,
-                position_range_counts=drive.counts_range)
+                position_range_counts=drive.counts_range,
+            )
             self._drives.append(_Drive(drive, obs, MotionLimiter.for_joint(drive.limits), sdo))
         self._by_node = {d.config.node_id: d for d in self._drives}
         self.bus_obs = BusObservation()
@@ -209,9 +214,12 @@ class DriveMaster:
         with self._lock:
             if self._receiver is None:
                 self._receiver = ReceiveThread(
-                    self.bus, lambda msg: self.handle_frame(msg, self.clock()),
-                    self.handle_receive_error, 'drive-receive',
-                    self.config.realtime_priority).start()
+                    self.bus,
+                    lambda msg: self.handle_frame(msg, self.clock()),
+                    self.handle_receive_error,
+                    'drive-receive',
+                    self.config.realtime_priority,
+                ).start()
             receiver = self._receiver
         return receiver.grant
 
@@ -271,8 +279,9 @@ class DriveMaster:
                     self._on_emcy(drive, msg.data)
             except FrameError as exc:
                 drive.obs.malformed += 1
-                logger.warning('%s: malformed %s frame refused: %s', drive.config.name,
-                               function.value, exc)
+                logger.warning(
+                    '%s: malformed %s frame refused: %s', drive.config.name, function.value, exc
+                )
             self._changed.notify_all()
 
     def _on_tpdo1(self, drive: _Drive, tpdo: Any, now: float) -> None:
@@ -308,8 +317,13 @@ class DriveMaster:
         if message.is_reset:
             logger.info('%s: EMCY error reset', drive.config.name)
             return
-        logger.error('%s (node %d): EMCY 0x%04X %s', drive.config.name, drive.config.node_id,
-                     message.error_code, message.description)
+        logger.error(
+            '%s (node %d): EMCY 0x%04X %s',
+            drive.config.name,
+            drive.config.node_id,
+            message.error_code,
+            message.description,
+        )
         drive.obs.active_emcy = message
 
     def _on_error_frame(self, msg: can.Message) -> None:
@@ -339,8 +353,9 @@ class DriveMaster:
     # ------------------------------------------------------------------ sending
     def _send(self, arbitration_id: int, data: bytes) -> bool:
         try:
-            self.bus.send(can.Message(arbitration_id=arbitration_id, data=data,
-                                      is_extended_id=False))
+            self.bus.send(
+                can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
+            )
         except can.CanError as exc:
             if not self.bus_obs.down:
                 logger.error('CAN send of 0x%03X failed: %s', arbitration_id, exc)
@@ -372,18 +387,24 @@ class DriveMaster:
         for drive in self._drives:
             self._send_nmt(NmtCommand.RESET_COMMUNICATION, drive.config.node_id)
         for drive in self._drives:
-            self._wait(partial(_booted, drive), deadline,
-                       f'{drive.config.name} (node {drive.config.node_id}): no boot-up '
-                       f'after reset communication')
+            self._wait(
+                partial(_booted, drive),
+                deadline,
+                f'{drive.config.name} (node {drive.config.node_id}): no boot-up '
+                f'after reset communication',
+            )
         for drive in self._drives:
             wait_for_sdo(drive.config, drive.sdo, deadline)
             self._configure_drive(drive)
         for drive in self._drives:
             self._send_nmt(NmtCommand.START, drive.config.node_id)
         for drive in self._drives:
-            self._wait(partial(_operational, drive), deadline,
-                       f'{drive.config.name} (node {drive.config.node_id}): '
-                       'heartbeat does not show operational after NMT start')
+            self._wait(
+                partial(_operational, drive),
+                deadline,
+                f'{drive.config.name} (node {drive.config.node_id}): '
+                'heartbeat does not show operational after NMT start',
+            )
         with self._lock:
             now = self.clock()
             for drive in self._drives:
@@ -391,8 +412,10 @@ class DriveMaster:
                 drive.obs.active_emcy = None
             self.phase = MasterPhase.CONFIGURED
             self._armed = COMMUNICATION_RULES
-        logger.info('drives configured and operational: %s',
-                    ', '.join(f'{d.config.name}={d.config.node_id}' for d in self._drives))
+        logger.info(
+            'drives configured and operational: %s',
+            ', '.join(f'{d.config.name}={d.config.node_id}' for d in self._drives),
+        )
 
     def _wait(self, predicate: Callable[[], bool], deadline: float, what: str) -> None:
         with self._changed:
@@ -410,15 +433,24 @@ class DriveMaster:
             drive.obs.statusword = statusword
             drive.last_target_counts = position
             self._hold_limiter(drive)
-        logger.info('%s (node %d) configured: position %d counts, statusword 0x%04X',
-                    cfg.name, cfg.node_id, position, statusword)
+        logger.info(
+            '%s (node %d) configured: position %d counts, statusword 0x%04X',
+            cfg.name,
+            cfg.node_id,
+            position,
+            statusword,
+        )
 
     # ------------------------------------------------------------------ the cycle
     def start_cycle(self) -> None:
         """Start SYNC/RPDO cycling (drives stay disabled until :meth:`request_enable`)."""
         with self._lock:
-            if self.phase not in (MasterPhase.CONFIGURED, MasterPhase.ENABLING,
-                                  MasterPhase.ENABLED, MasterPhase.DISABLING):
+            if self.phase not in (
+                MasterPhase.CONFIGURED,
+                MasterPhase.ENABLING,
+                MasterPhase.ENABLED,
+                MasterPhase.DISABLING,
+            ):
                 raise MasterError(f'cannot start the cycle in phase {self.phase.value}')
             if self._cycling:
                 return
@@ -429,8 +461,9 @@ class DriveMaster:
             now = self.clock()
             self.bus_obs.last_sync_seen = now if self.config.use_bcm_sync else None
             if self.config.use_bcm_sync:
-                sync = can.Message(arbitration_id=SYNC_COB_ID, data=encode_sync(),
-                                   is_extended_id=False)
+                sync = can.Message(
+                    arbitration_id=SYNC_COB_ID, data=encode_sync(), is_extended_id=False
+                )
                 try:
                     self._sync_task = self.bus.send_periodic(sync, self.config.cycle_period)
                 except (can.CanError, OSError) as exc:
@@ -483,12 +516,16 @@ class DriveMaster:
                 drive.obs.syncs_since_tpdo += 1
         for drive, (controlword, counts) in zip(self._drives, frames, strict=True):
             drive.last_controlword, drive.last_target_counts = controlword, counts
-            if controlword == Cia402Command.ENABLE_OPERATION and drive.enable_sync is None \
-                    and self.phase is MasterPhase.ENABLING:
+            if (
+                controlword == Cia402Command.ENABLE_OPERATION
+                and drive.enable_sync is None
+                and self.phase is MasterPhase.ENABLING
+            ):
                 drive.enable_sync = self._syncs
             drive.demands.append((self._syncs, counts))
-            if not self._send(cob_id(CobFunction.RPDO1, drive.config.node_id),
-                              encode_rpdo1(controlword, counts)):
+            if not self._send(
+                cob_id(CobFunction.RPDO1, drive.config.node_id), encode_rpdo1(controlword, counts)
+            ):
                 return
 
     def _next_rpdo(self, drive: _Drive, now: float) -> tuple[int, int]:
@@ -508,8 +545,11 @@ class DriveMaster:
             MasterPhase.STOPPING: Cia402State.OPERATION_ENABLED,
         }.get(self.phase, Cia402State.SWITCH_ON_DISABLED)
         try:
-            controlword = (int(Cia402Command.DISABLE_VOLTAGE) if state is None
-                           else controlword_towards(state, target_state))
+            controlword = (
+                int(Cia402Command.DISABLE_VOLTAGE)
+                if state is None
+                else controlword_towards(state, target_state)
+            )
         except Cia402Error:
             controlword = int(Cia402Command.DISABLE_VOLTAGE)
         if controlword & drive.last_controlword & Controlword.FAULT_RESET:
@@ -540,8 +580,10 @@ class DriveMaster:
             if fresh:
                 logger.info('setpoints arriving: following them')
             else:
-                logger.warning('no setpoint for %.3f s: ramping to neutral, then holding',
-                               self.config.setpoint_timeout)
+                logger.warning(
+                    'no setpoint for %.3f s: ramping to neutral, then holding',
+                    self.config.setpoint_timeout,
+                )
         self._setpoint_fresh = fresh
 
     @staticmethod
@@ -590,25 +632,38 @@ class DriveMaster:
         last = self._last_heartbeat_sent
         if last is None or now - last >= self.config.master_heartbeat_period:
             self._last_heartbeat_sent = now
-            self._send(cob_id(CobFunction.HEARTBEAT, self.config.master_node_id),
-                       encode_heartbeat(NmtState.OPERATIONAL))
+            self._send(
+                cob_id(CobFunction.HEARTBEAT, self.config.master_node_id),
+                encode_heartbeat(NmtState.OPERATIONAL),
+            )
 
     def _advance_phase(self) -> None:
         states = [d.obs.cia402_state for d in self._drives]
         if self.phase is MasterPhase.ENABLING and not self._faults:
-            outside = [d for d in self._drives
-                       if d.obs.position_counts is not None and not self._hold_limiter(d)]
+            outside = [
+                d
+                for d in self._drives
+                if d.obs.position_counts is not None and not self._hold_limiter(d)
+            ]
             for drive in outside:  # never start moving from outside the range
-                self._latch(Fault(FaultCause.POSITION_OUT_OF_RANGE, drive.config.name,
-                                  f'{drive.obs.position_counts} counts outside '
-                                  f'{drive.config.counts_range}: not enabling', self.clock(),
-                                  drive.config.node_id))
+                self._latch(
+                    Fault(
+                        FaultCause.POSITION_OUT_OF_RANGE,
+                        drive.config.name,
+                        f'{drive.obs.position_counts} counts outside '
+                        f'{drive.config.counts_range}: not enabling',
+                        self.clock(),
+                        drive.config.node_id,
+                    )
+                )
             # The RPDO tagged k is applied at SYNC k + 1; the TPDO1 answering SYNC k + 2 is
             # the first to show its effect (a drive samples before it applies).
             confirmed = all(
-                s is Cia402State.OPERATION_ENABLED and d.enable_sync is not None
+                s is Cia402State.OPERATION_ENABLED
+                and d.enable_sync is not None
                 and d.last_tpdo_sync >= d.enable_sync + 2
-                for s, d in zip(states, self._drives, strict=True))
+                for s, d in zip(states, self._drives, strict=True)
+            )
             if outside or not confirmed:
                 return
             self.phase = MasterPhase.ENABLED
@@ -616,12 +671,14 @@ class DriveMaster:
             logger.info('both drives in operation enabled')
             self._changed.notify_all()
         elif self.phase is MasterPhase.STOPPING and all(
-                d.limiter.state.velocity == 0.0 for d in self._drives):
+            d.limiter.state.velocity == 0.0 for d in self._drives
+        ):
             self.phase = MasterPhase.DISABLING
             self._armed = CYCLE_RULES
             self._changed.notify_all()
         elif self.phase is MasterPhase.DISABLING and all(
-                s in (Cia402State.SWITCH_ON_DISABLED, Cia402State.FAULT) for s in states):
+            s in (Cia402State.SWITCH_ON_DISABLED, Cia402State.FAULT) for s in states
+        ):
             self.phase = MasterPhase.CONFIGURED
             self._changed.notify_all()
 
@@ -635,10 +692,14 @@ class DriveMaster:
         if not armed:
             return
         ctx = SupervisionContext(
-            now=now, drives=tuple(d.obs for d in self._drives), bus=self.bus_obs,
-            armed=armed, heartbeat_timeout=self.config.heartbeat_timeout,
+            now=now,
+            drives=tuple(d.obs for d in self._drives),
+            bus=self.bus_obs,
+            armed=armed,
+            heartbeat_timeout=self.config.heartbeat_timeout,
             tpdo_missing_cycles=self.config.tpdo_missing_cycles,
-            sync_timeout=self.config.sync_timeout)
+            sync_timeout=self.config.sync_timeout,
+        )
         latched = {f.key for f in self._faults}
         for fault in evaluate(ctx):
             if fault.key in latched:
@@ -650,8 +711,9 @@ class DriveMaster:
         first = not self._faults
         self._faults.append(fault)
         self._pending_faults.append(fault)
-        logger.error('FAULT %s%s', fault,
-                     ': quick stop of both drives; recover clears it' if first else '')
+        logger.error(
+            'FAULT %s%s', fault, ': quick stop of both drives; recover clears it' if first else ''
+        )
         if self.phase in (MasterPhase.ENABLED, MasterPhase.STOPPING):
             # Motion is over: the motion rules would only report the quick stop itself.
             if self.phase is MasterPhase.ENABLED:
@@ -679,8 +741,12 @@ class DriveMaster:
         with self._lock:
             if not self._cycling:
                 raise MasterError('enable needs the cycle running (start_cycle)')
-            if self.phase in (MasterPhase.CONFIGURED, MasterPhase.DISABLING,
-                              MasterPhase.STOPPING, MasterPhase.ENABLING):
+            if self.phase in (
+                MasterPhase.CONFIGURED,
+                MasterPhase.DISABLING,
+                MasterPhase.STOPPING,
+                MasterPhase.ENABLING,
+            ):
                 self._enter_enabling()
 
     def _enter_enabling(self) -> None:
@@ -715,8 +781,9 @@ class DriveMaster:
                     raise MasterError(f'cannot {what}: {self._faults[0]}')
                 left = deadline - time.monotonic()
                 if left <= 0.0:
-                    states = ', '.join(f'{d.config.name}: {self._state_text(d)}'
-                                       for d in self._drives)
+                    states = ', '.join(
+                        f'{d.config.name}: {self._state_text(d)}' for d in self._drives
+                    )
                     raise MasterError(f'cannot {what} within {timeout} s ({states})')
                 self._changed.wait(min(left, 0.05))
 
@@ -757,9 +824,12 @@ class DriveMaster:
         with self._lock:
             needs_start_up = any(
                 d.obs.nmt_state is not NmtState.OPERATIONAL
-                or any(f.cause is FaultCause.HEARTBEAT_LOST and f.drive == d.config.name
-                       for f in self._faults)
-                for d in self._drives)
+                or any(
+                    f.cause is FaultCause.HEARTBEAT_LOST and f.drive == d.config.name
+                    for f in self._faults
+                )
+                for d in self._drives
+            )
             was_cycling = self._cycling
         self.stop_cycle()
         old = self.clear_faults()
@@ -796,23 +866,43 @@ class DriveMaster:
                 bus_state = 'active'
             drives = tuple(
                 DriveStatus(
-                    name=d.config.name, node_id=d.config.node_id, nmt_state=d.obs.nmt_state,
-                    cia402_state=d.obs.cia402_state, statusword=d.obs.statusword,
-                    position=(None if d.obs.position_counts is None
-                              else d.config.scaling.to_rad(d.obs.position_counts)),
+                    name=d.config.name,
+                    node_id=d.config.node_id,
+                    nmt_state=d.obs.nmt_state,
+                    cia402_state=d.obs.cia402_state,
+                    statusword=d.obs.statusword,
+                    position=(
+                        None
+                        if d.obs.position_counts is None
+                        else d.config.scaling.to_rad(d.obs.position_counts)
+                    ),
                     target=d.config.scaling.to_rad(d.last_target_counts),
                     following_error_counts=d.obs.following_error_counts,
-                    following_error=(d.obs.following_error_counts
-                                     * d.config.scaling.resolution_rad),
+                    following_error=(
+                        d.obs.following_error_counts * d.config.scaling.resolution_rad
+                    ),
                     faults=tuple(f for f in self._faults if f.drive == d.config.name),
-                    last_emcy=('' if d.obs.active_emcy is None
-                               else f'0x{d.obs.active_emcy.error_code:04X} '
-                                    f'{d.obs.active_emcy.description}'),
-                    tpdo_count=d.obs.tpdo_count, malformed=d.obs.malformed)
-                for d in self._drives)
-            return MasterStatus(self.phase, self._cycling, bus_state, drives,
-                                tuple(self._faults), self._setpoint_fresh, self._cycles,
-                                self._syncs)
+                    last_emcy=(
+                        ''
+                        if d.obs.active_emcy is None
+                        else f'0x{d.obs.active_emcy.error_code:04X} '
+                        f'{d.obs.active_emcy.description}'
+                    ),
+                    tpdo_count=d.obs.tpdo_count,
+                    malformed=d.obs.malformed,
+                )
+                for d in self._drives
+            )
+            return MasterStatus(
+                self.phase,
+                self._cycling,
+                bus_state,
+                drives,
+                tuple(self._faults),
+                self._setpoint_fresh,
+                self._cycles,
+                self._syncs,
+            )
 
     def close(self) -> None:
         """Stop cycling and receiving; the caller shuts the bus down (it owns it)."""
@@ -851,10 +941,12 @@ class CycleRunner(RealtimeLoop):
     SYNCs are ever less than ``1 - LATE_FRACTION`` periods apart.
     """
 
-    def __init__(self, master: DriveMaster, period: float | None = None,
-                 priority: int | None = None) -> None:
-        super().__init__('drive-cycle',
-                         master.config.realtime_priority if priority is None else priority)
+    def __init__(
+        self, master: DriveMaster, period: float | None = None, priority: int | None = None
+    ) -> None:
+        super().__init__(
+            'drive-cycle', master.config.realtime_priority if priority is None else priority
+        )
         self.master = master
         self.period = master.config.tick_period if period is None else period
         self.late_cycles = 0  #: cycles that started a period or more late

@@ -127,8 +127,12 @@ def stop_gracefully(master: DriveMaster, runner: CycleRunner | None = None) -> N
             temporary.stop()
 
 
-def shut_down(master: DriveMaster, runner: CycleRunner | None = None,
-              graceful: bool = False, quick_stop_first: bool = False) -> None:
+def shut_down(
+    master: DriveMaster,
+    runner: CycleRunner | None = None,
+    graceful: bool = False,
+    quick_stop_first: bool = False,
+) -> None:
     """Leave the drives safe and stop every thread of the master.
 
     The driver's *cleanup*, *shutdown*, error handling and destruction. In order:

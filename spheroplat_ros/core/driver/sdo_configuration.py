@@ -85,31 +85,76 @@ def configuration_writes(drive: DriveConfig, config: MasterConfig) -> list[SdoWr
     """
     value, index = interpolation_period(config.cycle_period)
     consumer = (config.master_node_id << 16) | round(
-        HEARTBEAT_TIMEOUT_FACTOR * config.master_heartbeat_period * 1000)
+        HEARTBEAT_TIMEOUT_FACTOR * config.master_heartbeat_period * 1000
+    )
     writes = [
-        SdoWrite(ObjectIndex.MODES_OF_OPERATION, 0, '<b',
-                 OperationMode.CYCLIC_SYNCHRONOUS_POSITION, 'mode of operation (CSP)'),
-        SdoWrite(ObjectIndex.INTERPOLATION_TIME_PERIOD, INTERPOLATION_PERIOD_VALUE_SUB, '<B',
-                 value, 'interpolation period value'),
-        SdoWrite(ObjectIndex.INTERPOLATION_TIME_PERIOD, INTERPOLATION_PERIOD_INDEX_SUB, '<b',
-                 index, 'interpolation period index'),
-        SdoWrite(ObjectIndex.PRODUCER_HEARTBEAT_TIME, 0, '<H',
-                 round(config.drive_heartbeat_period * 1000), 'producer heartbeat time (ms)'),
-        SdoWrite(ObjectIndex.CONSUMER_HEARTBEAT_TIME, 1, '<I', consumer,
-                 "consumer heartbeat time of the master's heartbeat"),
-        SdoWrite(ObjectIndex.FOLLOWING_ERROR_WINDOW, 0, '<I',
-                 drive.following_error_window_counts or FOLLOWING_ERROR_WINDOW_OFF,
-                 'following error window (counts)'),
-        SdoWrite(ObjectIndex.QUICK_STOP_OPTION_CODE, 0, '<h', config.quick_stop_option,
-                 'quick stop option code'),
+        SdoWrite(
+            ObjectIndex.MODES_OF_OPERATION,
+            0,
+            '<b',
+            OperationMode.CYCLIC_SYNCHRONOUS_POSITION,
+            'mode of operation (CSP)',
+        ),
+        SdoWrite(
+            ObjectIndex.INTERPOLATION_TIME_PERIOD,
+            INTERPOLATION_PERIOD_VALUE_SUB,
+            '<B',
+            value,
+            'interpolation period value',
+        ),
+        SdoWrite(
+            ObjectIndex.INTERPOLATION_TIME_PERIOD,
+            INTERPOLATION_PERIOD_INDEX_SUB,
+            '<b',
+            index,
+            'interpolation period index',
+        ),
+        SdoWrite(
+            ObjectIndex.PRODUCER_HEARTBEAT_TIME,
+            0,
+            '<H',
+            round(config.drive_heartbeat_period * 1000),
+            'producer heartbeat time (ms)',
+        ),
+        SdoWrite(
+            ObjectIndex.CONSUMER_HEARTBEAT_TIME,
+            1,
+            '<I',
+            consumer,
+            "consumer heartbeat time of the master's heartbeat",
+        ),
+        SdoWrite(
+            ObjectIndex.FOLLOWING_ERROR_WINDOW,
+            0,
+            '<I',
+            drive.following_error_window_counts or FOLLOWING_ERROR_WINDOW_OFF,
+            'following error window (counts)',
+        ),
+        SdoWrite(
+            ObjectIndex.QUICK_STOP_OPTION_CODE,
+            0,
+            '<h',
+            config.quick_stop_option,
+            'quick stop option code',
+        ),
     ]
     span = drive.counts_range
     if span is not None:
         writes += [
-            SdoWrite(ObjectIndex.SOFTWARE_POSITION_LIMIT, SOFTWARE_POSITION_LIMIT_MIN_SUB, '<i',
-                     span[0], 'software position limit min (counts)'),
-            SdoWrite(ObjectIndex.SOFTWARE_POSITION_LIMIT, SOFTWARE_POSITION_LIMIT_MAX_SUB, '<i',
-                     span[1], 'software position limit max (counts)'),
+            SdoWrite(
+                ObjectIndex.SOFTWARE_POSITION_LIMIT,
+                SOFTWARE_POSITION_LIMIT_MIN_SUB,
+                '<i',
+                span[0],
+                'software position limit min (counts)',
+            ),
+            SdoWrite(
+                ObjectIndex.SOFTWARE_POSITION_LIMIT,
+                SOFTWARE_POSITION_LIMIT_MAX_SUB,
+                '<i',
+                span[1],
+                'software position limit max (counts)',
+            ),
         ]
     return writes
 
@@ -128,24 +173,38 @@ def wait_for_sdo(drive: DriveConfig, sdo: SdoClient, deadline: float) -> None:
             return
         except SdoCommunicationError as exc:
             if time.monotonic() >= deadline:
-                raise MasterError(f'{drive.name} (node {drive.node_id}): '
-                                  f'no SDO answer after boot-up: {exc}') from exc
+                raise MasterError(
+                    f'{drive.name} (node {drive.node_id}): no SDO answer after boot-up: {exc}'
+                ) from exc
         except (SdoError, can.CanError) as exc:
-            raise MasterError(f'{drive.name} (node {drive.node_id}): SDO '
-                              f'read of the device type 0x1000 failed: {exc}') from exc
+            raise MasterError(
+                f'{drive.name} (node {drive.node_id}): SDO '
+                f'read of the device type 0x1000 failed: {exc}'
+            ) from exc
 
 
 def configure_drive(drive: DriveConfig, sdo: SdoClient, config: MasterConfig) -> tuple[int, int]:
     """Write :func:`configuration_writes`, then return (position actual (counts), statusword)."""
     for obj, sub, fmt, number, what in configuration_writes(drive, config):
-        _transfer(drive, partial(sdo.download, obj, sub, struct.pack(fmt, number)),
-                  f'write {what} 0x{obj:04X}:{sub} = {number}')
-    position = struct.unpack('<i', _transfer(
-        drive, partial(sdo.upload, ObjectIndex.POSITION_ACTUAL_VALUE, 0),
-        'read position actual 0x6064')[:4])[0]
-    statusword = struct.unpack('<H', _transfer(
-        drive, partial(sdo.upload, ObjectIndex.STATUSWORD, 0),
-        'read statusword 0x6041')[:2])[0]
+        _transfer(
+            drive,
+            partial(sdo.download, obj, sub, struct.pack(fmt, number)),
+            f'write {what} 0x{obj:04X}:{sub} = {number}',
+        )
+    position = struct.unpack(
+        '<i',
+        _transfer(
+            drive,
+            partial(sdo.upload, ObjectIndex.POSITION_ACTUAL_VALUE, 0),
+            'read position actual 0x6064',
+        )[:4],
+    )[0]
+    statusword = struct.unpack(
+        '<H',
+        _transfer(drive, partial(sdo.upload, ObjectIndex.STATUSWORD, 0), 'read statusword 0x6041')[
+            :2
+        ],
+    )[0]
     return position, statusword
 
 
@@ -153,5 +212,6 @@ def _transfer(drive: DriveConfig, transfer: Callable[[], Any], what: str) -> Any
     try:
         return transfer()
     except (SdoError, can.CanError, struct.error) as exc:
-        raise MasterError(f'{drive.name} (node {drive.node_id}): SDO {what} '
-                          f'failed: {exc}') from exc
+        raise MasterError(
+            f'{drive.name} (node {drive.node_id}): SDO {what} failed: {exc}'
+        ) from exc

@@ -62,9 +62,15 @@ MIN_SYNC_TIMEOUT = 0.2
 #: ``drives.<joint>.following_error_window``: the driver writes it to 0x6065 and
 #: supervises it (read-only).
 FOLLOWING_ERROR_PARAMETERS: tuple[ParameterSpec, ...] = (
-    ParameterSpec('drives.{joint}.following_error_window', int, 'counts',
-                  'following-error window of the {joint} drive (0x6065): beyond it the '
-                  'driver quick-stops', 0, I32_MAX, read_only=True),
+    ParameterSpec(
+        'drives.{joint}.following_error_window',
+        int,
+        'counts',
+        'following-error window of the {joint} drive (0x6065): beyond it the driver quick-stops',
+        0,
+        I32_MAX,
+        read_only=True,
+    ),
 )
 
 #: SocketCAN error frames (linux/can/error.h): class bits in the identifier, details in data.
@@ -173,8 +179,9 @@ class SupervisionContext:
 Rule = Callable[[SupervisionContext], Iterator[Fault]]
 
 
-def _fault(ctx: SupervisionContext, cause: FaultCause, drive: DriveObservation | None,
-           detail: str) -> Fault:
+def _fault(
+    ctx: SupervisionContext, cause: FaultCause, drive: DriveObservation | None, detail: str
+) -> Fault:
     if drive is None:
         return Fault(cause, None, detail, ctx.now)
     return Fault(cause, drive.name, detail, ctx.now, drive.node_id)
@@ -187,16 +194,21 @@ def heartbeat_lost(ctx: SupervisionContext) -> Iterator[Fault]:
             continue  # the master arms this rule with last_heartbeat set at start-up
         silent = ctx.now - drive.last_heartbeat
         if silent > ctx.heartbeat_timeout:
-            yield _fault(ctx, FaultCause.HEARTBEAT_LOST, drive,
-                         f'none for {silent:.3f} s (timeout {ctx.heartbeat_timeout:.3f} s)')
+            yield _fault(
+                ctx,
+                FaultCause.HEARTBEAT_LOST,
+                drive,
+                f'none for {silent:.3f} s (timeout {ctx.heartbeat_timeout:.3f} s)',
+            )
 
 
 def nmt_state(ctx: SupervisionContext) -> Iterator[Fault]:
     """Fire when a heartbeat shows boot-up, stopped or pre-operational after NMT start."""
     for drive in ctx.drives:
         if drive.nmt_state is not None and drive.nmt_state is not NmtState.OPERATIONAL:
-            yield _fault(ctx, FaultCause.NMT_STATE, drive,
-                         f'heartbeat shows {drive.nmt_state.name.lower()}')
+            yield _fault(
+                ctx, FaultCause.NMT_STATE, drive, f'heartbeat shows {drive.nmt_state.name.lower()}'
+            )
 
 
 def emcy(ctx: SupervisionContext) -> Iterator[Fault]:
@@ -204,9 +216,12 @@ def emcy(ctx: SupervisionContext) -> Iterator[Fault]:
     for drive in ctx.drives:
         if drive.active_emcy is not None:
             e = drive.active_emcy
-            yield _fault(ctx, FaultCause.EMCY, drive,
-                         f'0x{e.error_code:04X} {e.description}, error register '
-                         f'0x{e.error_register:02X}')
+            yield _fault(
+                ctx,
+                FaultCause.EMCY,
+                drive,
+                f'0x{e.error_code:04X} {e.description}, error register 0x{e.error_register:02X}',
+            )
 
 
 def bus_down(ctx: SupervisionContext) -> Iterator[Fault]:
@@ -218,25 +233,37 @@ def bus_down(ctx: SupervisionContext) -> Iterator[Fault]:
 def bus_error_passive(ctx: SupervisionContext) -> Iterator[Fault]:
     """Fire when the CAN controller is error passive: frames may go unacknowledged."""
     if ctx.bus.error_passive:
-        yield _fault(ctx, FaultCause.BUS_ERROR_PASSIVE, None,
-                     'controller reports error passive (error frames or bus state)')
+        yield _fault(
+            ctx,
+            FaultCause.BUS_ERROR_PASSIVE,
+            None,
+            'controller reports error passive (error frames or bus state)',
+        )
 
 
 def tpdo_missing(ctx: SupervisionContext) -> Iterator[Fault]:
     """Fire after ``tpdo_missing_cycles`` SYNCs in a row without a drive's TPDO1."""
     for drive in ctx.drives:
         if drive.syncs_since_tpdo >= ctx.tpdo_missing_cycles:
-            yield _fault(ctx, FaultCause.TPDO_MISSING, drive,
-                         f'no TPDO1 for {drive.syncs_since_tpdo} SYNC cycles '
-                         f'(limit {ctx.tpdo_missing_cycles})')
+            yield _fault(
+                ctx,
+                FaultCause.TPDO_MISSING,
+                drive,
+                f'no TPDO1 for {drive.syncs_since_tpdo} SYNC cycles '
+                f'(limit {ctx.tpdo_missing_cycles})',
+            )
 
 
 def sync_missing(ctx: SupervisionContext) -> Iterator[Fault]:
     """Fire when the kernel's periodic SYNC (broadcast manager) is not seen in time."""
     last = ctx.bus.last_sync_seen
     if last is not None and ctx.now - last > ctx.sync_timeout:
-        yield _fault(ctx, FaultCause.SYNC_MISSING, None,
-                     f'no SYNC seen for {ctx.now - last:.3f} s (timeout {ctx.sync_timeout:.3f} s)')
+        yield _fault(
+            ctx,
+            FaultCause.SYNC_MISSING,
+            None,
+            f'no SYNC seen for {ctx.now - last:.3f} s (timeout {ctx.sync_timeout:.3f} s)',
+        )
 
 
 def following_error(ctx: SupervisionContext) -> Iterator[Fault]:
@@ -244,11 +271,19 @@ def following_error(ctx: SupervisionContext) -> Iterator[Fault]:
     for drive in ctx.drives:
         window = drive.following_error_window_counts
         if window > 0 and abs(drive.following_error_counts) > window:
-            yield _fault(ctx, FaultCause.FOLLOWING_ERROR, drive,
-                         f'{drive.following_error_counts} counts (window {window})')
+            yield _fault(
+                ctx,
+                FaultCause.FOLLOWING_ERROR,
+                drive,
+                f'{drive.following_error_counts} counts (window {window})',
+            )
         elif drive.statusword is not None and drive.statusword & Statusword.FOLLOWING_ERROR:
-            yield _fault(ctx, FaultCause.FOLLOWING_ERROR, drive,
-                         f'statusword 0x{drive.statusword:04X} has bit 13 (following error)')
+            yield _fault(
+                ctx,
+                FaultCause.FOLLOWING_ERROR,
+                drive,
+                f'statusword 0x{drive.statusword:04X} has bit 13 (following error)',
+            )
 
 
 def drive_fault(ctx: SupervisionContext) -> Iterator[Fault]:
@@ -256,8 +291,12 @@ def drive_fault(ctx: SupervisionContext) -> Iterator[Fault]:
     for drive in ctx.drives:
         state = drive.cia402_state
         if state in (Cia402State.FAULT, Cia402State.FAULT_REACTION_ACTIVE):
-            yield _fault(ctx, FaultCause.DRIVE_FAULT, drive,
-                         f'statusword 0x{drive.statusword:04X} ({state.value})')
+            yield _fault(
+                ctx,
+                FaultCause.DRIVE_FAULT,
+                drive,
+                f'statusword 0x{drive.statusword:04X} ({state.value})',
+            )
 
 
 def drive_disabled(ctx: SupervisionContext) -> Iterator[Fault]:
@@ -269,8 +308,9 @@ def drive_disabled(ctx: SupervisionContext) -> Iterator[Fault]:
         if state in (Cia402State.FAULT, Cia402State.FAULT_REACTION_ACTIVE):
             continue  # drive_fault's case
         shown = 'no CiA 402 state' if state is None else state.value
-        yield _fault(ctx, FaultCause.DRIVE_DISABLED, drive,
-                     f'statusword 0x{drive.statusword:04X} ({shown})')
+        yield _fault(
+            ctx, FaultCause.DRIVE_DISABLED, drive, f'statusword 0x{drive.statusword:04X} ({shown})'
+        )
 
 
 def position_out_of_range(ctx: SupervisionContext) -> Iterator[Fault]:
@@ -281,9 +321,12 @@ def position_out_of_range(ctx: SupervisionContext) -> Iterator[Fault]:
         low, high = drive.position_range_counts
         margin = drive.following_error_window_counts
         if not low - margin <= drive.position_counts <= high + margin:
-            yield _fault(ctx, FaultCause.POSITION_OUT_OF_RANGE, drive,
-                         f'{drive.position_counts} counts outside [{low}, {high}] '
-                         f'(margin {margin})')
+            yield _fault(
+                ctx,
+                FaultCause.POSITION_OUT_OF_RANGE,
+                drive,
+                f'{drive.position_counts} counts outside [{low}, {high}] (margin {margin})',
+            )
 
 
 #: Every rule, by the cause it reports, in the order they are evaluated.
@@ -302,15 +345,22 @@ RULES: dict[FaultCause, Rule] = {
 }
 
 #: Rules armed once the drives are configured and NMT-started (no cycle yet).
-COMMUNICATION_RULES = frozenset({
-    FaultCause.BUS_DOWN, FaultCause.BUS_ERROR_PASSIVE, FaultCause.HEARTBEAT_LOST,
-    FaultCause.NMT_STATE, FaultCause.EMCY,
-})
+COMMUNICATION_RULES = frozenset(
+    {
+        FaultCause.BUS_DOWN,
+        FaultCause.BUS_ERROR_PASSIVE,
+        FaultCause.HEARTBEAT_LOST,
+        FaultCause.NMT_STATE,
+        FaultCause.EMCY,
+    }
+)
 #: Added while the SYNC/RPDO cycle runs.
 CYCLE_RULES = COMMUNICATION_RULES | {FaultCause.TPDO_MISSING, FaultCause.SYNC_MISSING}
 #: Added while both drives are enabled and moving.
 MOTION_RULES = CYCLE_RULES | {
-    FaultCause.DRIVE_FAULT, FaultCause.DRIVE_DISABLED, FaultCause.FOLLOWING_ERROR,
+    FaultCause.DRIVE_FAULT,
+    FaultCause.DRIVE_DISABLED,
+    FaultCause.FOLLOWING_ERROR,
     FaultCause.POSITION_OUT_OF_RANGE,
 }
 

@@ -30,16 +30,43 @@ from spheroplat_ros.core.parameters import ParameterSpec
 #: ``drives.<joint>.*`` of the scaling, see :meth:`JointScaling.from_parameters`; read-only
 #: in every node (expanded per joint by :func:`~spheroplat_ros.core.parameters.expand`).
 SCALING_PARAMETERS: tuple[ParameterSpec, ...] = (
-    ParameterSpec('drives.{joint}.counts_per_rev', int, 'counts',
-                  'motor encoder counts per motor revolution of the {joint} drive', 1, I32_MAX,
-                  read_only=True),
-    ParameterSpec('drives.{joint}.gear_ratio', float, '',
-                  'motor revolutions per {joint} joint revolution', 1e-6, 1e6, read_only=True),
-    ParameterSpec('drives.{joint}.direction', int, '',
-                  '+1 or -1: sign of the {joint} motor count for a positive joint angle', -1, 1,
-                  choices=(1, -1), read_only=True),
-    ParameterSpec('drives.{joint}.zero_offset', int, 'counts',
-                  '{joint} drive position at joint angle 0', I32_MIN, I32_MAX, read_only=True),
+    ParameterSpec(
+        'drives.{joint}.counts_per_rev',
+        int,
+        'counts',
+        'motor encoder counts per motor revolution of the {joint} drive',
+        1,
+        I32_MAX,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'drives.{joint}.gear_ratio',
+        float,
+        '',
+        'motor revolutions per {joint} joint revolution',
+        1e-6,
+        1e6,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'drives.{joint}.direction',
+        int,
+        '',
+        '+1 or -1: sign of the {joint} motor count for a positive joint angle',
+        -1,
+        1,
+        choices=(1, -1),
+        read_only=True,
+    ),
+    ParameterSpec(
+        'drives.{joint}.zero_offset',
+        int,
+        'counts',
+        '{joint} drive position at joint angle 0',
+        I32_MIN,
+        I32_MAX,
+        read_only=True,
+    ),
 )
 
 
@@ -65,18 +92,27 @@ class JointScaling:
     zero_offset_counts: int = 0
 
     def __post_init__(self) -> None:
-        if isinstance(self.counts_per_rev, bool) or not isinstance(self.counts_per_rev, int) \
-                or self.counts_per_rev <= 0:
+        if (
+            isinstance(self.counts_per_rev, bool)
+            or not isinstance(self.counts_per_rev, int)
+            or self.counts_per_rev <= 0
+        ):
             raise ScalingError(
-                f'counts_per_rev must be a positive int, got {self.counts_per_rev!r}')
-        if not (isinstance(self.gear_ratio, int | float) and math.isfinite(self.gear_ratio)
-                and self.gear_ratio > 0.0):
+                f'counts_per_rev must be a positive int, got {self.counts_per_rev!r}'
+            )
+        if not (
+            isinstance(self.gear_ratio, int | float)
+            and math.isfinite(self.gear_ratio)
+            and self.gear_ratio > 0.0
+        ):
             raise ScalingError(f'gear_ratio must be a positive number, got {self.gear_ratio!r}')
         if self.direction not in (1, -1):
             raise ScalingError(f'direction must be +1 or -1, got {self.direction!r}')
-        if isinstance(self.zero_offset_counts, bool) \
-                or not isinstance(self.zero_offset_counts, int) \
-                or not I32_MIN <= self.zero_offset_counts <= I32_MAX:
+        if (
+            isinstance(self.zero_offset_counts, bool)
+            or not isinstance(self.zero_offset_counts, int)
+            or not I32_MIN <= self.zero_offset_counts <= I32_MAX
+        ):
             raise ScalingError(f'zero_offset must be an i32, got {self.zero_offset_counts!r}')
 
     @property
@@ -100,11 +136,11 @@ class JointScaling:
         angle = np.asarray(angle_rad, dtype=np.float64)
         if not np.all(np.isfinite(angle)):
             raise ScalingError(f'joint angle must be finite, got {angle_rad!r}')
-        counts = np.rint(self.zero_offset_counts
-                         + self.direction * self.counts_per_rad * angle)
+        counts = np.rint(self.zero_offset_counts + self.direction * self.counts_per_rad * angle)
         if np.any(counts < I32_MIN) or np.any(counts > I32_MAX):
-            raise ScalingError(f'joint angle {angle_rad!r} rad is beyond the i32 count range '
-                               f'{self.range_rad} rad')
+            raise ScalingError(
+                f'joint angle {angle_rad!r} rad is beyond the i32 count range {self.range_rad} rad'
+            )
         return counts.astype(np.int64)
 
     def to_counts(self, angle_rad: float) -> int:

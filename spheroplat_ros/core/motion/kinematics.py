@@ -73,12 +73,23 @@ GEOMETRY_PARAMETERS: tuple[ParameterSpec, ...] = (
     _length('coupler', 'l2: connecting rod (coupler) B-C that carries the chair'),
     _length('output_crank', 'l3: output crank D-C'),
     _length('head_height', "h: rod centre S to the operator's head centre H (cochlea)"),
-    ParameterSpec('geometry.assembly', str, '',
-                  'the coupler above the ground pivots A-D, or hanging below them',
-                  choices=('above', 'below'), read_only=True),
-    ParameterSpec('geometry.rod_centre_height', float, 'm',
-                  'neutral rod centre above base_link (the turntable top)', -10.0, 10.0,
-                  read_only=True),
+    ParameterSpec(
+        'geometry.assembly',
+        str,
+        '',
+        'the coupler above the ground pivots A-D, or hanging below them',
+        choices=('above', 'below'),
+        read_only=True,
+    ),
+    ParameterSpec(
+        'geometry.rod_centre_height',
+        float,
+        'm',
+        'neutral rod centre above base_link (the turntable top)',
+        -10.0,
+        10.0,
+        read_only=True,
+    ),
 )
 
 #: Largest |cos| of the transmission angle accepted inside the working range; past it
@@ -272,7 +283,8 @@ class PlatformKinematics:
             raise AssemblyError(
                 f'a change-point linkage (shortest + longest = the other two: '
                 f'{links[0]:g} + {links[3]:g} = {links[1]:g} + {links[2]:g}): its links '
-                'fold into one line, where the assembly branch is undefined')
+                'fold into one line, where the assembly branch is undefined'
+            )
         y0 = math.sqrt(height_sq) * (1.0 if g.assembly == 'above' else -1.0)
         centre_x = xb + g.coupler / 2.0
         #: Ground pivots A and D in the linkage plane (m).
@@ -284,8 +296,15 @@ class PlatformKinematics:
         self.phi1_neutral = math.atan2(ab[1], ab[0])
         # The FK branch that reproduces the neutral pose, and the IK root that matches it.
         self.branch = 1 if y0 > 0.0 else -1
-        phi2, _ = solve_fourbar(self.pivot_a, self.pivot_d, g.input_crank, g.coupler,
-                                g.output_crank, self.phi1_neutral, self.branch)
+        phi2, _ = solve_fourbar(
+            self.pivot_a,
+            self.pivot_d,
+            g.input_crank,
+            g.coupler,
+            g.output_crank,
+            self.phi1_neutral,
+            self.branch,
+        )
         if abs(float(wrap_angle(phi2))) > 1e-9:
             raise AssemblyError('internal: neutral pose does not close')  # pragma: no cover
         self._ik_sign = self._find_ik_sign()
@@ -321,8 +340,9 @@ class PlatformKinematics:
         self._check_reachable(crank)
         g = self.geometry
         phi1 = self.phi1_neutral + crank
-        phi2, phi3 = solve_fourbar(self.pivot_a, self.pivot_d, g.input_crank, g.coupler,
-                                   g.output_crank, phi1, self.branch)
+        phi2, phi3 = solve_fourbar(
+            self.pivot_a, self.pivot_d, g.input_crank, g.coupler, g.output_crank, phi1, self.branch
+        )
         b = self.pivot_a + g.input_crank * _unit(phi1)
         c = b + g.coupler * _unit(phi2)
         s = 0.5 * (b + c)
@@ -478,8 +498,13 @@ class PlatformKinematics:
             ends.append(inner)
         crank_hi, crank_lo = ends
         tilts = self.tilt(np.array([crank_lo, crank_hi]))
-        logger.debug('invertible crank [%.6f, %.6f] rad, tilt [%.6f, %.6f] rad',
-                     crank_lo, crank_hi, float(np.min(tilts)), float(np.max(tilts)))
+        logger.debug(
+            'invertible crank [%.6f, %.6f] rad, tilt [%.6f, %.6f] rad',
+            crank_lo,
+            crank_hi,
+            float(np.min(tilts)),
+            float(np.max(tilts)),
+        )
         return (crank_lo, crank_hi), (float(np.min(tilts)), float(np.max(tilts)))
 
     def crank_limits(self, tilt_limit: float) -> tuple[float, float]:
@@ -493,8 +518,11 @@ class PlatformKinematics:
         lo, hi = self._reach
         margin = _TOGGLE_MARGIN
         if np.any((crank < lo + margin) | (crank > hi - margin)):
-            bad = crank[(crank < lo + margin) | (crank > hi - margin)].ravel()[0] \
-                if np.ndim(crank) else float(crank)
+            bad = (
+                crank[(crank < lo + margin) | (crank > hi - margin)].ravel()[0]
+                if np.ndim(crank)
+                else float(crank)
+            )
             raise UnreachableError(
                 f'crank angle {float(bad):.6f} rad is outside the reachable range '
                 f'[{lo:.6f}, {hi:.6f}] rad'
@@ -513,8 +541,11 @@ class PlatformKinematics:
         sin23 = np.sin(p2 - p3)
         d2 = g.input_crank * np.sin(p3 - p1) / (g.coupler * sin23)
         d3 = g.input_crank * np.sin(p2 - p1) / (g.output_crank * sin23)
-        dd2 = (g.input_crank * np.cos(p1 - p3) + g.coupler * d2**2 * np.cos(p2 - p3)
-               - g.output_crank * d3**2) / (g.coupler * np.sin(p3 - p2))
+        dd2 = (
+            g.input_crank * np.cos(p1 - p3)
+            + g.coupler * d2**2 * np.cos(p2 - p3)
+            - g.output_crank * d3**2
+        ) / (g.coupler * np.sin(p3 - p2))
         return -d2, -dd2
 
     def tilt_rates(

@@ -41,12 +41,19 @@ def _limit(name: str, unit: str, text: str, low: float, high: float) -> Paramete
 #: (enforcing); read-only in both.
 JOINT_LIMIT_PARAMETERS: tuple[ParameterSpec, ...] = (
     _limit('tilt', 'rad', 'chair tilt limit α (the crank range follows from it)', 1e-3, 1.5),
-    ParameterSpec('limits.yaw_continuous', bool, '',
-                  'true: the turntable turns without end stops (slip ring)', read_only=True),
-    _limit('yaw_min', 'rad', 'lowest turntable angle, its end stop (when not continuous)',
-           -100.0, 0.0),
-    _limit('yaw_max', 'rad', 'highest turntable angle, its end stop (when not continuous)',
-           0.0, 100.0),
+    ParameterSpec(
+        'limits.yaw_continuous',
+        bool,
+        '',
+        'true: the turntable turns without end stops (slip ring)',
+        read_only=True,
+    ),
+    _limit(
+        'yaw_min', 'rad', 'lowest turntable angle, its end stop (when not continuous)', -100.0, 0.0
+    ),
+    _limit(
+        'yaw_max', 'rad', 'highest turntable angle, its end stop (when not continuous)', 0.0, 100.0
+    ),
     _limit('yaw_velocity', 'rad/s', 'turntable speed limit', 1e-3, 100.0),
     _limit('yaw_acceleration', 'rad/s²', 'turntable acceleration limit', 1e-3, 1e3),
     _limit('crank_velocity', 'rad/s', 'input crank speed limit', 1e-3, 100.0),
@@ -54,8 +61,14 @@ JOINT_LIMIT_PARAMETERS: tuple[ParameterSpec, ...] = (
 )
 #: ``limits.head_radius``: the state node judges the head against it, and lets it change.
 HEAD_SPHERE_PARAMETERS: tuple[ParameterSpec, ...] = (
-    ParameterSpec('limits.head_radius', float, 'm',
-                  'radius r of the sphere the head centre must stay inside', 1e-4, 1.0),
+    ParameterSpec(
+        'limits.head_radius',
+        float,
+        'm',
+        'radius r of the sphere the head centre must stay inside',
+        1e-4,
+        1.0,
+    ),
 )
 #: Every ``limits.*`` parameter.
 LIMIT_PARAMETERS = (*JOINT_LIMIT_PARAMETERS, *HEAD_SPHERE_PARAMETERS)
@@ -94,9 +107,7 @@ class JointRange:
 
     def contains(self, position: float, tolerance: float = 1e-12) -> bool:
         """Return whether ``position`` (rad) lies in the range, within ``tolerance``."""
-        return self.continuous or (
-            self.lower - tolerance <= position <= self.upper + tolerance
-        )
+        return self.continuous or (self.lower - tolerance <= position <= self.upper + tolerance)
 
 
 @dataclass(frozen=True)
@@ -249,9 +260,7 @@ class MotionLimiter:
         self._position = self.limits.range.clamp(position)
         self._velocity = velocity
 
-    def step(
-        self, target: float, dt: float, target_velocity: float = 0.0
-    ) -> JointMotion:
+    def step(self, target: float, dt: float, target_velocity: float = 0.0) -> JointMotion:
         """Advance one period ``dt`` (s) toward ``target`` (rad), return the new motion.
 
         ``target_velocity`` (rad/s) is a feed-forward of how fast the target moves; it

@@ -257,11 +257,28 @@ def platform_markers(
     turntable = Rotation.from_euler('z', yaw)
     specs: list[MarkerSpec] = []
 
-    def add(namespace: str, shape: Shape, position: ArrayLike, orientation: Quaternion,
-            scale: Vector3, colour: str, points_: tuple[Vector3, ...] = ()) -> None:
+    def add(
+        namespace: str,
+        shape: Shape,
+        position: ArrayLike,
+        orientation: Quaternion,
+        scale: Vector3,
+        colour: str,
+        points_: tuple[Vector3, ...] = (),
+    ) -> None:
         marker_id = sum(1 for s in specs if s.namespace == namespace)
-        specs.append(MarkerSpec(namespace, marker_id, shape, _vec(position), orientation,
-                                scale, COLOURS[colour], points_))
+        specs.append(
+            MarkerSpec(
+                namespace,
+                marker_id,
+                shape,
+                _vec(position),
+                orientation,
+                scale,
+                COLOURS[colour],
+                points_,
+            )
+        )
 
     def add_segment(namespace: str, start: ArrayLike, end: ArrayLike, colour: str) -> None:
         centre, q, length = segment_pose(start, end)
@@ -270,8 +287,14 @@ def platform_markers(
 
     t = dimensions.turntable_thickness
     r = dimensions.turntable_radius
-    add('turntable', Shape.CYLINDER, (0.0, 0.0, -t / 2.0), _quat(turntable), (2 * r, 2 * r, t),
-        'turntable')
+    add(
+        'turntable',
+        Shape.CYLINDER,
+        (0.0, 0.0, -t / 2.0),
+        _quat(turntable),
+        (2 * r, 2 * r, t),
+        'turntable',
+    )
     for pivot in ('A', 'D'):
         foot = points[pivot] * np.array([1.0, 1.0, 0.0])
         add_segment('posts', foot, points[pivot], 'post')
@@ -284,12 +307,30 @@ def platform_markers(
         return points['S'] + chair.apply(np.asarray(offset, dtype=np.float64))
 
     q_chair = _quat(chair)
-    add('chair', Shape.CUBE, in_chair((0.0, 0.0, dimensions.seat_height)), q_chair,
-        dimensions.seat_size, 'chair')
-    add('chair', Shape.CUBE, in_chair(dimensions.backrest_offset), q_chair,
-        dimensions.backrest_size, 'chair')
-    add('operator', Shape.SPHERE, in_chair((0.0, 0.0, dimensions.torso_height)), q_chair,
-        dimensions.torso_size, 'operator')
+    add(
+        'chair',
+        Shape.CUBE,
+        in_chair((0.0, 0.0, dimensions.seat_height)),
+        q_chair,
+        dimensions.seat_size,
+        'chair',
+    )
+    add(
+        'chair',
+        Shape.CUBE,
+        in_chair(dimensions.backrest_offset),
+        q_chair,
+        dimensions.backrest_size,
+        'chair',
+    )
+    add(
+        'operator',
+        Shape.SPHERE,
+        in_chair((0.0, 0.0, dimensions.torso_height)),
+        q_chair,
+        dimensions.torso_size,
+        'operator',
+    )
     head_d = dimensions.operator_head_diameter
     add('operator', Shape.SPHERE, points['H'], q_chair, (head_d, head_d, head_d), 'operator')
     add('head_centre', Shape.SPHERE, points['H'], IDENTITY, (0.02, 0.02, 0.02), 'head_centre')
@@ -297,10 +338,23 @@ def platform_markers(
     deviation = float(kinematics.head_deviation(crank))
     inside = deviation <= head_radius
     diameter = 2.0 * head_radius
-    add('head_sphere', Shape.SPHERE, kinematics.neutral_head_position(), IDENTITY,
-        (diameter, diameter, diameter), 'head_sphere_ok' if inside else 'head_sphere_out')
+    add(
+        'head_sphere',
+        Shape.SPHERE,
+        kinematics.neutral_head_position(),
+        IDENTITY,
+        (diameter, diameter, diameter),
+        'head_sphere_ok' if inside else 'head_sphere_out',
+    )
     trail_points = tuple(trail)
     if len(trail_points) >= 2:
-        add('head_trail', Shape.LINE_STRIP, (0.0, 0.0, 0.0), IDENTITY, (0.005, 0.0, 0.0),
-            'trail', trail_points)
+        add(
+            'head_trail',
+            Shape.LINE_STRIP,
+            (0.0, 0.0, 0.0),
+            IDENTITY,
+            (0.005, 0.0, 0.0),
+            'trail',
+            trail_points,
+        )
     return specs

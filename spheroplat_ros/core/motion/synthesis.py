@@ -107,8 +107,15 @@ class Requirements:
     samples: int = 401  #: tilt samples over [-α, α] in the final check
 
     def __post_init__(self) -> None:
-        for name in ('head_height', 'tilt_limit', 'head_radius', 'min_link', 'max_link',
-                     'payload_mass', 'tilt_rate'):
+        for name in (
+            'head_height',
+            'tilt_limit',
+            'head_radius',
+            'min_link',
+            'max_link',
+            'payload_mass',
+            'tilt_rate',
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f'{name} must be positive and finite, got {value!r}')
@@ -155,8 +162,12 @@ class SynthesisResult:
 
 # ----------------------------------------------------------------------------- geometry
 def geometry_from_variables(
-    ground_link: float, coupler: float, pivot_height: float, assembly: Assembly,
-    head_height: float, rod_centre_height: float = 0.6,
+    ground_link: float,
+    coupler: float,
+    pivot_height: float,
+    assembly: Assembly,
+    head_height: float,
+    rod_centre_height: float = 0.6,
 ) -> LinkageGeometry:
     """Equal-crank geometry from (l0, l2, y0) in m; y0 is the pivots' distance from S.
 
@@ -165,15 +176,25 @@ def geometry_from_variables(
     (0.5, True)
     """
     crank = math.hypot(pivot_height, (coupler - ground_link) / 2.0)
-    return LinkageGeometry(ground_link, crank, coupler, crank, head_height,
-                           assembly=assembly, rod_centre_height=rod_centre_height)
+    return LinkageGeometry(
+        ground_link,
+        crank,
+        coupler,
+        crank,
+        head_height,
+        assembly=assembly,
+        rod_centre_height=rod_centre_height,
+    )
 
 
 def variables_from_geometry(geometry: LinkageGeometry) -> tuple[float, float, float]:
     """(l0, l2, y0) in m of an equal-crank geometry; inverse of :func:`geometry_from_variables`."""
     half_gap = (geometry.coupler - geometry.ground_link) / 2.0
-    return (geometry.ground_link, geometry.coupler,
-            math.sqrt(max(geometry.input_crank**2 - half_gap**2, 0.0)))
+    return (
+        geometry.ground_link,
+        geometry.coupler,
+        math.sqrt(max(geometry.input_crank**2 - half_gap**2, 0.0)),
+    )
 
 
 # ----------------------------------------------------------------------------- batch model
@@ -193,16 +214,23 @@ class _Batch:
     branch_ok: FloatArray  # bool: C stays on the neutral side of B-D
 
 
-def _batch(ground_link: ArrayLike, coupler: ArrayLike, pivot_height: ArrayLike,
-           assembly: Assembly, head_height: float, tilt: FloatArray) -> _Batch:
+def _batch(
+    ground_link: ArrayLike,
+    coupler: ArrayLike,
+    pivot_height: ArrayLike,
+    assembly: Assembly,
+    head_height: float,
+    tilt: FloatArray,
+) -> _Batch:
     """Vectorised pose of equal-crank linkages at the given tilts (rad).
 
     With the coupler's direction u = e(-θ) known, the loop |A + l1·e(φ1) + l2·u - D| = l1
     gives cos(φ1 - ∠w) = -|w| / (2 l1) with w = A - D + l2·u: one arccos, whose root is
     fixed by the neutral pose (σ = sign of l2 - l0, times +1 above and -1 below).
     """
-    l0, l2, y0 = (np.asarray(v, dtype=np.float64)[..., None] for v in
-                  (ground_link, coupler, pivot_height))
+    l0, l2, y0 = (
+        np.asarray(v, dtype=np.float64)[..., None] for v in (ground_link, coupler, pivot_height)
+    )
     side = 1.0 if assembly == 'above' else -1.0  # pivots at y = -side·y0
     l1 = np.hypot(y0, (l2 - l0) / 2.0)
     zeros = np.zeros_like(l0 + l2 + y0)
@@ -220,11 +248,16 @@ def _batch(ground_link: ArrayLike, coupler: ArrayLike, pivot_height: ArrayLike,
     cross = (dx - bx) * (cy - by) - (ay - by) * (cx - bx)
     cos_mu = np.abs(((cx - dx) * ux + (cy - ay) * uy) / l1)
     return _Batch(
-        tilt=tilt, crank_length=l1[..., 0],
-        pivot_a=np.stack([ax, ay], axis=-1), pivot_d=np.stack([dx, ay], axis=-1),
-        joint_b=np.stack([bx, by], axis=-1), joint_c=np.stack([cx, cy], axis=-1),
-        head=np.stack([hx, hy], axis=-1), ik_ratio=ratio,
-        cos_transmission=cos_mu, branch_ok=np.sign(cross) == side,
+        tilt=tilt,
+        crank_length=l1[..., 0],
+        pivot_a=np.stack([ax, ay], axis=-1),
+        pivot_d=np.stack([dx, ay], axis=-1),
+        joint_b=np.stack([bx, by], axis=-1),
+        joint_c=np.stack([cx, cy], axis=-1),
+        head=np.stack([hx, hy], axis=-1),
+        ik_ratio=ratio,
+        cos_transmission=cos_mu,
+        branch_ok=np.sign(cross) == side,
     )
 
 
@@ -232,19 +265,24 @@ def _batch_scores(batch: _Batch, head_height: float) -> dict[str, NDArray[Any]]:
     """Per-linkage deviation (m), envelope (m), validity and transmission (rad)."""
     head_offset = batch.head - np.array([0.0, head_height])
     deviation = np.max(np.hypot(head_offset[..., 0], head_offset[..., 1]), axis=-1)
-    points = np.concatenate([batch.joint_b, batch.joint_c, batch.pivot_a, batch.pivot_d],
-                            axis=-2)
+    points = np.concatenate([batch.joint_b, batch.joint_c, batch.pivot_a, batch.pivot_d], axis=-2)
     width = np.max(points[..., 0], axis=-1) - np.min(points[..., 0], axis=-1)
     height = np.max(points[..., 1], axis=-1) - np.min(points[..., 1], axis=-1)
     valid = np.all(batch.ik_ratio < _IK_MARGIN, axis=-1) & np.all(batch.branch_ok, axis=-1)
     transmission = np.arccos(np.clip(np.max(batch.cos_transmission, axis=-1), 0.0, 1.0))
-    return {'deviation': deviation, 'width': width, 'height': height, 'valid': valid,
-            'transmission': transmission}
+    return {
+        'deviation': deviation,
+        'width': width,
+        'height': height,
+        'valid': valid,
+        'transmission': transmission,
+    }
 
 
 # ----------------------------------------------------------------------------- exact check
-def crank_torque(kin: PlatformKinematics, crank: ArrayLike, payload_mass: float,
-                 com_height: float) -> FloatArray:
+def crank_torque(
+    kin: PlatformKinematics, crank: ArrayLike, payload_mass: float, com_height: float
+) -> FloatArray:
     """Return the static torque (N·m) on the input crank that holds the payload still.
 
     The payload's centre of mass sits ``com_height`` (m) above S along the chair's up
@@ -273,7 +311,8 @@ def _max_deviation(kin: PlatformKinematics, lo: float, hi: float, samples: int) 
     if 0 < k < samples - 1:
         result = optimize.minimize_scalar(
             lambda c: -float(kin.head_deviation(c)),
-            bounds=(float(crank[k - 1]), float(crank[k + 1])), method='bounded',
+            bounds=(float(crank[k - 1]), float(crank[k + 1])),
+            method='bounded',
             options={'xatol': 1e-12},
         )
         best = max(best, -float(result.fun))
@@ -288,8 +327,9 @@ def evaluate(geometry: LinkageGeometry, requirements: Requirements) -> Design:
     req = requirements
     kin = PlatformKinematics(geometry)
     lo, hi = kin.crank_limits(req.tilt_limit)
-    at_minus, at_plus = (float(c) for c in kin.crank_from_tilt(
-        np.array([-req.tilt_limit, req.tilt_limit])))
+    at_minus, at_plus = (
+        float(c) for c in kin.crank_from_tilt(np.array([-req.tilt_limit, req.tilt_limit]))
+    )
     crank = np.linspace(lo, hi, req.samples)
     pose = kin.forward(crank)
     points = np.concatenate([pose.joint_b, pose.joint_c, kin.pivot_a[None], kin.pivot_d[None]])
@@ -301,10 +341,11 @@ def evaluate(geometry: LinkageGeometry, requirements: Requirements) -> Design:
     cos_mu = []
     for crank_end, pivot in ((pose.joint_b, kin.pivot_a), (pose.joint_c, kin.pivot_d)):
         arm = crank_end - pivot
-        cos_mu.append(np.abs(np.sum(arm * coupler, axis=-1))
-                      / (np.hypot(arm[:, 0], arm[:, 1]) * geometry.coupler))
-    end_torque = crank_torque(kin, np.array([at_minus, at_plus]), req.payload_mass,
-                              req.com_height)
+        cos_mu.append(
+            np.abs(np.sum(arm * coupler, axis=-1))
+            / (np.hypot(arm[:, 0], arm[:, 1]) * geometry.coupler)
+        )
+    end_torque = crank_torque(kin, np.array([at_minus, at_plus]), req.payload_mass, req.com_height)
     return Design(
         geometry=geometry,
         head_deviation=_max_deviation(kin, lo, hi, req.samples),
@@ -327,10 +368,13 @@ def design_table(design: Design, tilt_limit: float, rows: int = 41) -> list[dict
     tilt = np.linspace(-tilt_limit, tilt_limit, rows)
     pose = kin.forward(kin.crank_from_tilt(tilt))
     return [
-        {'crank': float(pose.phi1[k]), 'crank_joint': float(pose.crank[k]),
-         'tilt': float(tilt[k]),
-         'rod_centre': [float(v) for v in pose.rod_centre[k]],
-         'head': [float(v) for v in pose.head[k]]}
+        {
+            'crank': float(pose.phi1[k]),
+            'crank_joint': float(pose.crank[k]),
+            'tilt': float(tilt[k]),
+            'rod_centre': [float(v) for v in pose.rod_centre[k]],
+            'head': [float(v) for v in pose.head[k]],
+        }
         for k in range(rows)
     ]
 
@@ -343,16 +387,21 @@ def _bounds(req: Requirements) -> list[tuple[float, float]]:
 def _grid(assembly: Assembly, req: Requirements) -> tuple[FloatArray, dict[str, NDArray[Any]]]:
     """Scores of a GRID_POINTS³ grid over (l0, l2, y0), geometric in each variable."""
     axis = np.geomspace(req.min_link, req.max_link, GRID_POINTS)
-    variables = np.stack([v.ravel() for v in np.meshgrid(axis, axis, axis, indexing='ij')],
-                         axis=-1)
+    variables = np.stack(
+        [v.ravel() for v in np.meshgrid(axis, axis, axis, indexing='ij')], axis=-1
+    )
     tilt = np.linspace(-req.tilt_limit, req.tilt_limit, OPTIMISER_SAMPLES)
-    batch = _batch(variables[:, 0], variables[:, 1], variables[:, 2], assembly,
-                   req.head_height, tilt)
+    batch = _batch(
+        variables[:, 0], variables[:, 1], variables[:, 2], assembly, req.head_height, tilt
+    )
     scores = _batch_scores(batch, req.head_height)
     l0, l2 = variables[:, 0], variables[:, 1]
     crank = batch.crank_length
-    scores['valid'] &= (scores['transmission'] >= req.min_transmission) \
-        & (crank <= req.max_link) & (np.abs(l2 - l0) >= _MIN_TRAPEZOID * req.min_link)
+    scores['valid'] &= (
+        (scores['transmission'] >= req.min_transmission)
+        & (crank <= req.max_link)
+        & (np.abs(l2 - l0) >= _MIN_TRAPEZOID * req.min_link)
+    )
     return variables, scores
 
 
@@ -375,8 +424,9 @@ class _Problem:
         if key not in self._cache:
             if len(self._cache) > 64:
                 self._cache.clear()
-            self._cache[key] = _batch(z[0], z[1], z[2], self.assembly, self.req.head_height,
-                                      self.tilt)
+            self._cache[key] = _batch(
+                z[0], z[1], z[2], self.assembly, self.req.head_height, self.tilt
+            )
         return self._cache[key]
 
     @staticmethod
@@ -392,24 +442,30 @@ class _Problem:
         req = self.req
         batch = self.pose(z)
         cos_min = math.cos(req.min_transmission)
-        return np.concatenate([
-            (_IK_MARGIN - batch.ik_ratio) * 10.0,
-            (cos_min**2 - batch.cos_transmission**2) * 10.0,
-            [(req.max_link - float(batch.crank_length)) / req.min_link,
-             (abs(z[1] - z[0]) - _MIN_TRAPEZOID * req.min_link) / req.min_link],
-        ])
+        return np.concatenate(
+            [
+                (_IK_MARGIN - batch.ik_ratio) * 10.0,
+                (cos_min**2 - batch.cos_transmission**2) * 10.0,
+                [
+                    (req.max_link - float(batch.crank_length)) / req.min_link,
+                    (abs(z[1] - z[0]) - _MIN_TRAPEZOID * req.min_link) / req.min_link,
+                ],
+            ]
+        )
 
     def constraints(self, z: FloatArray, budget: float) -> FloatArray:
         req = self.req
         batch = self.pose(z)
         points = np.concatenate([batch.joint_b, batch.joint_c, batch.pivot_a, batch.pivot_d])
-        return np.concatenate([
-            (z[3] - np.abs(points[:, 0])) / req.min_link,
-            (z[4] - points[:, 1]) / req.min_link,
-            (points[:, 1] - z[5]) / req.min_link,
-            1.0 - self._deviation_sq(z) / budget**2,
-            self._limits(z),
-        ])
+        return np.concatenate(
+            [
+                (z[3] - np.abs(points[:, 0])) / req.min_link,
+                (z[4] - points[:, 1]) / req.min_link,
+                (points[:, 1] - z[5]) / req.min_link,
+                1.0 - self._deviation_sq(z) / budget**2,
+                self._limits(z),
+            ]
+        )
 
     def stillest(self, variables: Sequence[float]) -> tuple[float, float, float]:
         """(l0, l2, y0) of the least head deviation, whatever the envelope.
@@ -424,11 +480,18 @@ class _Problem:
             return math.sqrt(float(np.max(self._deviation_sq(z)))) + broken
 
         result = optimize.minimize(
-            worst, np.asarray(variables, dtype=np.float64), method='Nelder-Mead',
-            bounds=_bounds(self.req), options={'xatol': 1e-7, 'fatol': 1e-9, 'maxiter': 2000},
+            worst,
+            np.asarray(variables, dtype=np.float64),
+            method='Nelder-Mead',
+            bounds=_bounds(self.req),
+            options={'xatol': 1e-7, 'fatol': 1e-9, 'maxiter': 2000},
         )
-        logger.debug('Nelder-Mead %s stillest: %s after %d iterations', self.assembly,
-                     result.message, result.nit)
+        logger.debug(
+            'Nelder-Mead %s stillest: %s after %d iterations',
+            self.assembly,
+            result.message,
+            result.nit,
+        )
         return self._outcome(result, variables)
 
     def start(self, variables: Sequence[float]) -> FloatArray:
@@ -443,31 +506,43 @@ class _Problem:
     def solve(self, variables: Sequence[float], budget: float) -> tuple[float, float, float]:
         bounds = [*_bounds(self.req), (0.0, None), (None, None), (None, None)]
         result = optimize.minimize(
-            self.objective, self.start(variables), method='SLSQP', bounds=bounds,
-            constraints=[{'type': 'ineq', 'fun': self.constraints,
-                          'args': (budget * _BUDGET_AIM,)}],
+            self.objective,
+            self.start(variables),
+            method='SLSQP',
+            bounds=bounds,
+            constraints=[
+                {'type': 'ineq', 'fun': self.constraints, 'args': (budget * _BUDGET_AIM,)}
+            ],
             options={'maxiter': 300, 'ftol': 1e-10},
         )
-        logger.debug('SLSQP %s ε=%.4f: %s after %d iterations', self.assembly, budget,
-                     result.message, result.nit)
+        logger.debug(
+            'SLSQP %s ε=%.4f: %s after %d iterations',
+            self.assembly,
+            budget,
+            result.message,
+            result.nit,
+        )
         return self._outcome(result, variables)
 
     @staticmethod
-    def _outcome(result: optimize.OptimizeResult,
-                 start: Sequence[float]) -> tuple[float, float, float]:
+    def _outcome(
+        result: optimize.OptimizeResult, start: Sequence[float]
+    ) -> tuple[float, float, float]:
         """Return the optimum's (l0, l2, y0), or the start where the optimiser failed."""
         chosen = result.x[:3] if result.success else start
         l0, l2, y0 = (float(v) for v in chosen)
         return l0, l2, y0
 
 
-def _checked(assembly: Assembly, variables: Sequence[float], req: Requirements,
-             rod_centre_height: float) -> Design | None:
+def _checked(
+    assembly: Assembly, variables: Sequence[float], req: Requirements, rod_centre_height: float
+) -> Design | None:
     """Score a candidate exactly; None if it breaks a limit of the search."""
     l0, l2, y0 = variables
     try:
-        geometry = geometry_from_variables(l0, l2, y0, assembly, req.head_height,
-                                           rod_centre_height)
+        geometry = geometry_from_variables(
+            l0, l2, y0, assembly, req.head_height, rod_centre_height
+        )
     except LinkageError:
         return None
     return _within_limits(geometry, req)
@@ -498,8 +573,9 @@ def _pareto_filter(designs: Iterable[Design]) -> list[Design]:
     return front
 
 
-def pareto_front(assembly: Assembly, req: Requirements, budgets: Iterable[float],
-                 rod_centre_height: float = 0.6) -> list[Design]:
+def pareto_front(
+    assembly: Assembly, req: Requirements, budgets: Iterable[float], rod_centre_height: float = 0.6
+) -> list[Design]:
     """Least-envelope designs of one assembly for each head-deviation budget ε (m).
 
     The front also holds the assembly's stillest design (least deviation at any size),
@@ -521,8 +597,7 @@ def pareto_front(assembly: Assembly, req: Requirements, budgets: Iterable[float]
         within = scores['valid'] & (scores['deviation'] <= budget)
         # the least-area grid point within the budget, else the stillest one
         k = int(np.argmin(np.where(within, area, np.inf))) if np.any(within) else seed
-        candidate = _checked(assembly, problem.solve(variables[k], budget), req,
-                             rod_centre_height)
+        candidate = _checked(assembly, problem.solve(variables[k], budget), req, rod_centre_height)
         if candidate is not None and candidate.head_deviation <= budget * (1.0 + 1e-6):
             found.append(candidate)
     return _pareto_filter(found)
@@ -545,9 +620,13 @@ def round_design(design: Design, req: Requirements, resolution: float) -> Design
     g = design.geometry
     options = []
     for l0, l1, l2 in itertools.product(
-        *[(round(math.floor(v / resolution) * resolution, 12),
-           round(math.ceil(v / resolution) * resolution, 12))
-          for v in (g.ground_link, g.input_crank, g.coupler)]
+        *[
+            (
+                round(math.floor(v / resolution) * resolution, 12),
+                round(math.ceil(v / resolution) * resolution, 12),
+            )
+            for v in (g.ground_link, g.input_crank, g.coupler)
+        ]
     ):
         try:
             geometry = replace(g, ground_link=l0, input_crank=l1, coupler=l2, output_crank=l1)
@@ -563,15 +642,17 @@ def round_design(design: Design, req: Requirements, resolution: float) -> Design
 _ROUNDING_AIMS = (1.0, 0.998, 0.995, 0.99, 0.98, 0.96, 0.93, 0.9)
 
 
-def _rounded_within(design: Design, req: Requirements, resolution: float,
-                    rod_centre_height: float) -> Design:
+def _rounded_within(
+    design: Design, req: Requirements, resolution: float, rod_centre_height: float
+) -> Design:
     """Re-optimise at slightly tighter budgets until the rounded lengths still meet r."""
     assembly = design.geometry.assembly
     problem = _Problem(assembly, req)
     seed = variables_from_geometry(design.geometry)
     for aim in _ROUNDING_AIMS:
-        candidate = _checked(assembly, problem.solve(seed, req.head_radius * aim), req,
-                             rod_centre_height)
+        candidate = _checked(
+            assembly, problem.solve(seed, req.head_radius * aim), req, rod_centre_height
+        )
         if candidate is None:
             continue
         rounded = round_design(candidate, req, resolution)
@@ -581,9 +662,13 @@ def _rounded_within(design: Design, req: Requirements, resolution: float,
     return design
 
 
-def synthesise(requirements: Requirements, assemblies: Iterable[Assembly] = ASSEMBLIES,
-               budgets: Iterable[float] = PARETO_BUDGETS,
-               rod_centre_height: float = 0.6, resolution: float = 0.0) -> SynthesisResult:
+def synthesise(
+    requirements: Requirements,
+    assemblies: Iterable[Assembly] = ASSEMBLIES,
+    budgets: Iterable[float] = PARETO_BUDGETS,
+    rod_centre_height: float = 0.6,
+    resolution: float = 0.0,
+) -> SynthesisResult:
     """Find the most compact linkage meeting r and α, and each assembly's Pareto front.
 
     The chosen design is the least-area point, over all assemblies, with head deviation
@@ -591,13 +676,16 @@ def synthesise(requirements: Requirements, assemblies: Iterable[Assembly] = ASSE
     meets r; raises :class:`~spheroplat_ros.core.motion.kinematics.AssemblyError` if none meets it.
     """
     req = requirements
-    fronts = {a: pareto_front(a, req, [*budgets, req.head_radius], rod_centre_height)
-              for a in assemblies}
-    meeting = [d for front in fronts.values() for d in front
-               if d.head_deviation <= req.head_radius]
+    fronts = {
+        a: pareto_front(a, req, [*budgets, req.head_radius], rod_centre_height) for a in assemblies
+    }
+    meeting = [
+        d for front in fronts.values() for d in front if d.head_deviation <= req.head_radius
+    ]
     if not meeting:
-        stillest = min((d for f in fronts.values() for d in f),
-                       key=lambda d: d.head_deviation, default=None)
+        stillest = min(
+            (d for f in fronts.values() for d in f), key=lambda d: d.head_deviation, default=None
+        )
         best = 'none' if stillest is None else f'{stillest.head_deviation * 1e3:.1f} mm'
         raise AssemblyError(
             f'no linkage within links [{req.min_link}, {req.max_link}] m keeps the head within '
@@ -607,10 +695,14 @@ def synthesise(requirements: Requirements, assemblies: Iterable[Assembly] = ASSE
     design = min(meeting, key=lambda d: d.envelope_area)
     if resolution > 0.0:
         design = _rounded_within(design, req, resolution, rod_centre_height)
-    logger.info('chosen %s linkage: l0=%.4f l1=%.4f l2=%.4f m, deviation %.2f mm',
-                design.geometry.assembly, design.geometry.ground_link,
-                design.geometry.input_crank, design.geometry.coupler,
-                design.head_deviation * 1e3)
-    return SynthesisResult(design=design, requirements=req,
-                           pareto={str(a): f for a, f in fronts.items()})
-
+    logger.info(
+        'chosen %s linkage: l0=%.4f l1=%.4f l2=%.4f m, deviation %.2f mm',
+        design.geometry.assembly,
+        design.geometry.ground_link,
+        design.geometry.input_crank,
+        design.geometry.coupler,
+        design.head_deviation * 1e3,
+    )
+    return SynthesisResult(
+        design=design, requirements=req, pareto={str(a): f for a, f in fronts.items()}
+    )

@@ -117,8 +117,16 @@ class _Builder:
         self.links[role] = element
         return element
 
-    def visual(self, role: str, name: str, xyz: ArrayLike, rpy: ArrayLike,
-               shape: str, material: str, **size: str) -> None:
+    def visual(
+        self,
+        role: str,
+        name: str,
+        xyz: ArrayLike,
+        rpy: ArrayLike,
+        shape: str,
+        material: str,
+        **size: str,
+    ) -> None:
         visual = ET.SubElement(self.links[role], 'visual', name=name)
         _origin(visual, xyz, rpy)
         geometry = ET.SubElement(visual, 'geometry')
@@ -126,16 +134,39 @@ class _Builder:
         self.material(material)
         ET.SubElement(visual, 'material', name=material)
 
-    def rod(self, role: str, name: str, start: ArrayLike, end: ArrayLike, diameter: float,
-            material: str) -> None:
+    def rod(
+        self,
+        role: str,
+        name: str,
+        start: ArrayLike,
+        end: ArrayLike,
+        diameter: float,
+        material: str,
+    ) -> None:
         centre, _, length = segment_pose(start, end)
         direction = np.asarray(end, dtype=np.float64) - np.asarray(start, dtype=np.float64)
-        self.visual(role, name, centre, _rod_rpy(direction), 'cylinder', material,
-                    radius=_num(diameter / 2.0), length=_num(length))
+        self.visual(
+            role,
+            name,
+            centre,
+            _rod_rpy(direction),
+            'cylinder',
+            material,
+            radius=_num(diameter / 2.0),
+            length=_num(length),
+        )
 
-    def joint(self, name: str, kind: str, parent: str, child: str, xyz: ArrayLike,
-              rpy: ArrayLike, axis: ArrayLike | None = None,
-              limit: Mapping[str, float] | None = None) -> None:
+    def joint(
+        self,
+        name: str,
+        kind: str,
+        parent: str,
+        child: str,
+        xyz: ArrayLike,
+        rpy: ArrayLike,
+        axis: ArrayLike | None = None,
+        limit: Mapping[str, float] | None = None,
+    ) -> None:
         joint = ET.SubElement(self.robot, 'joint', name=name, type=kind)
         _origin(joint, xyz, rpy)
         ET.SubElement(joint, 'parent', link=LINKS[parent])
@@ -166,52 +197,139 @@ def build_urdf(params: Mapping[str, Any]) -> str:
     u.link('base')
     u.link('turntable')
     t = dims.turntable_thickness
-    u.visual('turntable', 'turntable', (0.0, 0.0, -t / 2.0), (0.0, 0.0, 0.0), 'cylinder',
-             'turntable', radius=_num(dims.turntable_radius), length=_num(t))
+    u.visual(
+        'turntable',
+        'turntable',
+        (0.0, 0.0, -t / 2.0),
+        (0.0, 0.0, 0.0),
+        'cylinder',
+        'turntable',
+        radius=_num(dims.turntable_radius),
+        length=_num(t),
+    )
     u.rod('turntable', 'post_a', a * (1.0, 0.0, 0.0), a, rod, 'post')
     u.rod('turntable', 'post_d', d * (1.0, 0.0, 0.0), d, rod, 'post')
     u.rod('turntable', 'ground_link', a, d, rod, 'ground_link')
     u.link('input_crank')
-    u.rod('input_crank', 'input_crank', (0, 0, 0), (geometry.input_crank, 0, 0), rod,
-          'input_crank')
+    u.rod(
+        'input_crank', 'input_crank', (0, 0, 0), (geometry.input_crank, 0, 0), rod, 'input_crank'
+    )
     u.link('coupler')
     u.rod('coupler', 'coupler', (0, 0, 0), (geometry.coupler, 0, 0), rod, 'coupler')
     u.link('chair')
-    u.visual('chair', 'seat', (0.0, 0.0, dims.seat_height), (0.0, 0.0, 0.0), 'box', 'chair',
-             size=_nums(dims.seat_size))
-    u.visual('chair', 'backrest', dims.backrest_offset, (0.0, 0.0, 0.0), 'box', 'chair',
-             size=_nums(dims.backrest_size))
-    u.visual('chair', 'torso', (0.0, 0.0, dims.torso_height), (0.0, 0.0, 0.0), 'cylinder',
-             'operator', radius=_num(dims.torso_size[1] / 2.0), length=_num(dims.torso_size[2]))
+    u.visual(
+        'chair',
+        'seat',
+        (0.0, 0.0, dims.seat_height),
+        (0.0, 0.0, 0.0),
+        'box',
+        'chair',
+        size=_nums(dims.seat_size),
+    )
+    u.visual(
+        'chair',
+        'backrest',
+        dims.backrest_offset,
+        (0.0, 0.0, 0.0),
+        'box',
+        'chair',
+        size=_nums(dims.backrest_size),
+    )
+    u.visual(
+        'chair',
+        'torso',
+        (0.0, 0.0, dims.torso_height),
+        (0.0, 0.0, 0.0),
+        'cylinder',
+        'operator',
+        radius=_num(dims.torso_size[1] / 2.0),
+        length=_num(dims.torso_size[2]),
+    )
     u.link('head')
-    u.visual('head', 'head', (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 'sphere', 'operator',
-             radius=_num(dims.operator_head_diameter / 2.0))
+    u.visual(
+        'head',
+        'head',
+        (0.0, 0.0, 0.0),
+        (0.0, 0.0, 0.0),
+        'sphere',
+        'operator',
+        radius=_num(dims.operator_head_diameter / 2.0),
+    )
     u.link('output_crank')
-    u.rod('output_crank', 'output_crank', (0, 0, 0), (geometry.output_crank, 0, 0), rod,
-          'output_crank')
+    u.rod(
+        'output_crank',
+        'output_crank',
+        (0, 0, 0),
+        (geometry.output_crank, 0, 0),
+        rod,
+        'output_crank',
+    )
 
     if bool(params.get('limits.yaw_continuous', True)):
-        u.joint('yaw', 'continuous', 'base', 'turntable', (0, 0, 0), (0, 0, 0), (0, 0, 1),
-                {'effort': 0.0, 'velocity': float(params.get('limits.yaw_velocity', 0.0))})
+        u.joint(
+            'yaw',
+            'continuous',
+            'base',
+            'turntable',
+            (0, 0, 0),
+            (0, 0, 0),
+            (0, 0, 1),
+            {'effort': 0.0, 'velocity': float(params.get('limits.yaw_velocity', 0.0))},
+        )
     else:
-        u.joint('yaw', 'revolute', 'base', 'turntable', (0, 0, 0), (0, 0, 0), (0, 0, 1),
-                {'lower': float(params['limits.yaw_min']),
-                 'upper': float(params['limits.yaw_max']), 'effort': 0.0,
-                 'velocity': float(params.get('limits.yaw_velocity', 0.0))})
+        u.joint(
+            'yaw',
+            'revolute',
+            'base',
+            'turntable',
+            (0, 0, 0),
+            (0, 0, 0),
+            (0, 0, 1),
+            {
+                'lower': float(params['limits.yaw_min']),
+                'upper': float(params['limits.yaw_max']),
+                'effort': 0.0,
+                'velocity': float(params.get('limits.yaw_velocity', 0.0)),
+            },
+        )
     crank_lo, crank_hi = kin.crank_limits(float(params['limits.tilt']))
-    u.joint('crank', 'revolute', 'turntable', 'input_crank', a, _plane_rpy(kin.phi1_neutral),
-            PLANE_AXIS, {'lower': crank_lo, 'upper': crank_hi, 'effort': 0.0,
-                         'velocity': float(params.get('limits.crank_velocity', 0.0))})
+    u.joint(
+        'crank',
+        'revolute',
+        'turntable',
+        'input_crank',
+        a,
+        _plane_rpy(kin.phi1_neutral),
+        PLANE_AXIS,
+        {
+            'lower': crank_lo,
+            'upper': crank_hi,
+            'effort': 0.0,
+            'velocity': float(params.get('limits.crank_velocity', 0.0)),
+        },
+    )
     # Passive joints: no actuator and no end stops of their own; the crank's range
     # bounds them, so they are continuous here.
-    u.joint('coupler', 'continuous', 'input_crank', 'coupler', (geometry.input_crank, 0, 0),
-            _plane_rpy(float(neutral.phi2 - neutral.phi1)), PLANE_AXIS)
-    u.joint('chair_mount', 'fixed', 'coupler', 'chair', (geometry.coupler / 2.0, 0, 0),
-            (0, 0, 0))
+    u.joint(
+        'coupler',
+        'continuous',
+        'input_crank',
+        'coupler',
+        (geometry.input_crank, 0, 0),
+        _plane_rpy(float(neutral.phi2 - neutral.phi1)),
+        PLANE_AXIS,
+    )
+    u.joint('chair_mount', 'fixed', 'coupler', 'chair', (geometry.coupler / 2.0, 0, 0), (0, 0, 0))
     u.joint('head_mount', 'fixed', 'chair', 'head', (0, 0, geometry.head_height), (0, 0, 0))
-    u.joint('output_crank', 'continuous', 'turntable', 'output_crank', d,
-            _plane_rpy(float(neutral.phi3)), PLANE_AXIS)
+    u.joint(
+        'output_crank',
+        'continuous',
+        'turntable',
+        'output_crank',
+        d,
+        _plane_rpy(float(neutral.phi3)),
+        PLANE_AXIS,
+    )
 
     ET.indent(u.robot, space='  ')
     return '<?xml version="1.0"?>\n' + ET.tostring(u.robot, encoding='unicode') + '\n'
-

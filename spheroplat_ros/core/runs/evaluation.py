@@ -92,8 +92,9 @@ class CueingRun:
     refused: int
 
 
-def simulate(washout: ClassicalWashout, motion: VehicleMotion,
-             duration: float | None = None) -> CueingRun:
+def simulate(
+    washout: ClassicalWashout, motion: VehicleMotion, duration: float | None = None
+) -> CueingRun:
     """Run ``washout`` over ``motion``: each sample submitted at its time, a step per period."""
     dt = washout.config.dt
     steps = round((motion.duration if duration is None else duration) / dt) + 1
@@ -109,26 +110,43 @@ def simulate(washout: ClassicalWashout, motion: VehicleMotion,
                 logger.debug('refused: %s', reason)
             k += 1
         o = washout.step(now)
-        out[n] = (o.yaw.position, o.yaw.velocity, o.yaw.acceleration,
-                  o.crank.position, o.crank.velocity, o.crank.acceleration)
+        out[n] = (
+            o.yaw.position,
+            o.yaw.velocity,
+            o.yaw.acceleration,
+            o.crank.position,
+            o.crank.velocity,
+            o.crank.acceleration,
+        )
         stale[n] = o.stale
     time = np.arange(steps, dtype=np.float64) * dt
-    return CueingRun(time, out[:, 0], out[:, 1], out[:, 2], out[:, 3], out[:, 4], out[:, 5],
-                     stale, washout.refused)
+    return CueingRun(
+        time,
+        out[:, 0],
+        out[:, 1],
+        out[:, 2],
+        out[:, 3],
+        out[:, 4],
+        out[:, 5],
+        stale,
+        washout.refused,
+    )
 
 
 def _rz(angle: FloatArray) -> FloatArray:
     c, s = np.cos(angle), np.sin(angle)
     z, o = np.zeros_like(angle), np.ones_like(angle)
-    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1),
-                     np.stack([z, z, o], -1)], -2)
+    return np.stack(
+        [np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2
+    )
 
 
 def _ry(angle: FloatArray) -> FloatArray:
     c, s = np.cos(angle), np.sin(angle)
     z, o = np.zeros_like(angle), np.ones_like(angle)
-    return np.stack([np.stack([c, z, s], -1), np.stack([z, o, z], -1),
-                     np.stack([-s, z, c], -1)], -2)
+    return np.stack(
+        [np.stack([c, z, s], -1), np.stack([z, o, z], -1), np.stack([-s, z, c], -1)], -2
+    )
 
 
 @dataclass(frozen=True)
@@ -208,8 +226,9 @@ def _delay(vehicle: FloatArray, platform: FloatArray, dt: float) -> float:
     return float(lags[best[np.argmin(np.abs(lags[best]))]] * dt)
 
 
-def score_channel(vehicle: FloatArray, platform: FloatArray, threshold: float,
-                  dt: float) -> dict[str, float | int | None]:
+def score_channel(
+    vehicle: FloatArray, platform: FloatArray, threshold: float, dt: float
+) -> dict[str, float | int | None]:
     """Scores of one perceived channel (see the module docstring)."""
     error = platform - vehicle
     vehicle_rms = float(np.sqrt(np.mean(vehicle**2)))
@@ -217,8 +236,9 @@ def score_channel(vehicle: FloatArray, platform: FloatArray, threshold: float,
         'vehicle_rms': vehicle_rms,
         'platform_rms': float(np.sqrt(np.mean(platform**2))),
         'rms_error': float(np.sqrt(np.mean(error**2))),
-        'normalised_rms_error': (float(np.sqrt(np.mean(error**2))) / vehicle_rms
-                                 if vehicle_rms > 1e-9 else None),
+        'normalised_rms_error': (
+            float(np.sqrt(np.mean(error**2))) / vehicle_rms if vehicle_rms > 1e-9 else None
+        ),
         'correlation': None,
         'delay_s': None,
     }
@@ -255,8 +275,9 @@ class Evaluation:
     yaw: FloatArray
 
 
-def score_channels(motion: VehicleMotion, time: FloatArray, head: HeadMotion, dt: float
-                   ) -> tuple[dict[str, dict[str, Any]], dict[str, dict[str, FloatArray]]]:
+def score_channels(
+    motion: VehicleMotion, time: FloatArray, head: HeadMotion, dt: float
+) -> tuple[dict[str, dict[str, Any]], dict[str, dict[str, FloatArray]]]:
     """Score every channel of :data:`CHANNELS`: the vehicle against the head, perceived.
 
     ``time`` (s, on the motion's time base, ``dt`` apart) is where ``head`` was sampled.
@@ -266,31 +287,42 @@ def score_channels(motion: VehicleMotion, time: FloatArray, head: HeadMotion, dt
     f_vehicle, w_vehicle = vehicle_on_grid(motion, time)
     series = {
         'vehicle': {'specific_force': f_vehicle, 'angular_velocity': w_vehicle},
-        'platform': {'specific_force': head.specific_force,
-                     'angular_velocity': head.angular_velocity},
+        'platform': {
+            'specific_force': head.specific_force,
+            'angular_velocity': head.angular_velocity,
+        },
     }
     perceived = {
-        side: {'specific_force': perceived_specific_force(s['specific_force'], dt),
-               'angular_velocity': perceived_angular_velocity(s['angular_velocity'], dt)}
+        side: {
+            'specific_force': perceived_specific_force(s['specific_force'], dt),
+            'angular_velocity': perceived_angular_velocity(s['angular_velocity'], dt),
+        }
         for side, s in series.items()
     }
     channels = {}
-    flat: dict[str, dict[str, FloatArray]] = {k: {} for k in
-                                              ('vehicle', 'platform', 'vp', 'pp')}
+    flat: dict[str, dict[str, FloatArray]] = {k: {} for k in ('vehicle', 'platform', 'vp', 'pp')}
     for name, (quantity, axis, unit) in CHANNELS.items():
         v = perceived['vehicle'][quantity][:, axis]
         p = perceived['platform'][quantity][:, axis]
-        channels[name] = {'unit': unit, 'threshold': THRESHOLDS[name],
-                          **score_channel(v, p, THRESHOLDS[name], dt)}
+        channels[name] = {
+            'unit': unit,
+            'threshold': THRESHOLDS[name],
+            **score_channel(v, p, THRESHOLDS[name], dt),
+        }
         flat['vehicle'][name] = series['vehicle'][quantity][:, axis]
         flat['platform'][name] = series['platform'][quantity][:, axis]
         flat['vp'][name], flat['pp'][name] = v, p
     return channels, flat
 
 
-def measured_run(time_s: FloatArray, yaw: FloatArray, crank: FloatArray, dt: float,
-                 span_s: tuple[float, float] = (-math.inf, math.inf),
-                 smoothing_s: float = MEASURED_SMOOTHING_S) -> CueingRun:
+def measured_run(
+    time_s: FloatArray,
+    yaw: FloatArray,
+    crank: FloatArray,
+    dt: float,
+    span_s: tuple[float, float] = (-math.inf, math.inf),
+    smoothing_s: float = MEASURED_SMOOTHING_S,
+) -> CueingRun:
     """Measured joint angles (rad, at their own times) as a run on a ``dt`` grid.
 
     The grid is the multiples of ``dt`` in the measured span and in ``span_s``. Positions are
@@ -305,20 +337,37 @@ def measured_run(time_s: FloatArray, yaw: FloatArray, crank: FloatArray, dt: flo
     grid = np.arange(math.ceil(first / dt), math.floor(last / dt) + 1) * dt
     window = max(5, 2 * round(smoothing_s / dt / 2) + 1)
     if grid.size < window:
-        raise ValueError(f'{grid.size} samples on the {dt} s grid: fewer than the '
-                         f'{window} of one smoothing window')
+        raise ValueError(
+            f'{grid.size} samples on the {dt} s grid: fewer than the '
+            f'{window} of one smoothing window'
+        )
     fitted = {}
     for name, angle in (('yaw', yaw), ('crank', crank)):
         on_grid = np.interp(grid, t, angle)
-        fitted[name] = [signal.savgol_filter(on_grid, window, 3, deriv=k, delta=dt)
-                        for k in (0, 1, 2)]
+        fitted[name] = [
+            signal.savgol_filter(on_grid, window, 3, deriv=k, delta=dt) for k in (0, 1, 2)
+        ]
     (yaw_g, yaw_rate, yaw_acc), (crank_g, crank_rate, crank_acc) = fitted['yaw'], fitted['crank']
-    return CueingRun(grid, yaw_g, yaw_rate, yaw_acc, crank_g, crank_rate, crank_acc,
-                     np.zeros(grid.size, dtype=bool), 0)
+    return CueingRun(
+        grid,
+        yaw_g,
+        yaw_rate,
+        yaw_acc,
+        crank_g,
+        crank_rate,
+        crank_acc,
+        np.zeros(grid.size, dtype=bool),
+        0,
+    )
 
 
-def evaluate_measured(params: Mapping[str, Any], motion: VehicleMotion, time_s: FloatArray,
-                      yaw: FloatArray, crank: FloatArray) -> dict[str, Any]:
+def evaluate_measured(
+    params: Mapping[str, Any],
+    motion: VehicleMotion,
+    time_s: FloatArray,
+    yaw: FloatArray,
+    crank: FloatArray,
+) -> dict[str, Any]:
     """Score what the platform really did: measured joints against the vehicle's motion.
 
     ``time_s`` is on the motion's time base. The same channels and perception models
@@ -331,13 +380,18 @@ def evaluate_measured(params: Mapping[str, Any], motion: VehicleMotion, time_s: 
     run = measured_run(time_s, yaw, crank, dt, (0.0, motion.duration))
     head = head_motion(washout, run, washout.config.mode)
     channels, _ = score_channels(motion, run.time, head, dt)
-    return {'mode': washout.config.mode, 'duration_s': float(run.time[-1] - run.time[0]),
-            'rendered_channels': list(RENDERED[washout.config.mode]), 'channels': channels,
-            'false_cues': int(sum(int(c['false_cues'] or 0) for c in channels.values()))}
+    return {
+        'mode': washout.config.mode,
+        'duration_s': float(run.time[-1] - run.time[0]),
+        'rendered_channels': list(RENDERED[washout.config.mode]),
+        'channels': channels,
+        'false_cues': int(sum(int(c['false_cues'] or 0) for c in channels.values())),
+    }
 
 
-def evaluate(params: Mapping[str, Any], motion: VehicleMotion,
-             config: CueingConfig | None = None) -> Evaluation:
+def evaluate(
+    params: Mapping[str, Any], motion: VehicleMotion, config: CueingConfig | None = None
+) -> Evaluation:
     """Run the cueing of ``params`` (``config`` overrides ``cueing.*``) over ``motion``."""
     washout = ClassicalWashout.from_parameters(params, config)
     cfg = washout.config
@@ -350,14 +404,16 @@ def evaluate(params: Mapping[str, Any], motion: VehicleMotion,
     yaw_fraction = _range_fraction(run.yaw, yaw_range)
     fractions = {
         'tilt_fraction': float(np.max(np.abs(head.tilt)) / washout.tilt_limit),
-        'crank_velocity_fraction': float(np.max(np.abs(run.crank_rate))
-                                         / limits['crank'].max_velocity),
-        'crank_acceleration_fraction': float(np.max(np.abs(run.crank_acceleration))
-                                             / limits['crank'].max_acceleration),
-        'yaw_velocity_fraction': float(np.max(np.abs(run.yaw_rate))
-                                       / limits['yaw'].max_velocity),
-        'yaw_acceleration_fraction': float(np.max(np.abs(run.yaw_acceleration))
-                                           / limits['yaw'].max_acceleration),
+        'crank_velocity_fraction': float(
+            np.max(np.abs(run.crank_rate)) / limits['crank'].max_velocity
+        ),
+        'crank_acceleration_fraction': float(
+            np.max(np.abs(run.crank_acceleration)) / limits['crank'].max_acceleration
+        ),
+        'yaw_velocity_fraction': float(np.max(np.abs(run.yaw_rate)) / limits['yaw'].max_velocity),
+        'yaw_acceleration_fraction': float(
+            np.max(np.abs(run.yaw_acceleration)) / limits['yaw'].max_acceleration
+        ),
     }
     workspace: dict[str, float | None] = {
         **fractions,
@@ -368,8 +424,9 @@ def evaluate(params: Mapping[str, Any], motion: VehicleMotion,
         'max_yaw_deg': float(np.degrees(np.max(np.abs(run.yaw)))),
         'max_head_deviation_m': float(np.max(head.head_deviation)),
     }
-    inside = max(fractions.values()) <= 1.0 + 1e-9 and (yaw_fraction is None
-                                                         or yaw_fraction <= 1.0 + 1e-9)
+    inside = max(fractions.values()) <= 1.0 + 1e-9 and (
+        yaw_fraction is None or yaw_fraction <= 1.0 + 1e-9
+    )
     rendered = RENDERED[cfg.mode]
     summary = {
         'manoeuvre': motion.name,
@@ -386,6 +443,13 @@ def evaluate(params: Mapping[str, Any], motion: VehicleMotion,
         'within_workspace': bool(inside),
         'false_cues': int(sum(int(c['false_cues'] or 0) for c in channels.values())),
     }
-    return Evaluation(summary, run.time, flat['vehicle'], flat['platform'], flat['vp'],
-                      flat['pp'], head.tilt, run.yaw)
-
+    return Evaluation(
+        summary,
+        run.time,
+        flat['vehicle'],
+        flat['platform'],
+        flat['vp'],
+        flat['pp'],
+        head.tilt,
+        run.yaw,
+    )

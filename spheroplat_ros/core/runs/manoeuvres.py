@@ -85,13 +85,17 @@ class VehicleMotion:
     def samples(self) -> Iterator[VehicleSample]:
         """Yield the series as :class:`VehicleSample`, one per row."""
         for t, f, w in zip(self.time, self.specific_force, self.angular_velocity, strict=True):
-            yield VehicleSample(float(t), (float(f[0]), float(f[1]), float(f[2])),
-                                (float(w[0]), float(w[1]), float(w[2])))
+            yield VehicleSample(
+                float(t),
+                (float(f[0]), float(f[1]), float(f[2])),
+                (float(w[0]), float(w[1]), float(w[2])),
+            )
 
 
 # --------------------------------------------------------------------------- synthesis
-def _trapezoid(t: FloatArray, start: float, rise: float, hold: float, fall: float,
-               peak: float) -> FloatArray:
+def _trapezoid(
+    t: FloatArray, start: float, rise: float, hold: float, fall: float, peak: float
+) -> FloatArray:
     """Return a piecewise-linear pulse: 0, ``peak`` after ``rise`` s, held, 0 after ``fall``."""
     knots = [start, start + rise, start + rise + hold, start + rise + hold + fall]
     return np.interp(t, knots, [0.0, peak, peak, 0.0], left=0.0, right=0.0)
@@ -102,8 +106,9 @@ def _smoothstep(s: FloatArray) -> FloatArray:
     return s * s * (3.0 - 2.0 * s)
 
 
-def _from_path(name: str, description: str, t: FloatArray, accel: FloatArray,
-               yaw_rate: FloatArray, v0: float) -> VehicleMotion:
+def _from_path(
+    name: str, description: str, t: FloatArray, accel: FloatArray, yaw_rate: FloatArray, v0: float
+) -> VehicleMotion:
     """Vehicle motion from longitudinal acceleration and yaw rate on a 1 kHz grid."""
     dt = 1.0 / SYNTHESIS_RATE
     speed = v0 + np.concatenate([[0.0], np.cumsum(0.5 * (accel[1:] + accel[:-1]) * dt)])
@@ -120,19 +125,30 @@ def _from_path(name: str, description: str, t: FloatArray, accel: FloatArray,
     pitch_rate, roll_rate = np.gradient(pitch, dt), np.gradient(roll, dt)
     sp, cp, sr, cr = np.sin(pitch), np.cos(pitch), np.sin(roll), np.cos(roll)
     # ω from ZYX Euler rates (ψ̇, θ̇, φ̇)
-    w = np.stack([roll_rate - yaw_rate * sp,
-                  pitch_rate * cr + yaw_rate * sr * cp,
-                  -pitch_rate * sr + yaw_rate * cr * cp], axis=1)
+    w = np.stack(
+        [
+            roll_rate - yaw_rate * sp,
+            pitch_rate * cr + yaw_rate * sr * cp,
+            -pitch_rate * sr + yaw_rate * cr * cp,
+        ],
+        axis=1,
+    )
     # f = (Ry(θ)·Rx(φ))ᵀ·(a_long, a_lat, g) in the heading frame
     fh = np.stack([accel, lateral, np.full_like(accel, STANDARD_GRAVITY)], axis=1)
-    fy_pitch = np.stack([cp * fh[:, 0] - sp * fh[:, 2], fh[:, 1],
-                         sp * fh[:, 0] + cp * fh[:, 2]], axis=1)  # Ry(θ)ᵀ
-    f = np.stack([fy_pitch[:, 0], cr * fy_pitch[:, 1] + sr * fy_pitch[:, 2],
-                  -sr * fy_pitch[:, 1] + cr * fy_pitch[:, 2]], axis=1)  # Rx(φ)ᵀ
+    fy_pitch = np.stack(
+        [cp * fh[:, 0] - sp * fh[:, 2], fh[:, 1], sp * fh[:, 0] + cp * fh[:, 2]], axis=1
+    )  # Ry(θ)ᵀ
+    f = np.stack(
+        [
+            fy_pitch[:, 0],
+            cr * fy_pitch[:, 1] + sr * fy_pitch[:, 2],
+            -sr * fy_pitch[:, 1] + cr * fy_pitch[:, 2],
+        ],
+        axis=1,
+    )  # Rx(φ)ᵀ
     step = round(SYNTHESIS_RATE / SAMPLE_RATE)
     notes = {'max_speed_mps': float(speed.max()), 'heading_change_rad': float(heading[-1])}
-    return VehicleMotion(name, description, t[::step] - t[0], f[::step], w[::step],
-                         notes=notes)
+    return VehicleMotion(name, description, t[::step] - t[0], f[::step], w[::step], notes=notes)
 
 
 def _grid(duration: float) -> FloatArray:
@@ -145,20 +161,33 @@ def braking_stop(speed: float = 16.0, deceleration: float = 3.5) -> VehicleMotio
     hold = speed / deceleration - (rise + fall) / 2.0
     t = _grid(2.0 + rise + hold + fall + 8.0)
     accel = _trapezoid(t, 2.0, rise, hold, fall, -deceleration)
-    return _from_path('braking', f'braking stop from {speed:g} m/s at {deceleration:g} m/s²',
-                      t, accel, np.zeros_like(t), speed)
+    return _from_path(
+        'braking',
+        f'braking stop from {speed:g} m/s at {deceleration:g} m/s²',
+        t,
+        accel,
+        np.zeros_like(t),
+        speed,
+    )
 
 
 def acceleration(peak: float = 2.5) -> VehicleMotion:
     """Pull away from standstill at up to ``peak`` m/s², fading as the speed rises."""
     t = _grid(16.0)
     accel = _trapezoid(t, 2.0, 0.5, 4.0, 1.5, peak)
-    return _from_path('acceleration', f'acceleration from standstill at {peak:g} m/s²',
-                      t, accel, np.zeros_like(t), 0.0)
+    return _from_path(
+        'acceleration',
+        f'acceleration from standstill at {peak:g} m/s²',
+        t,
+        accel,
+        np.zeros_like(t),
+        0.0,
+    )
 
 
-def _lane_change_rate(t: FloatArray, start: float, duration: float, offset: float,
-                      speed: float) -> FloatArray:
+def _lane_change_rate(
+    t: FloatArray, start: float, duration: float, offset: float, speed: float
+) -> FloatArray:
     s = (t - start) / duration
     inside = (s >= 0.0) & (s <= 1.0)
     heading_peak = 2.0 * offset / (speed * duration)  # ψ = ψmax (1 - cos 2πs) / 2
@@ -169,12 +198,19 @@ def lane_change(speed: float = 20.0, offset: float = 3.5, duration: float = 4.0)
     """One lane change of ``offset`` m to the left over ``duration`` s at ``speed`` m/s."""
     t = _grid(2.0 + duration + 6.0)
     rate = _lane_change_rate(t, 2.0, duration, offset, speed)
-    return _from_path('lane_change', f'lane change {offset:g} m left in {duration:g} s at '
-                      f'{speed:g} m/s', t, np.zeros_like(t), rate, speed)
+    return _from_path(
+        'lane_change',
+        f'lane change {offset:g} m left in {duration:g} s at {speed:g} m/s',
+        t,
+        np.zeros_like(t),
+        rate,
+        speed,
+    )
 
 
-def _slalom_rate(t: FloatArray, start: float, speed: float, amplitude: float,
-                 frequency: float, periods: int) -> FloatArray:
+def _slalom_rate(
+    t: FloatArray, start: float, speed: float, amplitude: float, frequency: float, periods: int
+) -> FloatArray:
     """Return the yaw rate of a slalom: heading ψ = ψa·sin(2πft) with ψa = 2πf·A/v.
 
     The rate is eased in and out over half a period so that the steering never steps.
@@ -184,26 +220,45 @@ def _slalom_rate(t: FloatArray, start: float, speed: float, amplitude: float,
     ramp = 0.5 / frequency
     envelope = _smoothstep(s / ramp) * _smoothstep((length - s) / ramp)
     heading_amplitude = 2.0 * math.pi * frequency * amplitude / speed
-    rate = envelope * heading_amplitude * 2.0 * math.pi * frequency * np.cos(
-        2.0 * math.pi * frequency * s)
+    rate = (
+        envelope
+        * heading_amplitude
+        * 2.0
+        * math.pi
+        * frequency
+        * np.cos(2.0 * math.pi * frequency * s)
+    )
     return np.where((s >= 0.0) & (s <= length), rate, 0.0)
 
 
-def slalom(speed: float = 12.0, amplitude: float = 1.0, frequency: float = 0.25,
-           periods: int = 3) -> VehicleMotion:
+def slalom(
+    speed: float = 12.0, amplitude: float = 1.0, frequency: float = 0.25, periods: int = 3
+) -> VehicleMotion:
     """Slalom: ±``amplitude`` m at ``frequency`` Hz for ``periods`` at ``speed`` m/s."""
     t = _grid(2.0 + periods / frequency + 4.0)
     rate = _slalom_rate(t, 2.0, speed, amplitude, frequency, periods)
-    return _from_path('slalom', f'slalom ±{amplitude:g} m at {frequency:g} Hz, {speed:g} m/s',
-                      t, np.zeros_like(t), rate, speed)
+    return _from_path(
+        'slalom',
+        f'slalom ±{amplitude:g} m at {frequency:g} Hz, {speed:g} m/s',
+        t,
+        np.zeros_like(t),
+        rate,
+        speed,
+    )
 
 
 def steady_turn(speed: float = 15.0, radius: float = 60.0) -> VehicleMotion:
     """Left turn of ``radius`` m at ``speed`` m/s: 2 s clothoid in, 10 s held, 2 s out."""
     t = _grid(2.0 + 2.0 + 10.0 + 2.0 + 6.0)
     rate = _trapezoid(t, 2.0, 2.0, 10.0, 2.0, speed / radius)
-    return _from_path('steady_turn', f'steady turn R = {radius:g} m at {speed:g} m/s '
-                      f'({speed**2 / radius:.2f} m/s²)', t, np.zeros_like(t), rate, speed)
+    return _from_path(
+        'steady_turn',
+        f'steady turn R = {radius:g} m at {speed:g} m/s ({speed**2 / radius:.2f} m/s²)',
+        t,
+        np.zeros_like(t),
+        rate,
+        speed,
+    )
 
 
 def demo_drive() -> VehicleMotion:
@@ -219,8 +274,9 @@ def demo_drive() -> VehicleMotion:
     decel, rise, fall = 3.0, 0.4, 0.3
     hold = cruise / decel - (rise + fall) / 2.0
     accel = accel + _trapezoid(t, 42.0, rise, hold, fall, -decel)
-    return _from_path('demo_drive', 'pull away, lane change, slalom, braking stop', t, accel,
-                      rate, 0.0)
+    return _from_path(
+        'demo_drive', 'pull away, lane change, slalom, braking stop', t, accel, rate, 0.0
+    )
 
 
 #: The built-in manoeuvres by name (the evaluation's and the CLI's ``--manoeuvre``).
@@ -243,8 +299,15 @@ def manoeuvre(name: str) -> VehicleMotion:
 
 
 # --------------------------------------------------------------------------- CSV
-COMMA2K19_COLUMNS = ('t_s', 'acc_fwd_mps2', 'acc_right_mps2', 'acc_down_mps2',
-                     'gyro_fwd_radps', 'gyro_right_radps', 'gyro_down_radps')
+COMMA2K19_COLUMNS = (
+    't_s',
+    'acc_fwd_mps2',
+    'acc_right_mps2',
+    'acc_down_mps2',
+    'gyro_fwd_radps',
+    'gyro_right_radps',
+    'gyro_down_radps',
+)
 BALZER82_COLUMNS = ('millis', 'ax', 'ay', 'az', 'rollrate', 'pitchrate', 'yawrate', 'speed')
 GENERIC_FORCE = ('t_s', 'fx_mps2', 'fy_mps2', 'fz_mps2')
 GENERIC_RATES = ('wx_radps', 'wy_radps', 'wz_radps')
@@ -271,8 +334,9 @@ def _number(text: str) -> float:
         return math.nan
 
 
-def _convert(conv: InputConvention, linear: FloatArray, angular: FloatArray | None
-             ) -> tuple[FloatArray, FloatArray]:
+def _convert(
+    conv: InputConvention, linear: FloatArray, angular: FloatArray | None
+) -> tuple[FloatArray, FloatArray]:
     f = np.empty_like(linear)
     w = np.zeros_like(linear)
     for i in range(linear.shape[0]):
@@ -313,37 +377,56 @@ def load_drive(path: str | Path, convention_name: str | None = None) -> VehicleM
         angular = np.stack([cols[c] for c in COMMA2K19_COLUMNS[4:7]], axis=1)
         t, linear, angular = _clean(cols['t_s'], linear, angular)
         f, w = _convert(conv, linear, angular)
-        return VehicleMotion('comma2k19', 'comma2k19 highway segment (RAV4, CA-280), '
-                             '60 s', t, f, w, source=str(path))
+        return VehicleMotion(
+            'comma2k19',
+            'comma2k19 highway segment (RAV4, CA-280), 60 s',
+            t,
+            f,
+            w,
+            source=str(path),
+        )
     if set(BALZER82_COLUMNS) <= names:
         conv = convention(convention_name or 'balzer82')
         linear = np.stack([cols[c] for c in ('ax', 'ay', 'az')], axis=1)
         angular = np.stack([cols[c] for c in ('rollrate', 'pitchrate', 'yawrate')], axis=1)
-        millis, linear, angular, speed = _clean(cols['millis'], linear, angular,
-                                                cols['speed'] / 3.6)
+        millis, linear, angular, speed = _clean(
+            cols['millis'], linear, angular, cols['speed'] / 3.6
+        )
         t = millis / 1000.0
         f, w = _convert(conv, linear, angular)
         f, w, notes = calibrate_mount(t, f, w, speed)
-        return VehicleMotion('balzer82', 'balzer82 car-PC urban drive, 216 s', t, f, w,
-                             source=str(path), notes=notes)
+        return VehicleMotion(
+            'balzer82',
+            'balzer82 car-PC urban drive, 216 s',
+            t,
+            f,
+            w,
+            source=str(path),
+            notes=notes,
+        )
     if set(GENERIC_FORCE) <= names:
         conv = convention(convention_name or 'rep103')
         linear = np.stack([cols[c] for c in GENERIC_FORCE[1:]], axis=1)
         has_rates = set(GENERIC_RATES) <= names
-        angular = np.stack([cols[c] for c in GENERIC_RATES], axis=1) if has_rates \
+        angular = (
+            np.stack([cols[c] for c in GENERIC_RATES], axis=1)
+            if has_rates
             else np.zeros_like(linear)
+        )
         t, linear, angular = _clean(cols['t_s'], linear, angular)
         f, w = _convert(conv, linear, angular if has_rates else None)
-        return VehicleMotion(path.stem, f'recorded drive {path.name} ({conv.name})', t, f, w,
-                             source=str(path))
+        return VehicleMotion(
+            path.stem, f'recorded drive {path.name} ({conv.name})', t, f, w, source=str(path)
+        )
     raise DriveFormatError(
         f'{path}: unknown columns {sorted(names)}; a generic CSV needs '
         f'{", ".join(GENERIC_FORCE)} and optionally {", ".join(GENERIC_RATES)}'
     )
 
 
-def calibrate_mount(t: FloatArray, f: FloatArray, w: FloatArray, speed: FloatArray,
-                    still_speed: float = 0.5) -> tuple[FloatArray, FloatArray, dict[str, float]]:
+def calibrate_mount(
+    t: FloatArray, f: FloatArray, w: FloatArray, speed: FloatArray, still_speed: float = 0.5
+) -> tuple[FloatArray, FloatArray, dict[str, float]]:
     """Level a tilted logger and remove its gyro bias, from the data and the GPS speed.
 
     * mount pitch α: the rotation about y after which the mean forward specific force
@@ -366,20 +449,35 @@ def calibrate_mount(t: FloatArray, f: FloatArray, w: FloatArray, speed: FloatArr
     duration = float(t[-1] - t[0])
     target_x = float(speed[-1] - speed[0]) / duration
     pitch = _solve_mean_rotation(float(f[:, 0].mean()), float(f[:, 2].mean()), target_x)
-    rot_pitch = np.array([[math.cos(pitch), 0.0, math.sin(pitch)], [0.0, 1.0, 0.0],
-                          [-math.sin(pitch), 0.0, math.cos(pitch)]])
+    rot_pitch = np.array(
+        [
+            [math.cos(pitch), 0.0, math.sin(pitch)],
+            [0.0, 1.0, 0.0],
+            [-math.sin(pitch), 0.0, math.cos(pitch)],
+        ]
+    )
     f1, w1 = f @ rot_pitch.T, w @ rot_pitch.T
     target_y = float(np.mean(speed * (w1[:, 2] - yaw_bias(w1))))
     roll = _solve_mean_rotation(float(f1[:, 1].mean()), -float(f1[:, 2].mean()), target_y)
-    rot_roll = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(roll), -math.sin(roll)],
-                         [0.0, math.sin(roll), math.cos(roll)]])
+    rot_roll = np.array(
+        [
+            [1.0, 0.0, 0.0],
+            [0.0, math.cos(roll), -math.sin(roll)],
+            [0.0, math.sin(roll), math.cos(roll)],
+        ]
+    )
     f2, w2 = f1 @ rot_roll.T, w1 @ rot_roll.T
     # gyro bias in the vehicle frame: roll and pitch stay bounded over a drive, so their
     # true rates average to zero; the yaw rate's bias is its mean while standing
     bias = np.array([w2[:, 0].mean(), w2[:, 1].mean(), yaw_bias(w2)])
-    notes = {'mount_pitch_rad': pitch, 'mount_roll_rad': roll,
-             'gyro_bias_x_radps': float(bias[0]), 'gyro_bias_y_radps': float(bias[1]),
-             'gyro_bias_z_radps': float(bias[2]), 'still_samples': float(np.count_nonzero(still))}
+    notes = {
+        'mount_pitch_rad': pitch,
+        'mount_roll_rad': roll,
+        'gyro_bias_x_radps': float(bias[0]),
+        'gyro_bias_y_radps': float(bias[1]),
+        'gyro_bias_z_radps': float(bias[2]),
+        'still_samples': float(np.count_nonzero(still)),
+    }
     return f2, w2 - bias, notes
 
 
@@ -388,6 +486,8 @@ def _solve_mean_rotation(a: float, b: float, target: float) -> float:
     radius = math.hypot(a, b)
     phase = math.atan2(b, a)
     spread = math.acos(max(-1.0, min(1.0, target / radius)))
-    options = [math.remainder(phase + spread, 2 * math.pi),
-               math.remainder(phase - spread, 2 * math.pi)]
+    options = [
+        math.remainder(phase + spread, 2 * math.pi),
+        math.remainder(phase - spread, 2 * math.pi),
+    ]
     return min(options, key=abs)

@@ -72,8 +72,10 @@ class JointAgreement:
 
     def describe(self) -> str:
         """Return one line for a report, e.g. ``crank_rad: 120/120 within 4.8e-07 rad``."""
-        return (f'{self.joint}: {self.matched}/{self.rows} within {self.tolerance_rad:.2g} rad; '
-                f'worst {self.max_error_rad:.2g} rad')
+        return (
+            f'{self.joint}: {self.matched}/{self.rows} within {self.tolerance_rad:.2g} rad; '
+            f'worst {self.max_error_rad:.2g} rad'
+        )
 
 
 def nearest_distance(values: ArrayLike, reference: ArrayLike) -> NDArray[np.float64]:
@@ -100,8 +102,9 @@ def encoder_tolerances(params: Mapping[str, Any], counts: float = 1.0) -> dict[s
     return {column: counts * resolution[joint] for column, joint in POSITION_SOURCES.items()}
 
 
-def log_positions(messages: Sequence[can.Message],
-                  params: Mapping[str, Any]) -> dict[str, NDArray[np.float64]]:
+def log_positions(
+    messages: Sequence[can.Message], params: Mapping[str, Any]
+) -> dict[str, NDArray[np.float64]]:
     """Every position (rad) the log's TPDO1s carry, by column (``yaw_rad``, ``crank_rad``).
 
     Decoded with the drives' node ids and scaling (``drives.<joint>.*``); frames of the
@@ -113,8 +116,11 @@ def log_positions(messages: Sequence[can.Message],
         wanted = cob_id(CobFunction.TPDO1, int(params[f'drives.{joint}.node_id']))
         values = positions.setdefault(f'{joint}_rad', [])
         for message in messages:
-            if message.arbitration_id != wanted or message.is_extended_id \
-                    or message.is_remote_frame:
+            if (
+                message.arbitration_id != wanted
+                or message.is_extended_id
+                or message.is_remote_frame
+            ):
                 continue
             try:
                 values.append(scaling.to_rad(decode_tpdo1(message.data).position_counts))
@@ -139,8 +145,12 @@ def positions_from_log(
         distance = nearest_distance(got, reference)
         matched = int(np.count_nonzero(distance <= tolerance))
         result[column] = JointAgreement(
-            column, int(got.size), matched,
-            float(distance.max()) if distance.size else math.nan, tolerance)
+            column,
+            int(got.size),
+            matched,
+            float(distance.max()) if distance.size else math.nan,
+            tolerance,
+        )
     return result
 
 
@@ -158,6 +168,10 @@ def joint_state_agreement(
         got = got[np.isfinite(got)]
         distance = nearest_distance(wanted, got)
         result[column] = JointAgreement(
-            column, int(wanted.size), int(np.count_nonzero(distance <= tolerance)),
-            float(distance.max()) if distance.size else math.nan, float(tolerance))
+            column,
+            int(wanted.size),
+            int(np.count_nonzero(distance <= tolerance)),
+            float(distance.max()) if distance.size else math.nan,
+            float(tolerance),
+        )
     return result

@@ -43,21 +43,34 @@ logger = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 
 
-def tracking_error(setpoint_time_s: FloatArray, setpoint: FloatArray,
-                   measured_time_s: FloatArray, measured: FloatArray) -> dict[str, Any]:
+def tracking_error(
+    setpoint_time_s: FloatArray,
+    setpoint: FloatArray,
+    measured_time_s: FloatArray,
+    measured: FloatArray,
+) -> dict[str, Any]:
     """Measured minus setpoint (rad) where both exist: ``rms_rad``, ``max_abs_rad``, degrees."""
     finite = np.isfinite(measured)
     t, m = measured_time_s[finite], measured[finite]
     inside = (t >= setpoint_time_s[0]) & (t <= setpoint_time_s[-1]) if setpoint.size else t < 0
     if not np.any(inside):
-        return {'samples': 0, 'rms_rad': None, 'max_abs_rad': None, 'rms_deg': None,
-                'max_abs_deg': None}
+        return {
+            'samples': 0,
+            'rms_rad': None,
+            'max_abs_rad': None,
+            'rms_deg': None,
+            'max_abs_deg': None,
+        }
     error = m[inside] - np.interp(t[inside], setpoint_time_s, setpoint)
     rms = float(np.sqrt(np.mean(error**2)))
     worst = float(np.max(np.abs(error)))
-    return {'samples': int(error.size), 'rms_rad': round(rms, 9),
-            'max_abs_rad': round(worst, 9), 'rms_deg': math.degrees(rms),
-            'max_abs_deg': math.degrees(worst)}
+    return {
+        'samples': int(error.size),
+        'rms_rad': round(rms, 9),
+        'max_abs_rad': round(worst, 9),
+        'rms_deg': math.degrees(rms),
+        'max_abs_deg': math.degrees(worst),
+    }
 
 
 def _motion_from_table(vehicle: Table, name: str) -> Any:
@@ -66,8 +79,9 @@ def _motion_from_table(vehicle: Table, name: str) -> Any:
     t = vehicle.time_s
     force = np.column_stack([vehicle[f'specific_force_{a}_mps2'] for a in 'xyz'])
     rate = np.column_stack([vehicle[f'angular_velocity_{a}_radps'] for a in 'xyz'])
-    return VehicleMotion(name, 'recorded vehicle/imu of the run', t - t[0], force, rate,
-                         source='vehicle.csv')
+    return VehicleMotion(
+        name, 'recorded vehicle/imu of the run', t - t[0], force, rate, source='vehicle.csv'
+    )
 
 
 def measured_extremes(params: dict[str, Any], joints: Table, head: Table) -> dict[str, Any]:
@@ -79,10 +93,12 @@ def measured_extremes(params: dict[str, Any], joints: Table, head: Table) -> dic
     deviation = head['deviation_m'][np.isfinite(head['deviation_m'])]
     worst_mm = 1000.0 * float(np.max(deviation)) if deviation.size else None
     return {
-        'max_tilt_deg': (float(np.degrees(np.max(np.abs(kinematics.tilt(crank)))))
-                         if crank.size else None),
-        'max_yaw_deg': (float(np.degrees(np.nanmax(np.abs(joints['yaw_rad']))))
-                        if len(joints) else None),
+        'max_tilt_deg': (
+            float(np.degrees(np.max(np.abs(kinematics.tilt(crank))))) if crank.size else None
+        ),
+        'max_yaw_deg': (
+            float(np.degrees(np.nanmax(np.abs(joints['yaw_rad'])))) if len(joints) else None
+        ),
         'max_head_deviation_mm': worst_mm,
         'head_radius_mm': radius_mm,
         'head_inside_sphere': None if worst_mm is None else bool(worst_mm <= radius_mm),
@@ -103,15 +119,20 @@ def evaluate_run(folder: RunFolder) -> dict[str, Any]:
         scores['cueing'] = evaluation.evaluate(params, motion).summary
         try:
             scores['measured_cueing'] = evaluation.evaluate_measured(
-                params, motion, joints.time_s - vehicle.time_s[0], joints['yaw_rad'],
-                joints['crank_rad'])
+                params,
+                motion,
+                joints.time_s - vehicle.time_s[0],
+                joints['yaw_rad'],
+                joints['crank_rad'],
+            )
         except (ValueError, IndexError) as exc:
             logger.warning('%s: no measured cueing scores: %s', folder.path, exc)
     else:
         logger.warning('%s: no vehicle input recorded, no cueing scores', folder.path)
     scores['tracking'] = {
-        joint: tracking_error(setpoint.time_s, setpoint[f'{joint}_rad'], joints.time_s,
-                              joints[f'{joint}_rad'])
+        joint: tracking_error(
+            setpoint.time_s, setpoint[f'{joint}_rad'], joints.time_s, joints[f'{joint}_rad']
+        )
         for joint in ACTIVE_JOINTS
     }
     scores['measured'] = measured_extremes(params, joints, head)

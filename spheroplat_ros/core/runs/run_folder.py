@@ -62,28 +62,52 @@ TABLE_COLUMNS: dict[str, tuple[str, ...]] = {
     # angular velocity, in the vehicle's FLU frame (x forward, y left, z up).
     'vehicle': (
         'time_s',
-        'specific_force_x_mps2', 'specific_force_y_mps2', 'specific_force_z_mps2',
-        'angular_velocity_x_radps', 'angular_velocity_y_radps', 'angular_velocity_z_radps',
+        'specific_force_x_mps2',
+        'specific_force_y_mps2',
+        'specific_force_z_mps2',
+        'angular_velocity_x_radps',
+        'angular_velocity_y_radps',
+        'angular_velocity_z_radps',
     ),
     # platform/setpoint: what the cueing asked the driver for.
     'setpoint': ('time_s', 'yaw_rad', 'crank_rad', 'yaw_velocity_radps', 'crank_velocity_radps'),
     # joint_states: what the drives report (state node); NaN where not published.
     'joint_states': (
-        'time_s', 'yaw_rad', 'crank_rad', 'coupler_rad', 'output_crank_rad',
-        'yaw_velocity_radps', 'crank_velocity_radps', 'coupler_velocity_radps',
+        'time_s',
+        'yaw_rad',
+        'crank_rad',
+        'coupler_rad',
+        'output_crank_rad',
+        'yaw_velocity_radps',
+        'crank_velocity_radps',
+        'coupler_velocity_radps',
         'output_crank_velocity_radps',
     ),
     # platform/head_pose (frame base_link) and the head's distance from its neutral point.
     'head_pose': (
-        'time_s', 'head_x_m', 'head_y_m', 'head_z_m',
-        'orientation_x', 'orientation_y', 'orientation_z', 'orientation_w', 'deviation_m',
+        'time_s',
+        'head_x_m',
+        'head_y_m',
+        'head_z_m',
+        'orientation_x',
+        'orientation_y',
+        'orientation_z',
+        'orientation_w',
+        'deviation_m',
     ),
 }
 
 #: Distributions whose versions run.json records (absent ones are skipped).
 VERSIONED_DISTRIBUTIONS = (
-    'spheroplat_ros', 'numpy', 'scipy', 'python-can', 'canopen', 'rclpy', 'matplotlib',
-    'imageio', 'imageio-ffmpeg',
+    'spheroplat_ros',
+    'numpy',
+    'scipy',
+    'python-can',
+    'canopen',
+    'rclpy',
+    'matplotlib',
+    'imageio',
+    'imageio-ffmpeg',
 )
 
 

@@ -141,42 +141,111 @@ CLEAR_FAULTS = 'clear'
 
 #: ``sim.*``: the simulated drives' model, read by the sim_drive node only (read-only).
 SIM_PARAMETERS: tuple[ParameterSpec, ...] = (
-    ParameterSpec('sim.joints', StringList, '',
-                  'joints to simulate, one drive each (node ids and scaling: drives.*)',
-                  choices=ACTIVE_JOINTS, read_only=True),
-    ParameterSpec('sim.boot_delay', float, 's', 'power-on / NMT reset to the boot-up message',
-                  0.0, 60.0, read_only=True),
-    ParameterSpec('sim.position_gain', float, '1/s', "gain of the drive's position loop", 1e-3,
-                  1e4, read_only=True),
-    ParameterSpec('sim.velocity_time_constant', float, 's', 'lag of the velocity loop', 1e-5,
-                  1.0, read_only=True),
-    ParameterSpec('sim.velocity_feedforward', float, '',
-                  'velocity feed-forward of the position loop, 0..1; steady following error '
-                  '(1 - ff)·v / position_gain', 0.0, 1.0, read_only=True),
-    ParameterSpec('sim.integration_step', float, 's', 'time step of the motor model', 1e-5,
-                  0.01, read_only=True),
-    ParameterSpec('sim.diagnostic_period', float, 's', "period of the sim_drive node's "
-                  '/diagnostics', 0.05, 60.0, read_only=True),
+    ParameterSpec(
+        'sim.joints',
+        StringList,
+        '',
+        'joints to simulate, one drive each (node ids and scaling: drives.*)',
+        choices=ACTIVE_JOINTS,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'sim.boot_delay',
+        float,
+        's',
+        'power-on / NMT reset to the boot-up message',
+        0.0,
+        60.0,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'sim.position_gain',
+        float,
+        '1/s',
+        "gain of the drive's position loop",
+        1e-3,
+        1e4,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'sim.velocity_time_constant',
+        float,
+        's',
+        'lag of the velocity loop',
+        1e-5,
+        1.0,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'sim.velocity_feedforward',
+        float,
+        '',
+        'velocity feed-forward of the position loop, 0..1; steady following error '
+        '(1 - ff)·v / position_gain',
+        0.0,
+        1.0,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'sim.integration_step',
+        float,
+        's',
+        'time step of the motor model',
+        1e-5,
+        0.01,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'sim.diagnostic_period',
+        float,
+        's',
+        "period of the sim_drive node's /diagnostics",
+        0.05,
+        60.0,
+        read_only=True,
+    ),
 )
 #: ``sim.<joint>.*``: each simulated drive's start, and its fault injection (at run time).
 SIM_JOINT_PARAMETERS: tuple[ParameterSpec, ...] = (
-    ParameterSpec('sim.{joint}.initial_position', float, 'rad',
-                  'where the simulated {joint} encoder starts, at the joint', -1e3, 1e3,
-                  read_only=True),
-    ParameterSpec('sim.{joint}.inject_fault', str, '',
-                  'set at run time to inject a fault into the simulated {joint} drive; '
-                  f"'{CLEAR_FAULTS}' ends the lasting ones",
-                  choices=('', *(k.value for k in FaultKind), CLEAR_FAULTS)),
+    ParameterSpec(
+        'sim.{joint}.initial_position',
+        float,
+        'rad',
+        'where the simulated {joint} encoder starts, at the joint',
+        -1e3,
+        1e3,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'sim.{joint}.inject_fault',
+        str,
+        '',
+        'set at run time to inject a fault into the simulated {joint} drive; '
+        f"'{CLEAR_FAULTS}' ends the lasting ones",
+        choices=('', *(k.value for k in FaultKind), CLEAR_FAULTS),
+    ),
 )
 #: ``drives.<joint>.max_*``: what the drive itself can do (motor speed and torque limits,
 #: seen at the joint); only the simulated drives read them (read-only).
 MOTOR_LIMIT_PARAMETERS: tuple[ParameterSpec, ...] = (
-    ParameterSpec('drives.{joint}.max_velocity', float, 'rad/s',
-                  'motor velocity limit of the {joint} drive, at the joint', 1e-6, 1e3,
-                  read_only=True),
-    ParameterSpec('drives.{joint}.max_acceleration', float, 'rad/s²',
-                  'torque limit of the {joint} drive, as an acceleration at the joint', 1e-6,
-                  1e5, read_only=True),
+    ParameterSpec(
+        'drives.{joint}.max_velocity',
+        float,
+        'rad/s',
+        'motor velocity limit of the {joint} drive, at the joint',
+        1e-6,
+        1e3,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'drives.{joint}.max_acceleration',
+        float,
+        'rad/s²',
+        'torque limit of the {joint} drive, as an acceleration at the joint',
+        1e-6,
+        1e5,
+        read_only=True,
+    ),
 )
 
 #: Error code (CiA 301/402) and error register bits of each fault the drive detects.
@@ -259,8 +328,9 @@ class SimulatedDrive:
     Not thread-safe by itself: :class:`~.drives.SimulatedDrives` serialises access.
     """
 
-    def __init__(self, bus: can.BusABC, config: SimDriveConfig,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self, bus: can.BusABC, config: SimDriveConfig, clock: Callable[[], float] = time.monotonic
+    ) -> None:
         self.bus = bus
         self.config = config
         self.node_id = config.node_id
@@ -273,10 +343,12 @@ class SimulatedDrive:
             (ObjectIndex.POSITION_ACTUAL_VALUE, 0): lambda: self.position_counts,
             (ObjectIndex.POSITION_DEMAND_VALUE, 0): lambda: _to_i32(self._demand(self._t)[0]),
             (ObjectIndex.VELOCITY_ACTUAL_VALUE, 0): lambda: _to_i32(self._motor.velocity),
-            (ObjectIndex.FOLLOWING_ERROR_ACTUAL_VALUE, 0):
-                lambda: _to_i32(self.following_error_counts),
-            (ObjectIndex.MODES_OF_OPERATION_DISPLAY, 0):
-                lambda: int(self._values[ObjectIndex.MODES_OF_OPERATION, 0]),
+            (ObjectIndex.FOLLOWING_ERROR_ACTUAL_VALUE, 0): lambda: _to_i32(
+                self.following_error_counts
+            ),
+            (ObjectIndex.MODES_OF_OPERATION_DISPLAY, 0): lambda: int(
+                self._values[ObjectIndex.MODES_OF_OPERATION, 0]
+            ),
         }
         self._t = clock()
         self.nmt_state: NmtState | None = None
@@ -303,8 +375,11 @@ class SimulatedDrive:
         word = state.statusword | Statusword.REMOTE
         if state not in (Cia402State.START, Cia402State.NOT_READY_TO_SWITCH_ON):
             word |= Statusword.VOLTAGE_ENABLED
-        if state not in (Cia402State.QUICK_STOP_ACTIVE, Cia402State.START,
-                         Cia402State.NOT_READY_TO_SWITCH_ON):
+        if state not in (
+            Cia402State.QUICK_STOP_ACTIVE,
+            Cia402State.START,
+            Cia402State.NOT_READY_TO_SWITCH_ON,
+        ):
             word |= Statusword.QUICK_STOP
         if state is Cia402State.OPERATION_ENABLED and self._csp:
             word |= Statusword.DRIVE_FOLLOWS_COMMAND
@@ -335,9 +410,16 @@ class SimulatedDrive:
     def snapshot(self) -> DriveSnapshot:
         """Return the drive's state now (at the last :meth:`advance`)."""
         return DriveSnapshot(
-            self.nmt_state, self.state, self.statusword, self.position_counts,
-            self._motor.velocity, self._demand(self._t)[0], self.following_error_counts,
-            int(self._values[ObjectIndex.ERROR_CODE, 0]), frozenset(self.injected))
+            self.nmt_state,
+            self.state,
+            self.statusword,
+            self.position_counts,
+            self._motor.velocity,
+            self._demand(self._t)[0],
+            self.following_error_counts,
+            int(self._values[ObjectIndex.ERROR_CODE, 0]),
+            frozenset(self.injected),
+        )
 
     @property
     def _csp(self) -> bool:
@@ -375,8 +457,9 @@ class SimulatedDrive:
     def _boot(self, now: float) -> None:
         self._boot_at = None
         self.nmt_state = NmtState.PRE_OPERATIONAL
-        self._send(cob_id(CobFunction.HEARTBEAT, self.node_id),
-                   pdo.encode_heartbeat(NmtState.BOOT_UP))
+        self._send(
+            cob_id(CobFunction.HEARTBEAT, self.node_id), pdo.encode_heartbeat(NmtState.BOOT_UP)
+        )
         if self.state is Cia402State.NOT_READY_TO_SWITCH_ON:
             self._take(Cia402Event.SELF_TEST_DONE)
         self._restart_heartbeat(now)
@@ -399,8 +482,12 @@ class SimulatedDrive:
             self.nmt_state = NmtState.STOPPED
         elif command is NmtCommand.ENTER_PRE_OPERATIONAL:
             self.nmt_state = NmtState.PRE_OPERATIONAL
-        logger.info('node %d: NMT %s -> %s', self.node_id, command.name,
-                    self.nmt_state.name if self.nmt_state is not None else 'booting')
+        logger.info(
+            'node %d: NMT %s -> %s',
+            self.node_id,
+            command.name,
+            self.nmt_state.name if self.nmt_state is not None else 'booting',
+        )
 
     def _abort_connection(self, now: float) -> None:
         """React per 0x6007 to losing the master (only while the motor is powered)."""
@@ -423,8 +510,9 @@ class SimulatedDrive:
         period = self._od_int(ObjectIndex.PRODUCER_HEARTBEAT_TIME) / 1000.0
         assert self._heartbeat_at is not None and self.nmt_state is not None
         if FaultKind.HEARTBEAT_SILENCE not in self.injected:
-            self._send(cob_id(CobFunction.HEARTBEAT, self.node_id),
-                       pdo.encode_heartbeat(self.nmt_state))
+            self._send(
+                cob_id(CobFunction.HEARTBEAT, self.node_id), pdo.encode_heartbeat(self.nmt_state)
+            )
         self._heartbeat_at += period
         if self._heartbeat_at <= now:  # fell behind (a stalled process): no burst
             self._heartbeat_at = now + period
@@ -444,14 +532,18 @@ class SimulatedDrive:
     def _heartbeat_lost(self, now: float) -> None:
         self._consumer_deadline = None  # re-armed by the next heartbeat (CiA 301 §7.2.8.3.2.2)
         consumer = self._consumer()
-        logger.warning('node %d: heartbeat of node %s lost', self.node_id,
-                       consumer[0] if consumer else '?')
+        logger.warning(
+            'node %d: heartbeat of node %s lost', self.node_id, consumer[0] if consumer else '?'
+        )
         code, register = FAULT_CODES['heartbeat']
-        self._values[ObjectIndex.ERROR_REGISTER, 0] = self._od_int(ObjectIndex.ERROR_REGISTER) \
-            | register
+        self._values[ObjectIndex.ERROR_REGISTER, 0] = (
+            self._od_int(ObjectIndex.ERROR_REGISTER) | register
+        )
         self._communication_warning = True
-        if self._od_int(ObjectIndex.ABORT_CONNECTION_OPTION_CODE) != ABORT_FAULT \
-                or not self.state.power_enabled:
+        if (
+            self._od_int(ObjectIndex.ABORT_CONNECTION_OPTION_CODE) != ABORT_FAULT
+            or not self.state.power_enabled
+        ):
             self._emcy(code, now)
         self._abort_connection(now)
         behaviour = self._od_int(ObjectIndex.ERROR_BEHAVIOUR, 1)
@@ -472,8 +564,13 @@ class SimulatedDrive:
     def _enter(self, state: Cia402State, numbers: tuple[int, ...]) -> None:
         previous, self.state = self.state, state
         self.transitions.extend(numbers)
-        logger.debug('node %d: %s -> %s (transition %s)', self.node_id, previous.value,
-                     state.value, ', '.join(map(str, numbers)))
+        logger.debug(
+            'node %d: %s -> %s (transition %s)',
+            self.node_id,
+            previous.value,
+            state.value,
+            ', '.join(map(str, numbers)),
+        )
         motor = self._motor
         motor.hold = motor.position
         if state is not Cia402State.OPERATION_ENABLED:
@@ -482,11 +579,15 @@ class SimulatedDrive:
             self._segment = DemandSegment(self._t, motor.position, motor.position, 0.0)
             self._over_window_since = None
             self._following_error_flag = False
-        elif state is Cia402State.QUICK_STOP_ACTIVE \
-                and self._od_int(ObjectIndex.QUICK_STOP_OPTION_CODE) == 0:
+        elif (
+            state is Cia402State.QUICK_STOP_ACTIVE
+            and self._od_int(ObjectIndex.QUICK_STOP_OPTION_CODE) == 0
+        ):
             self._take(Cia402Event.QUICK_STOP_DONE)  # disable drive function at once
-        elif state is Cia402State.FAULT_REACTION_ACTIVE \
-                and self._od_int(ObjectIndex.FAULT_REACTION_OPTION_CODE) == FAULT_REACTION_DISABLE:
+        elif (
+            state is Cia402State.FAULT_REACTION_ACTIVE
+            and self._od_int(ObjectIndex.FAULT_REACTION_OPTION_CODE) == FAULT_REACTION_DISABLE
+        ):
             self._take(Cia402Event.FAULT_REACTION_DONE)
         elif state in (Cia402State.QUICK_STOP_ACTIVE, Cia402State.FAULT_REACTION_ACTIVE):
             self._after_step()  # already standing: the ramp is done at once
@@ -510,8 +611,9 @@ class SimulatedDrive:
             return
         logger.warning('node %d: fault %s (0x%04X)', self.node_id, kind, code)
         self._values[ObjectIndex.ERROR_CODE, 0] = code
-        self._values[ObjectIndex.ERROR_REGISTER, 0] = \
+        self._values[ObjectIndex.ERROR_REGISTER, 0] = (
             self._od_int(ObjectIndex.ERROR_REGISTER) | register
+        )
         if kind == 'following_error':
             self._following_error_flag = True  # statusword bit 13 shown until fault reset
         self._take(Cia402Event.FAULT)
@@ -577,8 +679,10 @@ class SimulatedDrive:
 
     def _on_sync(self, now: float) -> None:
         if FaultKind.TPDO_SILENCE not in self.injected:
-            self._send(cob_id(CobFunction.TPDO1, self.node_id),
-                       pdo.encode_tpdo1(self.statusword, self.position_counts))
+            self._send(
+                cob_id(CobFunction.TPDO1, self.node_id),
+                pdo.encode_tpdo1(self.statusword, self.position_counts),
+            )
         rpdo, self._pending_rpdo = self._pending_rpdo, None
         if rpdo is None:
             return
@@ -597,8 +701,9 @@ class SimulatedDrive:
         self._limit_active = limited != target
         value = self._od_int(ObjectIndex.INTERPOLATION_TIME_PERIOD, 1)
         index = self._od_int(ObjectIndex.INTERPOLATION_TIME_PERIOD, 2)
-        self._segment = DemandSegment(now, self._demand(now)[0], float(limited),
-                                      value * 10.0**index)
+        self._segment = DemandSegment(
+            now, self._demand(now)[0], float(limited), value * 10.0**index
+        )
 
     def _send(self, arbitration_id: int, data: bytes) -> None:
         msg = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
@@ -633,8 +738,11 @@ class SimulatedDrive:
 
     def next_deadline(self) -> float | None:
         """Return the next time (s) something happens without a frame (boot, heartbeat...)."""
-        times = [t for t in (self._boot_at, self._heartbeat_at, self._consumer_deadline)
-                 if t is not None]
+        times = [
+            t
+            for t in (self._boot_at, self._heartbeat_at, self._consumer_deadline)
+            if t is not None
+        ]
         if not self._at_rest():
             times.append(self._t + self.config.motor.integration_step * 8)
         return min(times) if times else None
@@ -643,10 +751,15 @@ class SimulatedDrive:
         """Run the drive up to ``now`` (s): motor dynamics and timed events in order."""
         now = self._now(now)
         while True:
-            events = [(t, name) for t, name in ((self._boot_at, 'boot'),
-                                                (self._heartbeat_at, 'heartbeat'),
-                                                (self._consumer_deadline, 'consumer'))
-                      if t is not None and t <= now]
+            events = [
+                (t, name)
+                for t, name in (
+                    (self._boot_at, 'boot'),
+                    (self._heartbeat_at, 'heartbeat'),
+                    (self._consumer_deadline, 'consumer'),
+                )
+                if t is not None and t <= now
+            ]
             if not events:
                 break
             t, name = min(events)
@@ -689,12 +802,16 @@ class SimulatedDrive:
         motor = self.config.motor
         if self.state is Cia402State.FAULT_REACTION_ACTIVE:
             option = self._od_int(ObjectIndex.FAULT_REACTION_OPTION_CODE)
-            ramp = {FAULT_REACTION_SLOW_DOWN: ObjectIndex.PROFILE_DECELERATION,
-                    FAULT_REACTION_QUICK_STOP: ObjectIndex.QUICK_STOP_DECELERATION}.get(option)
+            ramp = {
+                FAULT_REACTION_SLOW_DOWN: ObjectIndex.PROFILE_DECELERATION,
+                FAULT_REACTION_QUICK_STOP: ObjectIndex.QUICK_STOP_DECELERATION,
+            }.get(option)
         else:
             option = self._od_int(ObjectIndex.QUICK_STOP_OPTION_CODE) % 4 or 4  # 5..8 -> 1..4
-            ramp = {1: ObjectIndex.PROFILE_DECELERATION,
-                    2: ObjectIndex.QUICK_STOP_DECELERATION}.get(option)
+            ramp = {
+                1: ObjectIndex.PROFILE_DECELERATION,
+                2: ObjectIndex.QUICK_STOP_DECELERATION,
+            }.get(option)
         if ramp is None:  # current / voltage limit: the torque limit
             return motor.max_acceleration
         return min(float(self._od_int(ramp)), motor.max_acceleration)
@@ -704,8 +821,10 @@ class SimulatedDrive:
         motor, state = self._motor, self.state
         if FaultKind.JAM in self.injected:
             motor.velocity = 0.0
-        elif state in (Cia402State.QUICK_STOP_ACTIVE, Cia402State.FAULT_REACTION_ACTIVE) \
-                and motor.velocity != 0.0:
+        elif (
+            state in (Cia402State.QUICK_STOP_ACTIVE, Cia402State.FAULT_REACTION_ACTIVE)
+            and motor.velocity != 0.0
+        ):
             motor.brake(self._ramp_deceleration(), dt)
             motor.hold = motor.position
         elif state.power_enabled:

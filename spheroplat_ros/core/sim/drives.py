@@ -62,9 +62,13 @@ class SimulatedDrives:
     >>> drives.close(); bus.shutdown()
     """
 
-    def __init__(self, bus: can.BusABC, configs: Iterable[SimDriveConfig],
-                 clock: Callable[[], float] = time.monotonic,
-                 wall_clock: Callable[[], float] = time.time) -> None:
+    def __init__(
+        self,
+        bus: can.BusABC,
+        configs: Iterable[SimDriveConfig],
+        clock: Callable[[], float] = time.monotonic,
+        wall_clock: Callable[[], float] = time.time,
+    ) -> None:
         self.bus = bus
         self.clock = clock
         #: The time base of the frames' timestamps (python-can: Unix time, s).
@@ -80,9 +84,13 @@ class SimulatedDrives:
         self._stop = threading.Event()
 
     @classmethod
-    def from_parameters(cls, bus: can.BusABC, params: Mapping[str, Any],
-                        joints: Sequence[str] = ACTIVE_JOINTS,
-                        clock: Callable[[], float] = time.monotonic) -> SimulatedDrives:
+    def from_parameters(
+        cls,
+        bus: can.BusABC,
+        params: Mapping[str, Any],
+        joints: Sequence[str] = ACTIVE_JOINTS,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> SimulatedDrives:
         """Build drives for ``joints`` from flat parameters (see SimDriveConfig)."""
         return cls(bus, [SimDriveConfig.from_parameters(params, j) for j in joints], clock)
 
@@ -133,12 +141,18 @@ class SimulatedDrives:
         max_wait = 0.05  # s: also bounds how late a stop request is seen
         while not self._stop.is_set():
             with self.lock:
-                deadlines = [d for d in (drive.next_deadline() for drive in self.drives.values())
-                             if d is not None]
+                deadlines = [
+                    d
+                    for d in (drive.next_deadline() for drive in self.drives.values())
+                    if d is not None
+                ]
             # Never a zero wait: a real-time thread that cannot keep up with its model
             # must still give the CPU back between steps (recv returns on a frame anyway).
-            wait = max_wait if not deadlines else min(max_wait, max(MIN_LOOP_WAIT_S, min(
-                deadlines) - self.clock()))
+            wait = (
+                max_wait
+                if not deadlines
+                else min(max_wait, max(MIN_LOOP_WAIT_S, min(deadlines) - self.clock()))
+            )
             try:
                 msg = self.bus.recv(timeout=wait)
             except can.CanError as exc:
@@ -164,8 +178,7 @@ class SimulatedDrives:
         previous frame's.
         """
         with self.lock:
-            now = arrival_time(msg.timestamp, self.wall_clock(), self.clock(),
-                               self._handled_at)
+            now = arrival_time(msg.timestamp, self.wall_clock(), self.clock(), self._handled_at)
             self._handled_at = now
             for drive in self.drives.values():
                 drive.handle(msg, now)

@@ -52,8 +52,13 @@ class MotorModel:
     integration_step: float = 0.0005  #: s
 
     def __post_init__(self) -> None:
-        positive = ('max_velocity', 'max_acceleration', 'position_gain',
-                    'velocity_time_constant', 'integration_step')
+        positive = (
+            'max_velocity',
+            'max_acceleration',
+            'position_gain',
+            'velocity_time_constant',
+            'integration_step',
+        )
         for name in positive:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
@@ -111,15 +116,17 @@ class Motor:
         """
         model = self.model
         error = demand - self.position
-        commanded = model.velocity_feedforward * demand_velocity \
-            + model.position_gain * error
+        commanded = model.velocity_feedforward * demand_velocity + model.position_gain * error
         commanded = max(-model.max_velocity, min(model.max_velocity, commanded))
         accel = (commanded - self.velocity) / model.velocity_time_constant
         accel = max(-model.max_acceleration, min(model.max_acceleration, accel))
         self.velocity += accel * dt
         self.position += self.velocity * dt
-        if demand_velocity == 0.0 and abs(error) <= REST_POSITION \
-                and abs(self.velocity) <= REST_VELOCITY:
+        if (
+            demand_velocity == 0.0
+            and abs(error) <= REST_POSITION
+            and abs(self.velocity) <= REST_VELOCITY
+        ):
             self.position, self.velocity = demand, 0.0
 
     def brake(self, deceleration: float, dt: float) -> None:
@@ -131,5 +138,8 @@ class Motor:
 
     def at_rest(self, demand: float, demand_velocity: float) -> bool:
         """Return True if a step changes nothing: the motor still, on a constant demand."""
-        return (self.velocity == 0.0 and demand_velocity == 0.0
-                and abs(demand - self.position) <= REST_POSITION)
+        return (
+            self.velocity == 0.0
+            and demand_velocity == 0.0
+            and abs(demand - self.position) <= REST_POSITION
+        )

@@ -63,10 +63,14 @@ def drive_object_table(config: SimDriveConfig) -> dict[ObjectKey, ObjectEntry]:
     ro, rw, const = Access.RO, Access.RW, Access.CONST
     o = ObjectIndex
 
-    def record(index: int, name: str,
-               members: Sequence[ObjectEntry]) -> dict[ObjectKey, ObjectEntry]:
-        entries = {(index, 0): ObjectEntry('Highest sub-index supported', u8, const,
-                                           len(members), record=name)}
+    def record(
+        index: int, name: str, members: Sequence[ObjectEntry]
+    ) -> dict[ObjectKey, ObjectEntry]:
+        entries = {
+            (index, 0): ObjectEntry(
+                'Highest sub-index supported', u8, const, len(members), record=name
+            )
+        }
         for sub, member in enumerate(members, start=1):
             entries[index, sub] = replace(member, record=name)
         return entries
@@ -76,63 +80,116 @@ def drive_object_table(config: SimDriveConfig) -> dict[ObjectKey, ObjectEntry]:
         (o.DEVICE_TYPE, 0): ObjectEntry('Device type', u32, const, DEVICE_TYPE_CIA402_SERVO),
         (o.ERROR_REGISTER, 0): ObjectEntry('Error register', u8, ro, 0),
         (o.MANUFACTURER_DEVICE_NAME, 0): ObjectEntry(
-            'Manufacturer device name', DataType.VISIBLE_STRING, const,
-            f'spheroplat simulated CiA 402 drive ({config.name})'),
+            'Manufacturer device name',
+            DataType.VISIBLE_STRING,
+            const,
+            f'spheroplat simulated CiA 402 drive ({config.name})',
+        ),
         (o.MANUFACTURER_SOFTWARE_VERSION, 0): ObjectEntry(
-            'Manufacturer software version', DataType.VISIBLE_STRING, const,
-            'spheroplat_ros sim_drive 0.1.0'),
-        **record(o.CONSUMER_HEARTBEAT_TIME, 'Consumer heartbeat time', [
-            ObjectEntry('Consumer heartbeat time 1', u32, rw, 0, 0, 0x00FFFFFF)]),
+            'Manufacturer software version',
+            DataType.VISIBLE_STRING,
+            const,
+            'spheroplat_ros sim_drive 0.1.0',
+        ),
+        **record(
+            o.CONSUMER_HEARTBEAT_TIME,
+            'Consumer heartbeat time',
+            [ObjectEntry('Consumer heartbeat time 1', u32, rw, 0, 0, 0x00FFFFFF)],
+        ),
         (o.PRODUCER_HEARTBEAT_TIME, 0): ObjectEntry('Producer heartbeat time', u16, rw, 0),
-        **record(o.IDENTITY, 'Identity object', [
-            ObjectEntry('Vendor-ID', u32, const, 0),
-            ObjectEntry('Product code', u32, const, 0x5350_4431),  # 'SPD1'
-            ObjectEntry('Revision number', u32, const, 0x0001_0000),
-            ObjectEntry('Serial number', u32, const, config.serial_number)]),
-        **record(o.ERROR_BEHAVIOUR, 'Error behavior object', [
-            ObjectEntry('Communication error', u8, rw, ON_ERROR_PRE_OPERATIONAL, 0, 2)]),
-        **record(o.RPDO1_COMMUNICATION, 'RPDO1 communication parameter', [
-            ObjectEntry('COB-ID used by RPDO', u32, ro, cob_id(CobFunction.RPDO1, nid)),
-            ObjectEntry('Transmission type', u8, ro, 1)]),
-        **record(o.RPDO1_MAPPING, 'RPDO1 mapping parameter', [
-            ObjectEntry('Application object 1', u32, ro, 0x60400010),
-            ObjectEntry('Application object 2', u32, ro, 0x607A0020)]),
-        **record(o.TPDO1_COMMUNICATION, 'TPDO1 communication parameter', [
-            ObjectEntry('COB-ID used by TPDO', u32, ro, cob_id(CobFunction.TPDO1, nid)),
-            ObjectEntry('Transmission type', u8, ro, 1)]),
-        **record(o.TPDO1_MAPPING, 'TPDO1 mapping parameter', [
-            ObjectEntry('Application object 1', u32, ro, 0x60410010),
-            ObjectEntry('Application object 2', u32, ro, 0x60640020)]),
+        **record(
+            o.IDENTITY,
+            'Identity object',
+            [
+                ObjectEntry('Vendor-ID', u32, const, 0),
+                ObjectEntry('Product code', u32, const, 0x5350_4431),  # 'SPD1'
+                ObjectEntry('Revision number', u32, const, 0x0001_0000),
+                ObjectEntry('Serial number', u32, const, config.serial_number),
+            ],
+        ),
+        **record(
+            o.ERROR_BEHAVIOUR,
+            'Error behavior object',
+            [ObjectEntry('Communication error', u8, rw, ON_ERROR_PRE_OPERATIONAL, 0, 2)],
+        ),
+        **record(
+            o.RPDO1_COMMUNICATION,
+            'RPDO1 communication parameter',
+            [
+                ObjectEntry('COB-ID used by RPDO', u32, ro, cob_id(CobFunction.RPDO1, nid)),
+                ObjectEntry('Transmission type', u8, ro, 1),
+            ],
+        ),
+        **record(
+            o.RPDO1_MAPPING,
+            'RPDO1 mapping parameter',
+            [
+                ObjectEntry('Application object 1', u32, ro, 0x60400010),
+                ObjectEntry('Application object 2', u32, ro, 0x607A0020),
+            ],
+        ),
+        **record(
+            o.TPDO1_COMMUNICATION,
+            'TPDO1 communication parameter',
+            [
+                ObjectEntry('COB-ID used by TPDO', u32, ro, cob_id(CobFunction.TPDO1, nid)),
+                ObjectEntry('Transmission type', u8, ro, 1),
+            ],
+        ),
+        **record(
+            o.TPDO1_MAPPING,
+            'TPDO1 mapping parameter',
+            [
+                ObjectEntry('Application object 1', u32, ro, 0x60410010),
+                ObjectEntry('Application object 2', u32, ro, 0x60640020),
+            ],
+        ),
         (o.ABORT_CONNECTION_OPTION_CODE, 0): ObjectEntry(
-            'Abort connection option code', i16, rw, ABORT_FAULT, 0, 3),
+            'Abort connection option code', i16, rw, ABORT_FAULT, 0, 3
+        ),
         (o.ERROR_CODE, 0): ObjectEntry('Error code', u16, ro, 0),
         (o.CONTROLWORD, 0): ObjectEntry('Controlword', u16, rw, 0),
         (o.STATUSWORD, 0): ObjectEntry('Statusword', u16, ro, 0),
         (o.QUICK_STOP_OPTION_CODE, 0): ObjectEntry(
-            'Quick stop option code', i16, rw, QuickStopOption.QUICK_STOP_RAMP, 0, 8),
+            'Quick stop option code', i16, rw, QuickStopOption.QUICK_STOP_RAMP, 0, 8
+        ),
         (o.FAULT_REACTION_OPTION_CODE, 0): ObjectEntry(
-            'Fault reaction option code', i16, rw, FAULT_REACTION_QUICK_STOP, 0, 2),
+            'Fault reaction option code', i16, rw, FAULT_REACTION_QUICK_STOP, 0, 2
+        ),
         (o.MODES_OF_OPERATION, 0): ObjectEntry('Modes of operation', i8, rw, 0),
         (o.MODES_OF_OPERATION_DISPLAY, 0): ObjectEntry('Modes of operation display', i8, ro, 0),
         (o.POSITION_DEMAND_VALUE, 0): ObjectEntry('Position demand value', i32, ro, 0),
         (o.POSITION_ACTUAL_VALUE, 0): ObjectEntry('Position actual value', i32, ro, 0),
         (o.FOLLOWING_ERROR_WINDOW, 0): ObjectEntry(
-            'Following error window', u32, rw, FOLLOWING_ERROR_WINDOW_OFF),
+            'Following error window', u32, rw, FOLLOWING_ERROR_WINDOW_OFF
+        ),
         (o.FOLLOWING_ERROR_TIME_OUT, 0): ObjectEntry('Following error time out', u16, rw, 0),
         (o.VELOCITY_ACTUAL_VALUE, 0): ObjectEntry('Velocity actual value', i32, ro, 0),
         (o.TARGET_POSITION, 0): ObjectEntry('Target position', i32, rw, 0),
-        **record(o.SOFTWARE_POSITION_LIMIT, 'Software position limit', [
-            ObjectEntry('Min position limit', i32, rw, I32_MIN),
-            ObjectEntry('Max position limit', i32, rw, I32_MAX)]),
+        **record(
+            o.SOFTWARE_POSITION_LIMIT,
+            'Software position limit',
+            [
+                ObjectEntry('Min position limit', i32, rw, I32_MIN),
+                ObjectEntry('Max position limit', i32, rw, I32_MAX),
+            ],
+        ),
         (o.PROFILE_DECELERATION, 0): ObjectEntry('Profile deceleration', u32, rw, decel // 2, 1),
         (o.QUICK_STOP_DECELERATION, 0): ObjectEntry('Quick stop deceleration', u32, rw, decel, 1),
-        **record(o.INTERPOLATION_TIME_PERIOD, 'Interpolation time period', [
-            ObjectEntry('Interpolation time period value', u8, rw, 1),
-            ObjectEntry('Interpolation time index', i8, rw, -3, -6, 0)]),
+        **record(
+            o.INTERPOLATION_TIME_PERIOD,
+            'Interpolation time period',
+            [
+                ObjectEntry('Interpolation time period value', u8, rw, 1),
+                ObjectEntry('Interpolation time index', i8, rw, -3, -6, 0),
+            ],
+        ),
         (o.FOLLOWING_ERROR_ACTUAL_VALUE, 0): ObjectEntry(
-            'Following error actual value', i32, ro, 0),
+            'Following error actual value', i32, ro, 0
+        ),
         (o.SUPPORTED_DRIVE_MODES, 0): ObjectEntry(
-            'Supported drive modes', u32, const, SUPPORTED_MODES_CSP),
+            'Supported drive modes', u32, const, SUPPORTED_MODES_CSP
+        ),
     }
 
 

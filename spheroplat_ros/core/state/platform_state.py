@@ -98,27 +98,70 @@ logger = logging.getLogger(__name__)
 #: ``state.*``: the state node's own parameters, and the tracker's (velocity window,
 #: backlog). Only the head trail may change at run time.
 STATE_PARAMETERS: tuple[ParameterSpec, ...] = (
-    ParameterSpec('state.marker_rate', float, 'Hz',
-                  'rate of platform/markers (joint states and head pose: every cycle)', 0.1,
-                  1000.0, read_only=True),
-    ParameterSpec('state.cycle_backlog', int, 'cycles',
-                  'drive cycles queued for publishing at most; more are dropped and counted',
-                  1, 1000000, read_only=True),
-    ParameterSpec('state.cycles_per_publish', int, '',
-                  'publish every Nth drive cycle (1: every cycle)', 1, 1000, read_only=True),
-    ParameterSpec('state.diagnostic_period', float, 's',
-                  'period of /diagnostics (drive states, refused frames, head sphere)', 0.05,
-                  60.0, read_only=True),
-    ParameterSpec('state.trail_length', int, 'points',
-                  'points of the head trail marker (0: none)', 0, 100000),
-    ParameterSpec('state.velocity_samples', int, 'samples',
-                  'TPDO1 samples of the least-squares velocity (2: backward difference)', 2,
-                  100, read_only=True),
-    ParameterSpec('state.max_sample_gap', float, 's',
-                  'a longer gap between TPDO1s restarts the velocity window', 1e-4, 60.0,
-                  read_only=True),
-    ParameterSpec('state.frame_id', str, '', 'frame of platform/head_pose and platform/markers',
-                  read_only=True),
+    ParameterSpec(
+        'state.marker_rate',
+        float,
+        'Hz',
+        'rate of platform/markers (joint states and head pose: every cycle)',
+        0.1,
+        1000.0,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'state.cycle_backlog',
+        int,
+        'cycles',
+        'drive cycles queued for publishing at most; more are dropped and counted',
+        1,
+        1000000,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'state.cycles_per_publish',
+        int,
+        '',
+        'publish every Nth drive cycle (1: every cycle)',
+        1,
+        1000,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'state.diagnostic_period',
+        float,
+        's',
+        'period of /diagnostics (drive states, refused frames, head sphere)',
+        0.05,
+        60.0,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'state.trail_length', int, 'points', 'points of the head trail marker (0: none)', 0, 100000
+    ),
+    ParameterSpec(
+        'state.velocity_samples',
+        int,
+        'samples',
+        'TPDO1 samples of the least-squares velocity (2: backward difference)',
+        2,
+        100,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'state.max_sample_gap',
+        float,
+        's',
+        'a longer gap between TPDO1s restarts the velocity window',
+        1e-4,
+        60.0,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'state.frame_id',
+        str,
+        '',
+        'frame of platform/head_pose and platform/markers',
+        read_only=True,
+    ),
 )
 
 
@@ -268,8 +311,10 @@ def passive_joint_rates(
     phi1_rate = crank_rate
     phi2_rate = -float(gain) * crank_rate
     phi1, phi2, phi3 = float(pose.phi1), float(pose.phi2), float(pose.phi3)
-    phi3_rate = (g.input_crank * phi1_rate * math.cos(phi1 - phi3)
-                 + g.coupler * phi2_rate * math.cos(phi2 - phi3)) / g.output_crank
+    phi3_rate = (
+        g.input_crank * phi1_rate * math.cos(phi1 - phi3)
+        + g.coupler * phi2_rate * math.cos(phi2 - phi3)
+    ) / g.output_crank
     return phi2_rate - phi1_rate, phi3_rate
 
 
@@ -307,8 +352,9 @@ class PlatformStateTracker:
         self.scalings = dict(scalings)
         self.drives = {j: DriveState(j, int(node_ids[j])) for j in ACTIVE_JOINTS}
         self._by_node = {d.node_id: d for d in self.drives.values()}
-        self._velocity = {j: VelocityEstimator(velocity_samples, max_sample_gap)
-                          for j in ACTIVE_JOINTS}
+        self._velocity = {
+            j: VelocityEstimator(velocity_samples, max_sample_gap) for j in ACTIVE_JOINTS
+        }
         self.counters = FrameCounters()
         self._fresh: set[str] = set()  # drives that sent a TPDO1 in the open cycle
         self._cycles: deque[CycleSample] = deque(maxlen=cycle_backlog)
@@ -363,7 +409,9 @@ class PlatformStateTracker:
     def feed_message(self, message: Any) -> FrameKind:
         """Take a ``can.Message`` (or anything with its attributes)."""
         return self.feed(
-            message.arbitration_id, message.data, message.timestamp,
+            message.arbitration_id,
+            message.data,
+            message.timestamp,
             is_extended_id=message.is_extended_id,
             is_remote_frame=message.is_remote_frame,
             is_error_frame=message.is_error_frame,
@@ -376,8 +424,9 @@ class PlatformStateTracker:
     def _refuse(self, drive: DriveState, what: str, error: ValueError) -> FrameKind:
         drive.malformed += 1
         drive.last_malformed = f'{what}: {error}'
-        logger.debug('drive %s (node %d): refused %s', drive.joint, drive.node_id,
-                     drive.last_malformed)
+        logger.debug(
+            'drive %s (node %d): refused %s', drive.joint, drive.node_id, drive.last_malformed
+        )
         return FrameKind.MALFORMED
 
     def _on_tpdo1(self, drive: DriveState, data: bytes, timestamp: float) -> FrameKind:
@@ -423,10 +472,12 @@ class PlatformStateTracker:
         if active is None:
             return None
         return CycleSample(
-            positions=active[0], velocities=active[1],
+            positions=active[0],
+            velocities=active[1],
             velocity_valid=all(v.valid for v in self._velocity.values()),
             timestamp=max(float(d.timestamp or 0.0) for d in self.drives.values()),
-            complete=complete)
+            complete=complete,
+        )
 
     def take_cycles(self) -> list[CycleSample]:
         """Hand over the cycles closed since the last call, oldest first."""
@@ -490,32 +541,46 @@ class PlatformStateTracker:
             velocity_valid=sample.velocity_valid,
             tilt=float(kin.tilt(crank)),
             head_position=(float(head[0]), float(head[1]), float(head[2])),
-            chair_orientation=(float(quaternion[0]), float(quaternion[1]),
-                               float(quaternion[2]), float(quaternion[3])),
+            chair_orientation=(
+                float(quaternion[0]),
+                float(quaternion[1]),
+                float(quaternion[2]),
+                float(quaternion[3]),
+            ),
             head_deviation=float(kin.head_deviation(crank)),
             head_radius=self.head_radius,
         )
-        numbers = (*state.positions, *state.velocities, state.tilt, *state.head_position,
-                   *state.chair_orientation, state.head_deviation)
+        numbers = (
+            *state.positions,
+            *state.velocities,
+            state.tilt,
+            *state.head_position,
+            *state.chair_orientation,
+            state.head_deviation,
+        )
         if not all(math.isfinite(v) for v in numbers):  # pragma: no cover - a guard
             raise ValueError(f'non-finite platform state: {state}')
         return state
 
     def report(self) -> dict[str, str]:
         """Key/value lines for a diagnostic: each drive, and the frame counts."""
-        lines: dict[str, str] = {'frames': str(self.counters.frames),
-                                 'malformed frames': str(self.counters.malformed),
-                                 'cycles': str(self.cycles_closed),
-                                 'incomplete cycles': str(self.cycles_incomplete)}
+        lines: dict[str, str] = {
+            'frames': str(self.counters.frames),
+            'malformed frames': str(self.counters.malformed),
+            'cycles': str(self.cycles_closed),
+            'incomplete cycles': str(self.cycles_incomplete),
+        }
         for joint, d in self.drives.items():
             prefix = f'{joint} (node {d.node_id})'
             lines[f'{prefix} TPDO1'] = str(d.tpdo_count)
             lines[f'{prefix} power state'] = d.power_state.value if d.power_state else '-'
             lines[f'{prefix} statusword'] = (
-                f'0x{d.statusword:04X}' if d.statusword is not None else '-')
+                f'0x{d.statusword:04X}' if d.statusword is not None else '-'
+            )
             lines[f'{prefix} NMT'] = d.nmt_state.name if d.nmt_state is not None else '-'
             lines[f'{prefix} position counts'] = (
-                str(d.position_counts) if d.position_counts is not None else '-')
+                str(d.position_counts) if d.position_counts is not None else '-'
+            )
             lines[f'{prefix} malformed'] = str(d.malformed)
             if d.last_malformed:
                 lines[f'{prefix} last malformed'] = d.last_malformed

@@ -14,12 +14,15 @@ def _free_port() -> int:
         return probe.getsockname()[1]
 
 
-@pytest.mark.parametrize('channel, why', [
-    ('10.0.0.1:43200', 'not a multicast group'),
-    ('239.74.163.1:70000', 'the port must be'),
-    ('239.74.163.1:x', 'want an IPv4 multicast group'),
-    ('vcan0', 'want an IPv4 multicast group'),
-])
+@pytest.mark.parametrize(
+    'channel, why',
+    [
+        ('10.0.0.1:43200', 'not a multicast group'),
+        ('239.74.163.1:70000', 'the port must be'),
+        ('239.74.163.1:x', 'want an IPv4 multicast group'),
+        ('vcan0', 'want an IPv4 multicast group'),
+    ],
+)
 def test_a_udp_channel_that_is_not_group_and_port_is_refused_saying_why(channel, why):
     with pytest.raises(ValueError, match=why):
         split_udp_channel(channel)
@@ -28,7 +31,10 @@ def test_a_udp_channel_that_is_not_group_and_port_is_refused_saying_why(channel,
 def test_the_group_alone_takes_python_cans_default_port():
     assert split_udp_channel('239.74.163.1') == ('239.74.163.1', 43113)
     assert bus_arguments('virtual', 'x', receive_own_messages=True) == {
-        'interface': 'virtual', 'channel': 'x', 'receive_own_messages': True}
+        'interface': 'virtual',
+        'channel': 'x',
+        'receive_own_messages': True,
+    }
 
 
 def test_two_processes_worth_of_buses_on_one_port_hear_each_other_and_not_another_port():

@@ -33,20 +33,25 @@ def _frames() -> list[can.Message]:
     for burst in range(4):
         frames += [
             can.Message(arbitration_id=0x080, data=b'', is_extended_id=False),
-            can.Message(arbitration_id=0x181, data=bytes([0x27, 0x06, burst, 0, 0, 0]),
-                        is_extended_id=False),
+            can.Message(
+                arbitration_id=0x181,
+                data=bytes([0x27, 0x06, burst, 0, 0, 0]),
+                is_extended_id=False,
+            ),
             can.Message(arbitration_id=0x182, data=bytes(range(8)), is_extended_id=False),
-            can.Message(arbitration_id=0x70A, is_remote_frame=True, dlc=1,
-                        is_extended_id=False),
-            can.Message(arbitration_id=0x1ABCDE0 + burst, data=b'\xff',
-                        is_extended_id=True),
+            can.Message(arbitration_id=0x70A, is_remote_frame=True, dlc=1, is_extended_id=False),
+            can.Message(arbitration_id=0x1ABCDE0 + burst, data=b'\xff', is_extended_id=True),
         ]
     return frames
 
 
 def _key(message: can.Message) -> tuple:
-    return (message.arbitration_id, message.is_extended_id, message.is_remote_frame,
-            b'' if message.is_remote_frame else bytes(message.data))
+    return (
+        message.arbitration_id,
+        message.is_extended_id,
+        message.is_remote_frame,
+        b'' if message.is_remote_frame else bytes(message.data),
+    )
 
 
 def _record(tmp_path, gap_s: float = 0.15) -> tuple[list[can.Message], list[float]]:
@@ -116,8 +121,16 @@ def test_replay_reproduces_ids_data_order_and_relative_timing(tmp_path):
 
 
 def test_replay_speed_scales_the_gaps(tmp_path):
-    frames = [can.Message(timestamp=100.0 + 0.2 * i, arbitration_id=0x181, data=[i],
-                          is_extended_id=False, channel='vcan0') for i in range(3)]
+    frames = [
+        can.Message(
+            timestamp=100.0 + 0.2 * i,
+            arbitration_id=0x181,
+            data=[i],
+            is_extended_id=False,
+            channel='vcan0',
+        )
+        for i in range(3)
+    ]
     channel = _channel()
     player = can.Bus(interface='virtual', channel=channel)
     receiver = can.Bus(interface='virtual', channel=channel)
@@ -138,9 +151,16 @@ def test_the_foreign_traces_parse_and_mix_into_the_platform_time_span(tmp_path):
     foreign = read_can_log(HILCH / 'ixxat1.log')
     assert len(foreign) == 781
     assert log_channels(foreign) == ['can0']
-    platform = [can.Message(timestamp=1.7e9 + 0.01 * i, arbitration_id=0x181,
-                            data=i.to_bytes(2, 'little') + b'\x00' * 4,
-                            is_extended_id=False, channel='vcan0') for i in range(1000)]
+    platform = [
+        can.Message(
+            timestamp=1.7e9 + 0.01 * i,
+            arbitration_id=0x181,
+            data=i.to_bytes(2, 'little') + b'\x00' * 4,
+            is_extended_id=False,
+            channel='vcan0',
+        )
+        for i in range(1000)
+    ]
     mixed = mix_foreign_traffic(platform, foreign)
     assert log_channels(mixed) == ['vcan0']
     stamps = [m.timestamp for m in mixed]

@@ -22,8 +22,13 @@ from conftest import EXTDATA
 
 TRACES = EXTDATA / 'canopen' / 'hilch_traces'
 PER_NODE = [f for f in CobFunction if f.per_node]
-BROADCAST = [CobFunction.NMT, CobFunction.SYNC, CobFunction.TIME, CobFunction.LSS_SLAVE,
-             CobFunction.LSS_MASTER]
+BROADCAST = [
+    CobFunction.NMT,
+    CobFunction.SYNC,
+    CobFunction.TIME,
+    CobFunction.LSS_SLAVE,
+    CobFunction.LSS_MASTER,
+]
 
 
 def test_spec_values():
@@ -117,8 +122,11 @@ def test_pcan1(traces):
     # Heartbeats of nodes 0x01, 0x0F, 0x28, 0x5A with boot-up, pre-operational, operational.
     states = _heartbeats(frames)
     assert set(states) == {0x01, 0x0F, 0x28, 0x5A}
-    assert set().union(*states.values()) == {NmtState.BOOT_UP, NmtState.PRE_OPERATIONAL,
-                                             NmtState.OPERATIONAL}
+    assert set().union(*states.values()) == {
+        NmtState.BOOT_UP,
+        NmtState.PRE_OPERATIONAL,
+        NmtState.OPERATIONAL,
+    }
     # ≈3.5k SDO frames, always 8 bytes; TIME; non-CANopen ids 0x10A and 0x7EA.
     sdo = frames[CobFunction.SDO_RX] + frames[CobFunction.SDO_TX]
     assert 3000 < len(frames[CobFunction.SDO_RX]) < 4000
@@ -135,8 +143,9 @@ def test_pcan2_node_guarding(traces):
     frames = traces['pcan2']
     rtr = [(n, m) for n, m in frames[CobFunction.HEARTBEAT] if m.is_remote_frame]
     assert rtr and {m.arbitration_id for _n, m in rtr} == {0x70A}
-    replies = [m.data[0] for n, m in frames[CobFunction.HEARTBEAT]
-               if n == 0x0A and not m.is_remote_frame]
+    replies = [
+        m.data[0] for n, m in frames[CobFunction.HEARTBEAT] if n == 0x0A and not m.is_remote_frame
+    ]
     toggles = [b >> 7 for b in replies]
     assert 0 in toggles and 1 in toggles  # the guarding toggle bit alternates...
     assert {pdo.decode_heartbeat(bytes([b])) for b in replies} == {NmtState.OPERATIONAL}
@@ -148,7 +157,7 @@ def test_pcan3(traces):
     frames = traces['pcan3']
     assert len(_heartbeats(frames)) == 11  # 11 NMT slaves
     assert len(frames[CobFunction.NMT]) == 1580
-    (node_id, msg), = frames[CobFunction.EMCY]
+    ((node_id, msg),) = frames[CobFunction.EMCY]
     emcy = pdo.decode_emcy(msg.data)
     assert (node_id, emcy.error_code, emcy.error_register) == (0x0F, 0x8130, 0x01)
     assert emcy.description == 'life guard error or heartbeat error'
@@ -174,8 +183,7 @@ def test_ixxat1(traces):
     assert any(e.is_reset for e in decoded)
     with pytest.raises(pdo.FrameError):
         pdo.decode_emcy(b'')  # the trace's zero-length EMCYs
-    for function in (CobFunction.TPDO1, CobFunction.TPDO2, CobFunction.TPDO3,
-                     CobFunction.TPDO4):
+    for function in (CobFunction.TPDO1, CobFunction.TPDO2, CobFunction.TPDO3, CobFunction.TPDO4):
         assert {n for n, _m in frames[function]} == {3, 9}
     assert {m.arbitration_id for _n, m in frames[CobFunction.RPDO1]} == {0x203}
     assert CobFunction.UNKNOWN not in frames

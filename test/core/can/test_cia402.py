@@ -24,8 +24,13 @@ from spheroplat_ros.core.can.cia402 import (
 
 S = Cia402State
 BY_CANOPEN_NAME = {s.value.upper(): s for s in S}
-COMMANDABLE = [S.SWITCH_ON_DISABLED, S.READY_TO_SWITCH_ON, S.SWITCHED_ON,
-               S.OPERATION_ENABLED, S.QUICK_STOP_ACTIVE]
+COMMANDABLE = [
+    S.SWITCH_ON_DISABLED,
+    S.READY_TO_SWITCH_ON,
+    S.SWITCHED_ON,
+    S.OPERATION_ENABLED,
+    S.QUICK_STOP_ACTIVE,
+]
 
 
 def test_masks_are_the_contract_and_canopen_p402():
@@ -62,11 +67,19 @@ def test_statusword_decodes_to_the_one_matching_state(statusword):
             decode_state(statusword)
 
 
-@pytest.mark.parametrize(('statusword', 'state'), [
-    (0x0000, S.NOT_READY_TO_SWITCH_ON), (0x0250, S.SWITCH_ON_DISABLED),
-    (0x0231, S.READY_TO_SWITCH_ON), (0x0233, S.SWITCHED_ON), (0x1637, S.OPERATION_ENABLED),
-    (0x0217, S.QUICK_STOP_ACTIVE), (0x021F, S.FAULT_REACTION_ACTIVE), (0x0218, S.FAULT),
-])
+@pytest.mark.parametrize(
+    ('statusword', 'state'),
+    [
+        (0x0000, S.NOT_READY_TO_SWITCH_ON),
+        (0x0250, S.SWITCH_ON_DISABLED),
+        (0x0231, S.READY_TO_SWITCH_ON),
+        (0x0233, S.SWITCHED_ON),
+        (0x1637, S.OPERATION_ENABLED),
+        (0x0217, S.QUICK_STOP_ACTIVE),
+        (0x021F, S.FAULT_REACTION_ACTIVE),
+        (0x0218, S.FAULT),
+    ],
+)
 def test_typical_statuswords(statusword, state):
     assert decode_state(statusword) is state
     assert state.statusword & STATUSWORD_PATTERNS[state].mask == state.statusword
@@ -89,37 +102,52 @@ def test_fault_reset_is_an_edge():
 
 def test_command_values():
     c = Cia402Command
-    assert (c.SHUTDOWN, c.SWITCH_ON, c.ENABLE_OPERATION, c.DISABLE_VOLTAGE, c.QUICK_STOP,
-            c.DISABLE_OPERATION, c.FAULT_RESET) == (0x06, 0x07, 0x0F, 0x00, 0x02, 0x07, 0x80)
+    assert (
+        c.SHUTDOWN,
+        c.SWITCH_ON,
+        c.ENABLE_OPERATION,
+        c.DISABLE_VOLTAGE,
+        c.QUICK_STOP,
+        c.DISABLE_OPERATION,
+        c.FAULT_RESET,
+    ) == (0x06, 0x07, 0x0F, 0x00, 0x02, 0x07, 0x80)
 
 
 def test_canopen_transition_table_agrees():
     """Every command transition of canopen's p402 table does the same here."""
     for (source, target), controlword in State402.TRANSITIONTABLE.items():
-        if source == 'START' or (controlword == 0x00 and source in (
-                'NOT READY TO SWITCH ON', 'FAULT REACTION ACTIVE')):
+        if source == 'START' or (
+            controlword == 0x00 and source in ('NOT READY TO SWITCH ON', 'FAULT REACTION ACTIVE')
+        ):
             continue  # automatic transitions 0, 1, 14: events, not commands
-        result = apply_controlword(BY_CANOPEN_NAME[source], controlword, 0,
-                                   QuickStopOption.QUICK_STOP_RAMP_STAY)
+        result = apply_controlword(
+            BY_CANOPEN_NAME[source], controlword, 0, QuickStopOption.QUICK_STOP_RAMP_STAY
+        )
         assert result.state is BY_CANOPEN_NAME[target], (source, target, hex(controlword))
 
 
 def test_automatic_transitions():
     assert next_state(S.START, Cia402Event.POWER_ON) == (S.NOT_READY_TO_SWITCH_ON, 0)
     assert next_state(S.NOT_READY_TO_SWITCH_ON, Cia402Event.SELF_TEST_DONE) == (
-        S.SWITCH_ON_DISABLED, 1)
+        S.SWITCH_ON_DISABLED,
+        1,
+    )
     for state in COMMANDABLE:
         assert next_state(state, Cia402Event.FAULT) == (S.FAULT_REACTION_ACTIVE, 13)
     assert next_state(S.FAULT_REACTION_ACTIVE, Cia402Event.FAULT_REACTION_DONE) == (S.FAULT, 14)
     assert next_state(S.QUICK_STOP_ACTIVE, Cia402Event.QUICK_STOP_DONE) == (
-        S.SWITCH_ON_DISABLED, 12)
+        S.SWITCH_ON_DISABLED,
+        12,
+    )
 
 
 def test_transition_16_only_when_staying_in_quick_stop():
     qsa, enable = S.QUICK_STOP_ACTIVE, Cia402Command.ENABLE_OPERATION
     assert next_state(qsa, enable, QuickStopOption.QUICK_STOP_RAMP) == (qsa, None)
     assert next_state(qsa, enable, QuickStopOption.QUICK_STOP_RAMP_STAY) == (
-        S.OPERATION_ENABLED, 16)
+        S.OPERATION_ENABLED,
+        16,
+    )
 
 
 def test_enable_sequence_0x06_0x07_0x0f():
@@ -129,8 +157,11 @@ def test_enable_sequence_0x06_0x07_0x0f():
         result = apply_controlword(state, cw)
         state = result.state
         seen.append((state, result.transitions))
-    assert seen == [(S.READY_TO_SWITCH_ON, (2,)), (S.SWITCHED_ON, (3,)),
-                    (S.OPERATION_ENABLED, (4,))]
+    assert seen == [
+        (S.READY_TO_SWITCH_ON, (2,)),
+        (S.SWITCHED_ON, (3,)),
+        (S.OPERATION_ENABLED, (4,)),
+    ]
 
 
 @pytest.mark.parametrize('origin', [*COMMANDABLE, S.FAULT])

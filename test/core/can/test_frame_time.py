@@ -10,10 +10,12 @@ from spheroplat_ros.core.can.frame_time import MAX_FRAME_AGE, arrival_time
 times = st.floats(-1e9, 1e9, allow_nan=False)
 
 
-@given(wall_now=st.floats(1e9, 2e9), age=st.floats(-10.0, 10.0), now=times,
-       lag=st.floats(0.0, 5.0))
+@given(
+    wall_now=st.floats(1e9, 2e9), age=st.floats(-10.0, 10.0), now=times, lag=st.floats(0.0, 5.0)
+)
 def test_a_plausible_timestamp_is_taken_back_by_its_age_and_never_past_now(
-        wall_now, age, now, lag):
+    wall_now, age, now, lag
+):
     got = arrival_time(wall_now - age, wall_now, now, not_before=now - lag)
     assert got <= now
     if 0.0 <= age <= MAX_FRAME_AGE:

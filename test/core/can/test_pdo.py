@@ -35,8 +35,10 @@ def test_tpdo1_round_trip(statusword, position):
     assert (decoded.statusword, decoded.position_counts) == (statusword, position)
 
 
-@pytest.mark.parametrize(('controlword', 'target'), [
-    (-1, 0), (0x10000, 0), (0, 2**31), (0, -(2**31) - 1), (True, 0), (0, 1.0)])
+@pytest.mark.parametrize(
+    ('controlword', 'target'),
+    [(-1, 0), (0x10000, 0), (0, 2**31), (0, -(2**31) - 1), (True, 0), (0, 1.0)],
+)
 def test_rpdo1_range(controlword, target):
     with pytest.raises(pdo.FrameError):
         pdo.encode_rpdo1(controlword, target)
@@ -74,12 +76,19 @@ def test_emcy_checks():
         pdo.decode_emcy(bytes(7))
 
 
-@pytest.mark.parametrize(('code', 'meaning'), [
-    (0x8611, 'following error'), (0x8130, 'life guard error or heartbeat error'),
-    (0x2310, 'continuous over current'), (0x0000, 'error reset or no error'),
-    (0x2399, 'current, device output side (0x2399)'), (0x4123, 'temperature (0x4123)'),
-    (0x8601, 'positioning controller (0x8601)'), (0xFF42, 'device specific (0xFF42)'),
-])
+@pytest.mark.parametrize(
+    ('code', 'meaning'),
+    [
+        (0x8611, 'following error'),
+        (0x8130, 'life guard error or heartbeat error'),
+        (0x2310, 'continuous over current'),
+        (0x0000, 'error reset or no error'),
+        (0x2399, 'current, device output side (0x2399)'),
+        (0x4123, 'temperature (0x4123)'),
+        (0x8601, 'positioning controller (0x8601)'),
+        (0xFF42, 'device specific (0xFF42)'),
+    ],
+)
 def test_error_code_classes(code, meaning):
     assert pdo.describe_error_code(code) == meaning
 

@@ -127,8 +127,7 @@ def test_a_left_turn_turns_the_turntable_left_then_washes_out():
 
 def test_braking_tilts_forward_and_lateral_force_is_not_rendered_in_heading_mode():
     w = washout()
-    _, out = drive(w, lambda t: ((-3.0, 2.5, G), STILL) if t >= 1.0 else (AT_REST, STILL),
-                   12.0)
+    _, out = drive(w, lambda t: ((-3.0, 2.5, G), STILL) if t >= 1.0 else (AT_REST, STILL), 12.0)
     assert tilts(w, out)[-1] > math.radians(5.0)  # nose down: gravity pulls forward
     assert max(abs(o.yaw.position) for o in out) == 0.0  # no yaw from a lateral force
 
@@ -174,8 +173,7 @@ def test_inverse_kinematics_table_matches_the_closed_form():
 
 def test_spherical_mode_turns_the_plane_toward_a_lateral_force_below_the_yaw_threshold():
     w = washout(mode='spherical')
-    _, out = drive(w, lambda t: ((0.0, 2.0, G), STILL) if t >= 1.0 else
-                   (AT_REST, STILL), 90.0)
+    _, out = drive(w, lambda t: ((0.0, 2.0, G), STILL) if t >= 1.0 else (AT_REST, STILL), 90.0)
     yaw = np.array([o.yaw.position for o in out])
     theta = tilts(w, out)
     dt = w.config.dt
@@ -191,8 +189,7 @@ def test_reconfiguring_the_gain_at_run_time_moves_smoothly_to_the_new_tilt():
     w = washout()
     _, out = drive(w, lambda t: ((2.0, 0.0, G), STILL), 8.0)
     before = out[-1]
-    w.reconfigure(dataclasses.replace(w.config, tilt=dataclasses.replace(w.config.tilt,
-                                                                         gain=0.3)))
+    w.reconfigure(dataclasses.replace(w.config, tilt=dataclasses.replace(w.config.tilt, gain=0.3)))
     _, after = drive(w, lambda t: ((2.0, 0.0, G), STILL), 8.0, start=8.0)
     _assert_envelope(w, [before, *after])
     assert tilts(w, after)[-1] == pytest.approx(-math.asin(0.3 * 2.0 / G), abs=1e-4)
@@ -207,9 +204,13 @@ def test_spherical_limits_beyond_the_turntable_are_refused():
 
 
 def test_out_of_range_parameters_are_refused_with_a_reason():
-    for name, value in [('cueing.tilt_rate_limit', -1.0), ('cueing.mode', 'sideways'),
-                        ('cueing.tilt.order', 3), ('cueing.yaw.gain', math.nan),
-                        ('cueing.output_rate', 'fast')]:
+    for name, value in [
+        ('cueing.tilt_rate_limit', -1.0),
+        ('cueing.mode', 'sideways'),
+        ('cueing.tilt.order', 3),
+        ('cueing.yaw.gain', math.nan),
+        ('cueing.output_rate', 'fast'),
+    ]:
         with pytest.raises(CueingError, match=name.split('.')[-1]):
             CueingConfig.from_parameters({**PARAMS, name: value})
 
@@ -246,14 +247,25 @@ event = st.tuples(
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(event, min_size=1, max_size=40), st.sampled_from(['heading', 'spherical']),
-       st.booleans(), st.sampled_from([250.0, 1000.0]), st.sampled_from(['hold', 'linear']))
+@given(
+    st.lists(event, min_size=1, max_size=40),
+    st.sampled_from(['heading', 'spherical']),
+    st.booleans(),
+    st.sampled_from([250.0, 1000.0]),
+    st.sampled_from(['hold', 'linear']),
+)
 def test_any_input_gives_finite_setpoints_within_the_limits_and_no_step(
-        events, mode, continuous, rate, interpolation):
-    params = {**PARAMS, 'limits.yaw_continuous': continuous, 'limits.yaw_min': -1.0,
-              'limits.yaw_max': 1.0}
-    config = dataclasses.replace(DEFAULTS, mode=mode, output_rate=rate,
-                                 interpolation=interpolation)
+    events, mode, continuous, rate, interpolation
+):
+    params = {
+        **PARAMS,
+        'limits.yaw_continuous': continuous,
+        'limits.yaw_min': -1.0,
+        'limits.yaw_max': 1.0,
+    }
+    config = dataclasses.replace(
+        DEFAULTS, mode=mode, output_rate=rate, interpolation=interpolation
+    )
     w = ClassicalWashout.from_parameters(params, config)
     dt = w.config.dt
     t = 0.0

@@ -19,25 +19,42 @@ from spheroplat_ros.core.runs.manoeuvres import MANOEUVRES, load_drive, manoeuvr
 from conftest import EXTDATA, REPO_ROOT
 
 DOC = REPO_ROOT / 'docs' / 'cueing.md'
-DRIVES = [EXTDATA / 'vehicle_motion' / 'comma2k19_example' / 'imu_100hz.csv',
-          EXTDATA / 'vehicle_motion' / 'balzer82_carpc' / '2014-03-26-000-Data.csv']
+DRIVES = [
+    EXTDATA / 'vehicle_motion' / 'comma2k19_example' / 'imu_100hz.csv',
+    EXTDATA / 'vehicle_motion' / 'balzer82_carpc' / '2014-03-26-000-Data.csv',
+]
 TOLERANCE = {
-    'f_x nRMSE': 0.01, 'f_x r': 0.01, 'f_x delay s': 0.02, 'f_y nRMSE': 0.01, 'f_y r': 0.01,
-    'ω_y nRMSE': 0.01, 'ω_z nRMSE': 0.01, 'ω_z r': 0.01, 'false cues': 1,
-    'false cue s': 0.2, 'tilt %': 1, 'yaw °': 1,
+    'f_x nRMSE': 0.01,
+    'f_x r': 0.01,
+    'f_x delay s': 0.02,
+    'f_y nRMSE': 0.01,
+    'f_y r': 0.01,
+    'ω_y nRMSE': 0.01,
+    'ω_z nRMSE': 0.01,
+    'ω_z r': 0.01,
+    'false cues': 1,
+    'false cue s': 0.2,
+    'tilt %': 1,
+    'yaw °': 1,
 }
 
 
 def _documented(mode):
     text = DOC.read_text()
-    block = re.search(rf'<!-- evaluation-table {mode}:start -->\n(.*?)<!-- evaluation-table '
-                      rf'{mode}:end -->', text, re.S)
+    block = re.search(
+        rf'<!-- evaluation-table {mode}:start -->\n(.*?)<!-- evaluation-table '
+        rf'{mode}:end -->',
+        text,
+        re.S,
+    )
     assert block, f'docs/cueing.md has no {mode} evaluation table'
     lines = [ln for ln in block.group(1).strip().splitlines() if ln.startswith('|')]
     header = [c.strip() for c in lines[0].strip('|').split('|')]
     assert tuple(header) == TABLE_COLUMNS
-    return {row[0]: dict(zip(header, row, strict=True)) for row in
-            ([c.strip() for c in ln.strip('|').split('|')] for ln in lines[2:])}
+    return {
+        row[0]: dict(zip(header, row, strict=True))
+        for row in ([c.strip() for c in ln.strip('|').split('|')] for ln in lines[2:])
+    }
 
 
 @pytest.fixture(scope='module')
@@ -62,5 +79,9 @@ def test_documented_scores_are_what_the_code_measures(mode, motions):
             if '–' in (got, want):
                 assert got == want, (motion.name, column, got, want)
             else:
-                assert float(got) == pytest.approx(float(want), abs=tolerance + 1e-9), \
-                    (motion.name, column, got, want)
+                assert float(got) == pytest.approx(float(want), abs=tolerance + 1e-9), (
+                    motion.name,
+                    column,
+                    got,
+                    want,
+                )

@@ -48,8 +48,9 @@ def test_zoh_matches_the_continuous_response_up_to_a_tenth_of_nyquist(name):
     w = _band(tf, 0.1)
     discrete = tf.discretise(DT, 'zoh')
     reference = tf.frequency_response(w)  # scipy.signal.freqs
-    system = signal.dlti(discrete.a, discrete.b.reshape(-1, 1), discrete.c[:1],
-                         discrete.d[:1], dt=DT)  # scipy's own discrete response of them
+    system = signal.dlti(
+        discrete.a, discrete.b.reshape(-1, 1), discrete.c[:1], discrete.d[:1], dt=DT
+    )  # scipy's own discrete response of them
     with warnings.catch_warnings():
         warnings.simplefilter('ignore', signal.BadCoefficients)  # leading zero numerator
         _, h_scipy = signal.dfreqresp(system, w=w * DT)
@@ -69,8 +70,9 @@ def test_tustin_prewarped_is_exact_at_its_natural_frequency(name):
     tf = TRANSFER[name]
     w0 = spec.natural_frequency
     discrete = tf.discretise(DT, 'tustin', prewarp=w0)
-    np.testing.assert_allclose(discrete.frequency_response([w0]), tf.frequency_response([w0]),
-                               rtol=1e-9)
+    np.testing.assert_allclose(
+        discrete.frequency_response([w0]), tf.frequency_response([w0]), rtol=1e-9
+    )
     w = _band(tf, 0.1)
     _, h_freqz = signal.freqz(*discrete.coefficients(), worN=w * DT)
     reference = tf.frequency_response(w)
@@ -137,8 +139,13 @@ def test_equilibrium_start_gives_no_kick_and_reset_to_output_holds():
 
 
 @settings(max_examples=50, deadline=None)
-@given(st.sampled_from(['lowpass', 'highpass']), st.integers(1, 2),
-       st.floats(0.05, 50.0), st.floats(0.1, 3.0), st.floats(-2.0, 2.0))
+@given(
+    st.sampled_from(['lowpass', 'highpass']),
+    st.integers(1, 2),
+    st.floats(0.05, 50.0),
+    st.floats(0.1, 3.0),
+    st.floats(-2.0, 2.0),
+)
 def test_any_spec_discretises_to_a_stable_filter_with_the_right_dc_gain(kind, order, w, z, k):
     spec = FilterSpec(kind, order, w, z, k)
     discrete = spec.transfer_function().discretise(DT)

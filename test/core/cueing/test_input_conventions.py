@@ -55,8 +55,13 @@ def test_each_preset_recovers_the_physical_motion(name):
 
 
 AT_REST = {  # what each source's accelerometer reads standing still
-    'rep103': (0, 0, G), 'gazebo': (0, 0, G), 'carla': (0, 0, G), 'telexistence': (0, 0, G),
-    'airsim': (0, 0, -G), 'comma2k19': (0, 0, -G), 'balzer82': (0, 0, -G),
+    'rep103': (0, 0, G),
+    'gazebo': (0, 0, G),
+    'carla': (0, 0, G),
+    'telexistence': (0, 0, G),
+    'airsim': (0, 0, -G),
+    'comma2k19': (0, 0, -G),
+    'balzer82': (0, 0, -G),
 }
 
 
@@ -76,8 +81,11 @@ def test_frd_conversion_is_a_proper_rotation(linear, angular):
     # a rotation keeps norms and the cross product (the rigid-body relation a = ω × v)
     f, w = convention('airsim').to_flu(linear, angular)
     assert np.linalg.norm(f) == pytest.approx(np.linalg.norm(linear))
-    np.testing.assert_allclose(np.cross(w, f), np.array(convention('airsim').to_flu(
-        tuple(np.cross(angular, linear)), None)[0]), atol=1e-9)
+    np.testing.assert_allclose(
+        np.cross(w, f),
+        np.array(convention('airsim').to_flu(tuple(np.cross(angular, linear)), None)[0]),
+        atol=1e-9,
+    )
 
 
 def test_docs_table_names_every_preset():

@@ -41,10 +41,13 @@ def relaxed_params() -> dict[str, Any]:
     The threaded tests check the real threads' plumbing; the rules' timing is checked
     deterministically (with :class:`Harness`).
     """
-    return platform_params(can__tpdo_missing_cycles=25, can__master_heartbeat_period=0.3,
-                           can__drive_heartbeat_period=0.3,
-                           drives__yaw__following_error_window=200000,
-                           drives__crank__following_error_window=400000)
+    return platform_params(
+        can__tpdo_missing_cycles=25,
+        can__master_heartbeat_period=0.3,
+        can__drive_heartbeat_period=0.3,
+        drives__yaw__following_error_window=200000,
+        drives__crank__following_error_window=400000,
+    )
 
 
 class Harness:
@@ -58,8 +61,9 @@ class Harness:
         self.drives = SimulatedDrives.from_parameters(self.sim_bus, self.params, clock=self.clock)
         self.config = replace(MasterConfig.from_parameters(self.params), **config_changes)
         self.faults: list[Any] = []
-        self.master = DriveMaster(self.master_bus, self.config, clock=self.clock,
-                                  on_fault=self.faults.append)
+        self.master = DriveMaster(
+            self.master_bus, self.config, clock=self.clock, on_fault=self.faults.append
+        )
         self.frames: list[can.Message] = []
         self.drives.power_on()
 
@@ -67,8 +71,7 @@ class Harness:
     def dt(self) -> float:
         return self.config.cycle_period
 
-    def _pump(self, stop: threading.Event, cycles: bool,
-              once: Callable[[], bool] | None) -> None:
+    def _pump(self, stop: threading.Event, cycles: bool, once: Callable[[], bool] | None) -> None:
         while not stop.is_set():
             if once is not None and not once():
                 time.sleep(0.0002)  # the call has not made its first request yet
@@ -84,8 +87,9 @@ class Harness:
                 self._record()
             time.sleep(0.0002)
 
-    def blocking(self, call: Any, *args: Any, cycles: bool = True,
-                 once: Callable[[], bool] | None = None) -> Any:
+    def blocking(
+        self, call: Any, *args: Any, cycles: bool = True, once: Callable[[], bool] | None = None
+    ) -> Any:
         """Run a blocking master call while a thread advances time and moves the frames.
 
         With ``once``, time stands still until ``once()`` holds (the call's first request
@@ -127,8 +131,11 @@ class Harness:
 
     def rpdos(self, node_id: int, since: int = 0) -> list[tuple[int, int]]:
         """(controlword, target counts) of every RPDO1 to ``node_id`` recorded."""
-        return [tuple(decode_rpdo1(m.data)) for m in self.frames[since:]
-                if m.arbitration_id == 0x200 + node_id]
+        return [
+            tuple(decode_rpdo1(m.data))
+            for m in self.frames[since:]
+            if m.arbitration_id == 0x200 + node_id
+        ]
 
     def close(self) -> None:
         self.master.close()

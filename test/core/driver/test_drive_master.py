@@ -53,8 +53,9 @@ def enabled(harness):
 
 
 def setpoint(h, yaw, crank, yaw_velocity=0.0, crank_velocity=0.0):
-    h.master.set_setpoint(parse_setpoint(['yaw', 'crank'], [yaw, crank],
-                                         [yaw_velocity, crank_velocity], h.clock()))
+    h.master.set_setpoint(
+        parse_setpoint(['yaw', 'crank'], [yaw, crank], [yaw_velocity, crank_velocity], h.clock())
+    )
 
 
 def sim_state(h, joint):
@@ -69,25 +70,37 @@ def fault_causes(h):
 def test_start_up_configures_the_drives_over_sdo(harness):
     harness.start_up()
     assert harness.master.phase is MasterPhase.CONFIGURED
-    for joint, drive_config in (('yaw', harness.config.drive('yaw')),
-                                ('crank', harness.config.drive('crank'))):
+    for joint, drive_config in (
+        ('yaw', harness.config.drive('yaw')),
+        ('crank', harness.config.drive('crank')),
+    ):
         sim = harness.drives[joint]
         assert sim.nmt_state is NmtState.OPERATIONAL
         assert sim.value(ObjectIndex.MODES_OF_OPERATION) == 8
-        assert (sim.value(ObjectIndex.INTERPOLATION_TIME_PERIOD, 1),
-                sim.value(ObjectIndex.INTERPOLATION_TIME_PERIOD, 2)) == (4, -3)
+        assert (
+            sim.value(ObjectIndex.INTERPOLATION_TIME_PERIOD, 1),
+            sim.value(ObjectIndex.INTERPOLATION_TIME_PERIOD, 2),
+        ) == (4, -3)
         assert sim.value(ObjectIndex.PRODUCER_HEARTBEAT_TIME) == 100
         assert sim.value(ObjectIndex.CONSUMER_HEARTBEAT_TIME, 1) == (127 << 16) | 300
         low, high = drive_config.counts_range
-        assert (sim.value(ObjectIndex.SOFTWARE_POSITION_LIMIT, 1),
-                sim.value(ObjectIndex.SOFTWARE_POSITION_LIMIT, 2)) == (low, high)
-        assert sim.value(ObjectIndex.FOLLOWING_ERROR_WINDOW) == \
-            drive_config.following_error_window_counts
+        assert (
+            sim.value(ObjectIndex.SOFTWARE_POSITION_LIMIT, 1),
+            sim.value(ObjectIndex.SOFTWARE_POSITION_LIMIT, 2),
+        ) == (low, high)
+        assert (
+            sim.value(ObjectIndex.FOLLOWING_ERROR_WINDOW)
+            == drive_config.following_error_window_counts
+        )
         assert sim.value(ObjectIndex.QUICK_STOP_OPTION_CODE) == 6
     # NMT reset communication (0x82) before, NMT start (0x01) after the configuration
     nmt = [bytes(m.data) for m in harness.frames if m.arbitration_id == 0]
-    assert nmt == [encode_nmt(0x82, YAW), encode_nmt(0x82, CRANK),
-                   encode_nmt(0x01, YAW), encode_nmt(0x01, CRANK)]
+    assert nmt == [
+        encode_nmt(0x82, YAW),
+        encode_nmt(0x82, CRANK),
+        encode_nmt(0x01, YAW),
+        encode_nmt(0x01, CRANK),
+    ]
 
 
 def test_enable_walks_the_power_state_machine(harness):
@@ -133,13 +146,19 @@ def follow_a_sine(h, cycles):
     worst = 0.0
     for k in range(cycles):
         t = k * h.dt
-        setpoint(h, 0.3 * math.sin(2 * t), 0.1 * math.sin(3 * t),
-                 0.6 * math.cos(2 * t), 0.3 * math.cos(3 * t))
+        setpoint(
+            h,
+            0.3 * math.sin(2 * t),
+            0.1 * math.sin(3 * t),
+            0.6 * math.cos(2 * t),
+            0.3 * math.cos(3 * t),
+        )
         h.step()
         if k * h.dt > 0.8:  # past the limiter's catching up from rest
             status = h.master.status()
-            for drive, want in zip(status.drives, (0.3 * math.sin(2 * t), 0.1 * math.sin(3 * t)),
-                                   strict=True):
+            for drive, want in zip(
+                status.drives, (0.3 * math.sin(2 * t), 0.1 * math.sin(3 * t)), strict=True
+            ):
                 worst = max(worst, abs(drive.position - want))
     assert h.master.faults == ()
     assert worst < 0.005  # rad: a feasible trajectory is followed with a few cycles of lag
@@ -193,20 +212,25 @@ def test_a_step_in_the_setpoint_becomes_a_ramp(enabled):
         h.step()
     yaw = [t for _, t in h.rpdos(YAW, start)]
     cfg = h.config.drive('yaw')
-    assert max(abs(b - a) for a, b in pairwise(yaw)) <= \
-        cfg.limits.max_velocity * h.dt * cfg.scaling.counts_per_rad + 1
+    assert (
+        max(abs(b - a) for a, b in pairwise(yaw))
+        <= cfg.limits.max_velocity * h.dt * cfg.scaling.counts_per_rad + 1
+    )
     assert yaw[-1] == cfg.scaling.to_counts(1.0)
 
 
-@pytest.mark.parametrize('names, positions, velocities, message', [
-    (['yaw', 'crank'], [math.nan, 0.0], [], 'not finite'),
-    (['yaw', 'crank'], [0.0, math.inf], [], 'not finite'),
-    (['yaw', 'crank'], [0.0, 0.0], [0.0, -math.inf], 'velocity is not finite'),
-    (['yaw'], [0.0], [], "'crank' missing"),
-    (['yaw', 'crank'], [0.0], [], '2 names but 1 positions'),
-    (['yaw', 'crank'], [0.0, 0.0], [0.0], '1 velocities'),
-    (['yaw', 'yaw'], [0.0, 0.0], [], 'duplicated'),
-])
+@pytest.mark.parametrize(
+    'names, positions, velocities, message',
+    [
+        (['yaw', 'crank'], [math.nan, 0.0], [], 'not finite'),
+        (['yaw', 'crank'], [0.0, math.inf], [], 'not finite'),
+        (['yaw', 'crank'], [0.0, 0.0], [0.0, -math.inf], 'velocity is not finite'),
+        (['yaw'], [0.0], [], "'crank' missing"),
+        (['yaw', 'crank'], [0.0], [], '2 names but 1 positions'),
+        (['yaw', 'crank'], [0.0, 0.0], [0.0], '1 velocities'),
+        (['yaw', 'yaw'], [0.0, 0.0], [], 'duplicated'),
+    ],
+)
 def test_malformed_setpoints_are_refused(names, positions, velocities, message):
     with pytest.raises(SetpointError, match=message):
         parse_setpoint(names, positions, velocities, 0.0)
@@ -214,16 +238,21 @@ def test_malformed_setpoints_are_refused(names, positions, velocities, message):
 
 def test_extra_joints_are_ignored_and_order_does_not_matter():
     sp = parse_setpoint(['coupler', 'crank', 'yaw'], [9.0, 0.1, 0.2], [], 0.0)
-    assert sp.positions == {'yaw': 0.2, 'crank': 0.1} and sp.velocities == {'yaw': 0.0,
-                                                                            'crank': 0.0}
+    assert sp.positions == {'yaw': 0.2, 'crank': 0.1} and sp.velocities == {
+        'yaw': 0.0,
+        'crank': 0.0,
+    }
 
 
 # A stream of setpoints: each a (yaw, crank, yaw velocity, crank velocity, cycles held,
 # then silent cycles), anything from in-range to far beyond and back.
 _angle = st.floats(-8.0, 8.0, allow_nan=False)
 _rate = st.floats(-20.0, 20.0, allow_nan=False)
-_stream = st.lists(st.tuples(_angle, _angle, _rate, _rate, st.integers(1, 40),
-                             st.integers(0, 40)), min_size=1, max_size=8)
+_stream = st.lists(
+    st.tuples(_angle, _angle, _rate, _rate, st.integers(1, 40), st.integers(0, 40)),
+    min_size=1,
+    max_size=8,
+)
 
 
 @pytest.fixture(scope='module')
@@ -235,8 +264,9 @@ def shared_enabled():
     h.close()
 
 
-@settings(max_examples=25, deadline=None,
-          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(stream=_stream)
 def test_rpdo_targets_stay_in_the_envelope_whatever_the_stream(shared_enabled, stream):
     h = shared_enabled
@@ -316,8 +346,13 @@ def test_a_jammed_joint_is_a_following_error(enabled):
 
 def test_error_passive_bus_quick_stops(enabled):
     h = enabled
-    h.spy_bus.send(can.Message(arbitration_id=CAN_ERR_CRTL, is_error_frame=True,
-                               data=bytes([0, CAN_ERR_CRTL_TX_PASSIVE, 0, 0, 0, 0, 0, 0])))
+    h.spy_bus.send(
+        can.Message(
+            arbitration_id=CAN_ERR_CRTL,
+            is_error_frame=True,
+            data=bytes([0, CAN_ERR_CRTL_TX_PASSIVE, 0, 0, 0, 0, 0, 0]),
+        )
+    )
     assert quick_stopped(h)[0] == (FaultCause.BUS_ERROR_PASSIVE, None)
     assert h.master.status().bus_state == 'error passive'
 
@@ -332,12 +367,16 @@ def test_a_bus_that_fails_to_send_is_down(enabled):
 
 def test_a_drive_stopped_by_nmt_is_reported(enabled):
     h = enabled
-    h.spy_bus.send(can.Message(arbitration_id=0, data=encode_nmt(0x02, CRANK),
-                               is_extended_id=False))
+    h.spy_bus.send(
+        can.Message(arbitration_id=0, data=encode_nmt(0x02, CRANK), is_extended_id=False)
+    )
     causes = quick_stopped(h, cycles=40)
     # The drive reacts to NMT stop per 0x6007 (fault, EMCY 0x8130) and then goes silent.
-    assert causes[0] in ((FaultCause.EMCY, 'crank'), (FaultCause.TPDO_MISSING, 'crank'),
-                         (FaultCause.NMT_STATE, 'crank'))
+    assert causes[0] in (
+        (FaultCause.EMCY, 'crank'),
+        (FaultCause.TPDO_MISSING, 'crank'),
+        (FaultCause.NMT_STATE, 'crank'),
+    )
     h.step(100)
     assert (FaultCause.NMT_STATE, 'crank') in fault_causes(h)
 
@@ -345,8 +384,13 @@ def test_a_drive_stopped_by_nmt_is_reported(enabled):
 def test_a_drive_leaving_operation_enabled_is_reported(enabled):
     h = enabled
     # Someone else's SDO download of controlword 0x07 (disable operation) to the yaw drive.
-    h.spy_bus.send(can.Message(arbitration_id=0x601, is_extended_id=False,
-                               data=bytes([0x2B, 0x40, 0x60, 0x00, 0x07, 0x00, 0, 0])))
+    h.spy_bus.send(
+        can.Message(
+            arbitration_id=0x601,
+            is_extended_id=False,
+            data=bytes([0x2B, 0x40, 0x60, 0x00, 0x07, 0x00, 0, 0]),
+        )
+    )
     assert quick_stopped(h, cycles=5)[0] == (FaultCause.DRIVE_DISABLED, 'yaw')
 
 
@@ -428,8 +472,10 @@ def test_disable_brakes_then_switches_off(enabled):
     yaw = [t for _, t in h.rpdos(YAW, start)]
     cfg = h.config.drive('yaw')
     accel = [c - 2 * b + a for a, b, c in zip(yaw, yaw[1:], yaw[2:], strict=False)]
-    assert max(map(abs, accel[:100])) <= cfg.limits.max_acceleration * h.dt**2 * \
-        cfg.scaling.counts_per_rad + 2  # braked within the acceleration limit
+    assert (
+        max(map(abs, accel[:100]))
+        <= cfg.limits.max_acceleration * h.dt**2 * cfg.scaling.counts_per_rad + 2
+    )  # braked within the acceleration limit
     assert h.master.faults == ()
 
 
@@ -437,8 +483,11 @@ def test_disable_brakes_then_switches_off(enabled):
 def threaded(params, **changes):
     channel = f'threaded-{time.monotonic_ns()}'
     sim_bus = can.Bus(interface='virtual', channel=channel)
-    master_bus = can.Bus(interface='virtual', channel=channel,
-                         receive_own_messages=bool(changes.get('use_bcm_sync')))
+    master_bus = can.Bus(
+        interface='virtual',
+        channel=channel,
+        receive_own_messages=bool(changes.get('use_bcm_sync')),
+    )
     config = replace(MasterConfig.from_parameters(params), **changes)
     drives = SimulatedDrives.from_parameters(sim_bus, params)
     master = DriveMaster(master_bus, config)
@@ -471,11 +520,12 @@ def test_threaded_start_up_follow_and_disable(use_bcm_sync):
     with threaded_enabled(use_bcm_sync) as (drives, master):
         deadline = time.monotonic() + 20.0  # a guard against a hang, not a timing
         while True:
-            master.set_setpoint(parse_setpoint(['yaw', 'crank'], [0.2, -0.1], [],
-                                               master.clock()))
+            master.set_setpoint(parse_setpoint(['yaw', 'crank'], [0.2, -0.1], [], master.clock()))
             status = master.status()
-            if abs(status.drives[0].position - 0.2) < 0.005 \
-                    and abs(status.drives[1].position + 0.1) < 0.005:
+            if (
+                abs(status.drives[0].position - 0.2) < 0.005
+                and abs(status.drives[1].position + 0.1) < 0.005
+            ):
                 break
             assert time.monotonic() < deadline, status
             time.sleep(0.01)

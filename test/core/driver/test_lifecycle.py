@@ -61,8 +61,11 @@ class StubRunner:
 
     def stop(self):
         assert self.stopped_with is None, 'stopped twice'
-        self.stopped_with = (self.h.master.phase, self.h.master.cycling,
-                             tuple(self.h.drives[j].state for j, _ in NODES))
+        self.stopped_with = (
+            self.h.master.phase,
+            self.h.master.cycling,
+            tuple(self.h.drives[j].state for j, _ in NODES),
+        )
 
 
 def held_where_measured(h, node, start):
@@ -90,8 +93,10 @@ def assert_braked_then_disabled(h, start):
         per_rad = cfg.scaling.counts_per_rad
         steps = [b - a for a, b in pairwise(targets)]
         assert max(map(abs, steps)) <= cfg.limits.max_velocity * h.dt * per_rad + 1, joint
-        assert max(abs(b - a) for a, b in pairwise(steps)) <= \
-            cfg.limits.max_acceleration * h.dt**2 * per_rad + 2, joint  # braked, no step
+        assert (
+            max(abs(b - a) for a, b in pairwise(steps))
+            <= cfg.limits.max_acceleration * h.dt**2 * per_rad + 2
+        ), joint  # braked, no step
         first_off = next(i for i, w in enumerate(words) if w != ENABLE_OPERATION)
         assert first_off > 10, joint  # it braked first, for a while ...
         directions = {(b > a) - (b < a) for a, b in pairwise(targets[:first_off])}
@@ -124,8 +129,11 @@ def test_activate_starts_the_cycle_and_enables_both_drives(harness):
     for joint, node in NODES:
         assert h.drives[joint].state is Cia402State.OPERATION_ENABLED
         words = [cw for cw, _ in h.rpdos(node, start)]
-        assert [w for i, w in enumerate(words) if i == 0 or w != words[i - 1]] == \
-            [0x06, 0x07, ENABLE_OPERATION]
+        assert [w for i, w in enumerate(words) if i == 0 or w != words[i - 1]] == [
+            0x06,
+            0x07,
+            ENABLE_OPERATION,
+        ]
     assert h.master.faults == ()
 
 
@@ -218,7 +226,7 @@ def assert_quick_stop_sent(h: Harness, start: int) -> None:
     for joint, node in NODES:
         words = [cw for cw, _ in h.rpdos(node, start)]
         assert QUICK_STOP in words, (joint, words)
-        after = words[words.index(QUICK_STOP):]
+        after = words[words.index(QUICK_STOP) :]
         assert set(after) <= {QUICK_STOP, DISABLE_VOLTAGE}, (joint, after)
 
 
@@ -242,8 +250,11 @@ def test_graceful_shut_down_brakes_disables_then_stops_the_threads(moving):
     start = len(h.frames)
     h.blocking(shut_down, h.master, runner, True, once=stopping(h))
     # The cycle thread is stopped only once both drives are disabled.
-    assert runner.stopped_with == (MasterPhase.CONFIGURED, True,
-                                   (Cia402State.SWITCH_ON_DISABLED,) * 2)
+    assert runner.stopped_with == (
+        MasterPhase.CONFIGURED,
+        True,
+        (Cia402State.SWITCH_ON_DISABLED,) * 2,
+    )
     assert h.master.phase is MasterPhase.CLOSED and not h.master.cycling
     assert h.master.faults == ()
     assert_braked_then_disabled(h, start)
@@ -328,8 +339,12 @@ def test_restart_drives_of_an_inactive_driver_starts_up_again_without_enabling(h
     assert h.blocking(restart_drives, h.master, cycles=False) is False
     assert h.master.phase is MasterPhase.CONFIGURED and not h.master.cycling
     nmt = [bytes(m.data) for m in h.frames[start:] if m.arbitration_id == 0]
-    assert nmt == [encode_nmt(0x82, YAW), encode_nmt(0x82, CRANK),
-                   encode_nmt(0x01, YAW), encode_nmt(0x01, CRANK)]
+    assert nmt == [
+        encode_nmt(0x82, YAW),
+        encode_nmt(0x82, CRANK),
+        encode_nmt(0x01, YAW),
+        encode_nmt(0x01, CRANK),
+    ]
 
 
 def test_restart_drives_of_a_cycling_driver_enables_again(harness):
@@ -340,7 +355,9 @@ def test_restart_drives_of_a_cycling_driver_enables_again(harness):
     start = len(h.frames)
     assert h.blocking(restart_drives, h.master) is True
     assert h.master.phase is MasterPhase.ENABLED and h.master.cycling
-    assert [bytes(m.data) for m in h.frames[start:] if m.arbitration_id == 0][:2] == \
-        [encode_nmt(0x82, YAW), encode_nmt(0x82, CRANK)]
+    assert [bytes(m.data) for m in h.frames[start:] if m.arbitration_id == 0][:2] == [
+        encode_nmt(0x82, YAW),
+        encode_nmt(0x82, CRANK),
+    ]
     for joint, _node in NODES:
         assert h.drives[joint].state is Cia402State.OPERATION_ENABLED

@@ -27,18 +27,31 @@ FAULT = 0x0218
 
 def healthy(name='yaw', node_id=1, **changes):
     drive = DriveObservation(
-        name, node_id, nmt_state=NmtState.OPERATIONAL, last_heartbeat=10.0,
-        statusword=OPERATION_ENABLED, position_counts=0, last_tpdo=10.0,
-        following_error_window_counts=1000, position_range_counts=(-5000, 5000))
+        name,
+        node_id,
+        nmt_state=NmtState.OPERATIONAL,
+        last_heartbeat=10.0,
+        statusword=OPERATION_ENABLED,
+        position_counts=0,
+        last_tpdo=10.0,
+        following_error_window_counts=1000,
+        position_range_counts=(-5000, 5000),
+    )
     for key, value in changes.items():
         setattr(drive, key, value)
     return drive
 
 
 def context(*drives, bus=None, now=10.05, armed=MOTION_RULES):
-    return SupervisionContext(now=now, drives=drives or (healthy(),), bus=bus or BusObservation(),
-                              armed=frozenset(armed), heartbeat_timeout=0.3,
-                              tpdo_missing_cycles=3, sync_timeout=0.05)
+    return SupervisionContext(
+        now=now,
+        drives=drives or (healthy(),),
+        bus=bus or BusObservation(),
+        armed=frozenset(armed),
+        heartbeat_timeout=0.3,
+        tpdo_missing_cycles=3,
+        sync_timeout=0.05,
+    )
 
 
 def causes(ctx):
@@ -93,32 +106,40 @@ def test_sync_missing_only_when_the_kernel_produces_it():
     assert causes(context(bus=BusObservation(last_sync_seen=None), now=10.2)) == []
     assert causes(context(bus=BusObservation(last_sync_seen=10.0), now=10.04)) == []
     assert causes(context(bus=BusObservation(last_sync_seen=10.0), now=10.06)) == [
-        (FaultCause.SYNC_MISSING, None)]
+        (FaultCause.SYNC_MISSING, None)
+    ]
 
 
 def test_following_error_by_window_and_by_the_drives_bit():
     assert causes(context(healthy(following_error_counts=-1000))) == []
     assert causes(context(healthy(following_error_counts=-1001))) == [
-        (FaultCause.FOLLOWING_ERROR, 'yaw')]
+        (FaultCause.FOLLOWING_ERROR, 'yaw')
+    ]
     assert causes(context(healthy(statusword=OPERATION_ENABLED | 0x2000))) == [
-        (FaultCause.FOLLOWING_ERROR, 'yaw')]
-    assert causes(context(healthy(following_error_counts=10**6,
-                                  following_error_window_counts=0))) == []
+        (FaultCause.FOLLOWING_ERROR, 'yaw')
+    ]
+    assert (
+        causes(context(healthy(following_error_counts=10**6, following_error_window_counts=0)))
+        == []
+    )
 
 
 def test_drive_fault_and_drive_disabled_are_distinct():
     assert causes(context(healthy(statusword=FAULT))) == [(FaultCause.DRIVE_FAULT, 'yaw')]
     assert causes(context(healthy(statusword=QUICK_STOP_ACTIVE))) == [
-        (FaultCause.DRIVE_DISABLED, 'yaw')]
+        (FaultCause.DRIVE_DISABLED, 'yaw')
+    ]
     assert causes(context(healthy(statusword=0x004F))) == [(FaultCause.DRIVE_DISABLED, 'yaw')]
 
 
 def test_position_out_of_range_with_the_window_as_margin():
     assert causes(context(healthy(position_counts=6000))) == []
     assert causes(context(healthy(position_counts=6001))) == [
-        (FaultCause.POSITION_OUT_OF_RANGE, 'yaw')]
+        (FaultCause.POSITION_OUT_OF_RANGE, 'yaw')
+    ]
     assert causes(context(healthy(position_counts=-6001))) == [
-        (FaultCause.POSITION_OUT_OF_RANGE, 'yaw')]
+        (FaultCause.POSITION_OUT_OF_RANGE, 'yaw')
+    ]
     assert causes(context(healthy(position_counts=10**9, position_range_counts=None))) == []
 
 
@@ -127,12 +148,16 @@ def test_unarmed_rules_stay_quiet():
     assert causes(context(sick, armed=())) == []
     assert causes(context(sick, armed=COMMUNICATION_RULES)) == [(FaultCause.HEARTBEAT_LOST, 'yaw')]
     assert {c for c, _ in causes(context(sick, armed=CYCLE_RULES))} == {
-        FaultCause.HEARTBEAT_LOST, FaultCause.TPDO_MISSING}
+        FaultCause.HEARTBEAT_LOST,
+        FaultCause.TPDO_MISSING,
+    }
 
 
 def test_error_frames_decode():
     assert bus_error_from_frame(CAN_ERR_CRTL, bytes([0, CAN_ERR_CRTL_RX_PASSIVE]) + bytes(6)) == (
-        False, True)
+        False,
+        True,
+    )
     assert bus_error_from_frame(CAN_ERR_BUSOFF, bytes(8)) == (True, False)
     assert bus_error_from_frame(CAN_ERR_CRTL, bytes(8)) == (False, False)
 

@@ -65,13 +65,25 @@ def test_i32_range_and_bad_angles():
         s.to_counts_array([0.0, 1e6])
 
 
-@pytest.mark.parametrize('kwargs', [
-    {'counts_per_rev': 0}, {'counts_per_rev': 1.5}, {'gear_ratio': 0.0},
-    {'gear_ratio': math.nan}, {'direction': 0}, {'direction': 2}, {'zero_offset_counts': 2**31},
-])
+@pytest.mark.parametrize(
+    'kwargs',
+    [
+        {'counts_per_rev': 0},
+        {'counts_per_rev': 1.5},
+        {'gear_ratio': 0.0},
+        {'gear_ratio': math.nan},
+        {'direction': 0},
+        {'direction': 2},
+        {'zero_offset_counts': 2**31},
+    ],
+)
 def test_invalid_parameters(kwargs):
-    args = {'counts_per_rev': 4096, 'gear_ratio': 10.0, 'direction': 1,
-            'zero_offset_counts': 0} | kwargs
+    args = {
+        'counts_per_rev': 4096,
+        'gear_ratio': 10.0,
+        'direction': 1,
+        'zero_offset_counts': 0,
+    } | kwargs
     with pytest.raises(ScalingError):
         JointScaling(**args)
 

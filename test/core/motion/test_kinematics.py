@@ -70,8 +70,7 @@ def working_cranks(kin: PlatformKinematics, n: int = 2001, inset: float = 2e-9) 
     if (lo, hi) == (-math.pi, math.pi):
         return np.linspace(-2.0 * math.pi, 2.0 * math.pi, n)
     near_ends = np.logspace(-8.5, -2.0, 40)
-    return np.concatenate([np.linspace(lo + inset, hi - inset, n), lo + near_ends,
-                           hi - near_ends])
+    return np.concatenate([np.linspace(lo + inset, hi - inset, n), lo + near_ends, hi - near_ends])
 
 
 def closes(kin: PlatformKinematics, crank: np.ndarray) -> np.ndarray:
@@ -122,13 +121,23 @@ def norton_closed_form(theta2: float, sign: float) -> tuple[float, float]:
     return theta3 % (2 * math.pi), theta4 % (2 * math.pi)
 
 
-@pytest.mark.parametrize(('branch', 'theta3_deg', 'theta4_deg'), [
-    (+1, 254.1745, 334.0983),  # open
-    (-1, 187.3223, 107.3985),  # crossed
-])
+@pytest.mark.parametrize(
+    ('branch', 'theta3_deg', 'theta4_deg'),
+    [
+        (+1, 254.1745, 334.0983),  # open
+        (-1, 187.3223, 107.3985),  # crossed
+    ],
+)
 def test_norton_published_case(branch, theta3_deg, theta4_deg):
-    phi2, phi3 = solve_fourbar((0.0, 0.0), (NORTON['d'], 0.0), NORTON['a'], NORTON['b'],
-                               NORTON['c'], math.radians(30.0), branch)
+    phi2, phi3 = solve_fourbar(
+        (0.0, 0.0),
+        (NORTON['d'], 0.0),
+        NORTON['a'],
+        NORTON['b'],
+        NORTON['c'],
+        math.radians(30.0),
+        branch,
+    )
     assert math.degrees(float(phi2)) % 360.0 == pytest.approx(theta3_deg, abs=1e-4)
     assert math.degrees(float(phi3)) % 360.0 == pytest.approx(theta4_deg, abs=1e-4)
 
@@ -136,8 +145,9 @@ def test_norton_published_case(branch, theta3_deg, theta4_deg):
 def test_norton_closed_form_agrees_over_the_crank_range():
     theta2 = np.radians(np.linspace(-60.0, 60.0, 49))  # where this linkage closes
     for branch, sign in ((+1, -1.0), (-1, +1.0)):
-        phi2, phi3 = solve_fourbar((0.0, 0.0), (NORTON['d'], 0.0), NORTON['a'], NORTON['b'],
-                                   NORTON['c'], theta2, branch)
+        phi2, phi3 = solve_fourbar(
+            (0.0, 0.0), (NORTON['d'], 0.0), NORTON['a'], NORTON['b'], NORTON['c'], theta2, branch
+        )
         for t2, p2, p3 in zip(theta2, phi2, phi3, strict=True):
             t3, t4 = norton_closed_form(float(t2), sign)
             assert abs(float(wrap_angle(p2 - t3))) < 1e-10
@@ -167,8 +177,9 @@ def test_neutral_pose_is_upright_with_the_rod_centre_at_the_origin(name):
     np.testing.assert_allclose(pose.rod_centre, [0.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(pose.head, [0.0, h], atol=1e-12)
     assert abs(float(pose.tilt)) < 1e-12
-    np.testing.assert_allclose(kin.neutral_head_position(),
-                               [0.0, 0.0, kin.geometry.rod_centre_height + h])
+    np.testing.assert_allclose(
+        kin.neutral_head_position(), [0.0, 0.0, kin.geometry.rod_centre_height + h]
+    )
     above = GEOMETRIES[name][4] == 'above'
     assert (kin.pivot_a[1] < 0.0) == above and (kin.pivot_d[1] < 0.0) == above
     assert kin.pivot_a[0] < kin.pivot_d[0]  # A is the rear pivot
@@ -200,8 +211,9 @@ def test_inverse_of_forward_is_identity_on_the_invertible_interval(name):
     tilt_lo, tilt_hi = kin.reachable_tilt
     tilt = np.linspace(tilt_lo, tilt_hi, 1001)
     # (compared on the circle: a drag link's chair turns over, and θ = ±π are one pose)
-    np.testing.assert_allclose(wrap_angle(kin.tilt(kin.crank_from_tilt(tilt)) - tilt), 0.0,
-                               atol=1e-10)
+    np.testing.assert_allclose(
+        wrap_angle(kin.tilt(kin.crank_from_tilt(tilt)) - tilt), 0.0, atol=1e-10
+    )
 
 
 @geometry_names
@@ -293,10 +305,12 @@ def loop_function(kin: PlatformKinematics, phi: np.ndarray) -> np.ndarray:
     """The vector loop l1·e(φ1) + l2·e(φ2) - l3·e(φ3) - (D - A), which is zero when closed."""
     g = kin.geometry
     p1, p2, p3 = phi
-    return (g.input_crank * np.array([math.cos(p1), math.sin(p1)])
-            + g.coupler * np.array([math.cos(p2), math.sin(p2)])
-            - g.output_crank * np.array([math.cos(p3), math.sin(p3)])
-            - (kin.pivot_d - kin.pivot_a))
+    return (
+        g.input_crank * np.array([math.cos(p1), math.sin(p1)])
+        + g.coupler * np.array([math.cos(p2), math.sin(p2)])
+        - g.output_crank * np.array([math.cos(p3), math.sin(p3)])
+        - (kin.pivot_d - kin.pivot_a)
+    )
 
 
 def implicit_rate(kin: PlatformKinematics, crank: float, step: float = 1e-7) -> float:
@@ -341,8 +355,13 @@ def test_tilt_derivatives_match_the_implicit_function_theorem(name):
     ift = np.array([-implicit_rate(kin, float(c)) for c in crank])  # θ = -φ2
     np.testing.assert_allclose(gain, ift, rtol=1e-6, atol=1e-8)
     step = 1e-4
-    ift_curv = np.array([-(implicit_rate(kin, float(c) + step)
-                           - implicit_rate(kin, float(c) - step)) / (2 * step) for c in crank])
+    ift_curv = np.array(
+        [
+            -(implicit_rate(kin, float(c) + step) - implicit_rate(kin, float(c) - step))
+            / (2 * step)
+            for c in crank
+        ]
+    )
     np.testing.assert_allclose(curvature, ift_curv, rtol=1e-4, atol=1e-4)
 
 
@@ -356,8 +375,9 @@ def test_rate_maps_round_trip_and_follow_a_trajectory():
     dt = t[1] - t[0]
     inner = slice(2, -2)
     np.testing.assert_allclose(crank_rate[inner], np.gradient(crank, dt)[inner], atol=1e-6)
-    np.testing.assert_allclose(crank_accel[inner],
-                               np.gradient(np.gradient(crank, dt), dt)[inner], atol=1e-4)
+    np.testing.assert_allclose(
+        crank_accel[inner], np.gradient(np.gradient(crank, dt), dt)[inner], atol=1e-4
+    )
     back_rate, back_accel = kin.tilt_rates(crank, crank_rate, crank_accel)
     np.testing.assert_allclose(back_rate, tilt_rate, atol=1e-12)
     np.testing.assert_allclose(back_accel, tilt_accel, atol=1e-11)
@@ -382,16 +402,19 @@ def test_non_finite_angles_raise_instead_of_propagating_nan(bad):
             call()
 
 
-@pytest.mark.parametrize(('lengths', 'match'), [
-    ((0.9, 0.5, 0.5, -0.5, 1.22), 'positive length'),
-    ((0.9, 0.0, 0.5, 0.5, 1.22), 'positive length'),
-    ((math.nan, 0.5, 0.5, 0.5, 1.22), 'positive length'),
-    ((0.9, 0.5, 0.5, 0.5, math.inf), 'positive length'),
-    ((3.0, 0.5, 0.5, 0.5, 1.22), 'cannot close a loop'),
-    ((0.6, 0.5, 0.6, 0.5, 1.22), 'parallelogram'),
-    ((1.0, 0.3, 0.8, 0.9, 1.22), 'no neutral pose'),
-    ((1.0, 0.3, 1.5, 0.8 - 1e-12, 1.22), 'flat'),  # the pivots on the coupler's line
-])
+@pytest.mark.parametrize(
+    ('lengths', 'match'),
+    [
+        ((0.9, 0.5, 0.5, -0.5, 1.22), 'positive length'),
+        ((0.9, 0.0, 0.5, 0.5, 1.22), 'positive length'),
+        ((math.nan, 0.5, 0.5, 0.5, 1.22), 'positive length'),
+        ((0.9, 0.5, 0.5, 0.5, math.inf), 'positive length'),
+        ((3.0, 0.5, 0.5, 0.5, 1.22), 'cannot close a loop'),
+        ((0.6, 0.5, 0.6, 0.5, 1.22), 'parallelogram'),
+        ((1.0, 0.3, 0.8, 0.9, 1.22), 'no neutral pose'),
+        ((1.0, 0.3, 1.5, 0.8 - 1e-12, 1.22), 'flat'),  # the pivots on the coupler's line
+    ],
+)
 def test_impossible_geometry_raises_assembly_error(lengths, match):
     with pytest.raises(AssemblyError, match=match):
         PlatformKinematics(LinkageGeometry(*lengths))
@@ -402,9 +425,14 @@ def test_geometry_parameters_are_checked_at_the_door():
         LinkageGeometry(0.9, 0.5, 0.5, 0.5, 1.22, assembly='sideways')  # type: ignore[arg-type]
     with pytest.raises(AssemblyError, match=r'missing parameter geometry\.input_crank'):
         LinkageGeometry.from_parameters({'geometry.ground_link': 0.9})
-    params = {f'geometry.{k}': v for k, v in zip(
-        ('ground_link', 'input_crank', 'coupler', 'output_crank', 'head_height'),
-        (0.5, 0.5, 0.9, 0.5, 1.22), strict=True)}
+    params = {
+        f'geometry.{k}': v
+        for k, v in zip(
+            ('ground_link', 'input_crank', 'coupler', 'output_crank', 'head_height'),
+            (0.5, 0.5, 0.9, 0.5, 1.22),
+            strict=True,
+        )
+    }
     geometry = LinkageGeometry.from_parameters({**params, 'geometry.assembly': 'below'})
     assert geometry.assembly == 'below' and geometry.coupler == 0.9
 
@@ -417,9 +445,11 @@ def test_head_position_with_yaw_rotates_about_the_vertical_axis():
     for yaw in (-2.5, -0.4, 0.0, 1.0, 3.1):
         expected = Rotation.from_euler('z', yaw).apply(at_zero)
         np.testing.assert_allclose(kin.head_position(yaw, crank), expected, atol=1e-12)
-        np.testing.assert_allclose(np.linalg.norm(kin.head_position(yaw, crank)
-                                                  - kin.neutral_head_position(), axis=-1),
-                                   kin.head_deviation(crank), atol=1e-12)
+        np.testing.assert_allclose(
+            np.linalg.norm(kin.head_position(yaw, crank) - kin.neutral_head_position(), axis=-1),
+            kin.head_deviation(crank),
+            atol=1e-12,
+        )
 
 
 def test_chair_quaternion_is_unit_and_equals_yaw_then_pitch():
@@ -456,11 +486,18 @@ def test_the_head_is_where_the_rod_centre_and_the_chair_orientation_put_it(name)
     pose = kin.forward(crank)
     for yaw in (0.0, 0.7, -2.0):
         chair = Rotation.from_quat(kin.chair_quaternion(yaw, crank))
-        rod = np.stack([pose.rod_centre[:, 0], np.zeros_like(crank),
-                        pose.rod_centre[:, 1] + g.rod_centre_height], axis=-1)
+        rod = np.stack(
+            [
+                pose.rod_centre[:, 0],
+                np.zeros_like(crank),
+                pose.rod_centre[:, 1] + g.rod_centre_height,
+            ],
+            axis=-1,
+        )
         rod = Rotation.from_euler('z', yaw).apply(rod)
-        np.testing.assert_allclose(kin.head_position(yaw, crank),
-                                   rod + chair.apply([0.0, 0.0, g.head_height]), atol=1e-12)
+        np.testing.assert_allclose(
+            kin.head_position(yaw, crank), rod + chair.apply([0.0, 0.0, g.head_height]), atol=1e-12
+        )
         # the chair's forward axis runs along the coupler from B to C
         coupler = pose.joint_c - pose.joint_b
         along = np.stack([coupler[:, 0], np.zeros_like(crank), coupler[:, 1]], axis=-1)
@@ -481,8 +518,9 @@ def test_passive_joints_close_the_loop_as_a_tree(name):
         return np.stack([np.cos(angle), np.sin(angle)], axis=-1)
 
     phi1 = kin.phi1_neutral + crank
-    c_by_crank = (kin.pivot_a + g.input_crank * e(phi1)
-                  + g.coupler * e(phi1 + rest_bend + coupler_joint))
+    c_by_crank = (
+        kin.pivot_a + g.input_crank * e(phi1) + g.coupler * e(phi1 + rest_bend + coupler_joint)
+    )
     c_by_output = kin.pivot_d + g.output_crank * e(float(neutral.phi3) + output_joint)
     np.testing.assert_allclose(c_by_crank, c_by_output, atol=1e-12)
     np.testing.assert_allclose(kin.passive_joints(0.0), [0.0, 0.0], atol=1e-12)
@@ -539,8 +577,12 @@ def test_property_gain_matches_finite_difference(kin, fraction):
 @settings(max_examples=150, deadline=None)
 @given(kin=geometries(), crank=st.floats(-10.0, 10.0), tilt=st.floats(-4.0, 4.0))
 def test_property_never_nan_either_a_number_or_a_linkage_error(kin, crank, tilt):
-    for call in (lambda: kin.forward(crank).head, lambda: kin.crank_from_tilt(tilt),
-                 lambda: kin.tilt_derivatives(crank)[0], lambda: kin.head_deviation(crank)):
+    for call in (
+        lambda: kin.forward(crank).head,
+        lambda: kin.crank_from_tilt(tilt),
+        lambda: kin.tilt_derivatives(crank)[0],
+        lambda: kin.head_deviation(crank),
+    ):
         try:
             value = call()
         except LinkageError:
@@ -573,8 +615,9 @@ def test_a_kept_scalar_pose_is_the_pose_a_fresh_solve_gives(cranks):
             np.testing.assert_array_equal(value, getattr(solved, name)[0], err_msg=name)
             np.testing.assert_array_equal(value, getattr(again, name), err_msg=name)
         assert kin.tilt(crank) == kept.tilt
-        np.testing.assert_array_equal(kin.head_position(0.3, crank),
-                                      fresh.head_position(0.3, np.array(crank)))
+        np.testing.assert_array_equal(
+            kin.head_position(0.3, crank), fresh.head_position(0.3, np.array(crank))
+        )
 
 
 def test_a_kept_pose_cannot_be_changed_by_its_caller():

@@ -27,8 +27,7 @@ targets = st.one_of(
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.lists(st.tuples(targets, st.integers(1, 200)), min_size=1, max_size=12),
-       st.booleans())
+@given(st.lists(st.tuples(targets, st.integers(1, 200)), min_size=1, max_size=12), st.booleans())
 def test_limiter_never_leaves_its_envelope(script, continuous):
     rng = JointRange(continuous=True) if continuous else JointRange(-0.5, 0.7)
     limiter = MotionLimiter(rng, VMAX, AMAX)
@@ -46,8 +45,10 @@ def test_limiter_never_leaves_its_envelope(script, continuous):
 
 
 @settings(max_examples=100, deadline=None)
-@given(st.lists(st.tuples(st.floats(-8.0, 8.0), st.integers(1, 120)), min_size=1, max_size=10),
-       st.sampled_from([0.001, 0.004, 0.01]))
+@given(
+    st.lists(st.tuples(st.floats(-8.0, 8.0), st.integers(1, 120)), min_size=1, max_size=10),
+    st.sampled_from([0.001, 0.004, 0.01]),
+)
 def test_positions_alone_imply_no_more_than_the_limits(script, dt):
     # What a drive sees is the position stream: its second difference is the acceleration,
     # also on the cycle that lands on a range end.

@@ -63,8 +63,12 @@ def test_linkage_points_are_the_kinematics_points_in_3d(pose):
     # Head: the kinematics core's own 3D map, an independent path.
     np.testing.assert_allclose(p['H'], KIN.head_position(yaw, crank), atol=1e-12)
     # Rigid links keep their lengths; the loop closes.
-    for a, b, length in (('A', 'B', g.input_crank), ('B', 'C', g.coupler),
-                         ('D', 'C', g.output_crank), ('A', 'D', g.ground_link)):
+    for a, b, length in (
+        ('A', 'B', g.input_crank),
+        ('B', 'C', g.coupler),
+        ('D', 'C', g.output_crank),
+        ('A', 'D', g.ground_link),
+    ):
         assert np.linalg.norm(p[a] - p[b]) == pytest.approx(length, abs=1e-9)
     # Everything lies in the linkage plane, the turntable's x-z plane turned by the yaw.
     normal = np.array([-math.sin(yaw), math.cos(yaw), 0.0])
@@ -78,10 +82,16 @@ def test_linkage_points_are_the_kinematics_points_in_3d(pose):
 def test_link_markers_join_the_joints(pose):
     yaw, crank = pose
     p = linkage_points(KIN, yaw, crank)
-    specs = {(s.namespace, s.marker_id): s for s in
-             platform_markers(KIN, DIMS, yaw, crank, head_radius=R, trail=[])}
-    for namespace, a, b in (('input_crank', 'A', 'B'), ('coupler', 'B', 'C'),
-                            ('output_crank', 'D', 'C'), ('ground_link', 'A', 'D')):
+    specs = {
+        (s.namespace, s.marker_id): s
+        for s in platform_markers(KIN, DIMS, yaw, crank, head_radius=R, trail=[])
+    }
+    for namespace, a, b in (
+        ('input_crank', 'A', 'B'),
+        ('coupler', 'B', 'C'),
+        ('output_crank', 'D', 'C'),
+        ('ground_link', 'A', 'D'),
+    ):
         spec = specs[(namespace, 0)]
         assert spec.shape is Shape.CYLINDER
         start, end = cylinder_ends(spec)
@@ -112,11 +122,13 @@ def test_head_sphere_around_the_neutral_head_and_red_outside():
     deviation = float(KIN.head_deviation(CRANK_HI))
     assert deviation > 1e-4
     far = platform_markers(KIN, DIMS, 0.3, CRANK_HI, head_radius=deviation / 2, trail=[])
-    assert next(s for s in far if s.namespace == 'head_sphere').colour == \
-        COLOURS['head_sphere_out']
+    assert (
+        next(s for s in far if s.namespace == 'head_sphere').colour == COLOURS['head_sphere_out']
+    )
     near = platform_markers(KIN, DIMS, 0.3, CRANK_HI, head_radius=deviation * 2, trail=[])
-    assert next(s for s in near if s.namespace == 'head_sphere').colour == \
-        COLOURS['head_sphere_ok']
+    assert (
+        next(s for s in near if s.namespace == 'head_sphere').colour == COLOURS['head_sphere_ok']
+    )
 
 
 def test_trail_is_bounded_and_drawn_as_a_line_strip():
@@ -132,8 +144,10 @@ def test_trail_is_bounded_and_drawn_as_a_line_strip():
     trail.resize(0)
     trail.append((1.0, 1.0, 1.0))
     assert trail.points() == ()
-    assert not any(s.namespace == 'head_trail' for s in
-                   platform_markers(KIN, DIMS, 0.0, 0.0, head_radius=R, trail=()))
+    assert not any(
+        s.namespace == 'head_trail'
+        for s in platform_markers(KIN, DIMS, 0.0, 0.0, head_radius=R, trail=())
+    )
     with pytest.raises(ValueError):
         HeadTrail(-1)
 
@@ -142,5 +156,15 @@ def test_marker_ids_are_unique_per_namespace():
     specs = platform_markers(KIN, DIMS, 0.0, 0.0, head_radius=R, trail=[(0, 0, 0), (0, 0, 1)])
     keys = [(s.namespace, s.marker_id) for s in specs]
     assert len(keys) == len(set(keys))
-    assert {'turntable', 'posts', 'ground_link', 'input_crank', 'coupler', 'output_crank',
-            'chair', 'operator', 'head_sphere', 'head_trail'} <= {k[0] for k in keys}
+    assert {
+        'turntable',
+        'posts',
+        'ground_link',
+        'input_crank',
+        'coupler',
+        'output_crank',
+        'chair',
+        'operator',
+        'head_sphere',
+        'head_trail',
+    } <= {k[0] for k in keys}

@@ -42,8 +42,12 @@ def seed_frame(kin: PlatformKinematics, crank: np.ndarray) -> dict:
         return -(np.asarray(point) - a)
 
     return {
-        'phi1': pose.phi1 + math.pi, 'phi2': pose.phi2 + math.pi, 'phi3': pose.phi3 + math.pi,
-        'B': turn(pose.joint_b), 'C': turn(pose.joint_c), 'D': turn(kin.pivot_d),
+        'phi1': pose.phi1 + math.pi,
+        'phi2': pose.phi2 + math.pi,
+        'phi3': pose.phi3 + math.pi,
+        'B': turn(pose.joint_b),
+        'C': turn(pose.joint_c),
+        'D': turn(kin.pivot_d),
         'pose': pose,
     }
 
@@ -63,8 +67,10 @@ CRANK_ABOVE = np.linspace(-0.35, 0.35, 61)  # inside that linkage's toggles
 # ---- the seed's formulas, as printed --------------------------------------------------
 def eq2_residual(l0, l1, phi1, s, phi_s):
     """(2): l1 cos φ1 + S cos(φS - π) = -l0 and l1 sin φ1 + S sin(φS - π) = 0."""
-    return (l1 * np.cos(phi1) + s * np.cos(phi_s - math.pi) + l0,
-            l1 * np.sin(phi1) + s * np.sin(phi_s - math.pi))
+    return (
+        l1 * np.cos(phi1) + s * np.cos(phi_s - math.pi) + l0,
+        l1 * np.sin(phi1) + s * np.sin(phi_s - math.pi),
+    )
 
 
 def eq3_tan(l0, l1, phi1):
@@ -119,8 +125,9 @@ def test_seed_frame_f1_puts_d_at_minus_l0_and_the_coupler_on_plus_y():
     # (1): l1 + S = l0 with S the vector B -> D
     s_vec = f1['D'] - f1['B']
     l1_vec = L1 * np.stack([np.cos(f1['phi1']), np.sin(f1['phi1'])], axis=-1)
-    np.testing.assert_allclose(l1_vec + s_vec, np.broadcast_to([-L0, 0.0], s_vec.shape),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        l1_vec + s_vec, np.broadcast_to([-L0, 0.0], s_vec.shape), atol=1e-12
+    )
 
 
 # ---- (2)-(5): the loop ABD ------------------------------------------------------------
@@ -142,8 +149,9 @@ def test_eq3_holds_for_either_direction_of_s():
     f1 = seed_frame(below(), CRANK)
     s_vec = f1['D'] - f1['B']
     for phi_s in (angle_of(s_vec), angle_of(-s_vec)):
-        np.testing.assert_allclose(np.tan(phi_s - math.pi), eq3_tan(L0, L1, f1['phi1']),
-                                   rtol=1e-10)
+        np.testing.assert_allclose(
+            np.tan(phi_s - math.pi), eq3_tan(L0, L1, f1['phi1']), rtol=1e-10
+        )
 
 
 def test_eq4_is_the_angle_of_b_to_d_only_while_l0_plus_l1_cos_phi1_is_positive():
@@ -165,8 +173,7 @@ def test_eq5_holds_except_where_sin_phi1_vanishes():
     f1 = seed_frame(below(), CRANK)
     s_vec = f1['D'] - f1['B']
     s = np.hypot(s_vec[:, 0], s_vec[:, 1])
-    np.testing.assert_allclose(eq5_s(L1, f1['phi1'], eq4_phi_s(L0, L1, f1['phi1'])), s,
-                               rtol=1e-12)
+    np.testing.assert_allclose(eq5_s(L1, f1['phi1'], eq4_phi_s(L0, L1, f1['phi1'])), s, rtol=1e-12)
     # At φ1 = 0 (B on the ground line) (5) is 0/0: in floating point sin φS = sin π is
     # 1.2e-16, so it returns S = 0, where the distance is l0 + l1 (law of cosines).
     at_zero = eq5_s(L1, np.float64(0.0), eq4_phi_s(L0, L1, np.float64(0.0)))
@@ -271,5 +278,6 @@ def test_eq13_holds_with_cos_pi_minus_phi2():
     assert same_angle(f1['phi2'][30], math.pi)
     # chained from (12) with the sine, the seed's head is ours
     x_s, y_s = eq12_with_sine(L0, L1, L2, f1['phi1'], f1['phi2'])
-    np.testing.assert_allclose(np.stack(eq13(x_s, y_s, H, f1['phi2']), axis=-1), pose.head,
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        np.stack(eq13(x_s, y_s, H, f1['phi2']), axis=-1), pose.head, atol=1e-12
+    )

@@ -92,8 +92,7 @@ def test_crank_torque_is_the_derivative_of_the_potential_energy():
 
     step = 1e-6
     numeric = (potential(crank + step) - potential(crank - step)) / (2 * step)
-    np.testing.assert_allclose(crank_torque(kin, crank, mass, com), numeric, rtol=1e-6,
-                               atol=1e-6)
+    np.testing.assert_allclose(crank_torque(kin, crank, mass, com), numeric, rtol=1e-6, atol=1e-6)
     # holding the chair tilted forward takes a torque against gravity's restoring one
     forward_crank = float(kin.crank_from_tilt(REQ.tilt_limit))
     assert abs(float(crank_torque(kin, forward_crank, mass, com))) > 100.0
@@ -111,8 +110,9 @@ def test_evaluate_matches_dense_brute_force():
     points = np.concatenate([pose.joint_b, pose.joint_c, kin.pivot_a[None], kin.pivot_d[None]])
     assert design.envelope_width == pytest.approx(float(np.ptp(points[:, 0])), abs=1e-7)
     assert design.envelope_height == pytest.approx(float(np.ptp(points[:, 1])), abs=1e-7)
-    torque = crank_torque(kin, kin.crank_from_tilt(np.array([-REQ.tilt_limit,
-                                                             REQ.tilt_limit])), 120.0, 0.5)
+    torque = crank_torque(
+        kin, kin.crank_from_tilt(np.array([-REQ.tilt_limit, REQ.tilt_limit])), 120.0, 0.5
+    )
     np.testing.assert_allclose(design.crank_torque, torque, rtol=1e-12)
     # gravity power at a steady tilt rate: m·g·dy_com/dt, from the trajectory itself
     dt = 1e-4
@@ -127,14 +127,20 @@ def test_design_table_rows_close_the_loop_and_span_the_tilt_range():
     design = evaluate(geometry_from_variables(0.1, 0.922, 1.09, 'below', 1.22), REQ)
     rows = design_table(design, REQ.tilt_limit, 41)
     assert len(rows) == 41
-    np.testing.assert_allclose([r['tilt'] for r in rows],
-                               np.linspace(-REQ.tilt_limit, REQ.tilt_limit, 41), atol=1e-15)
+    np.testing.assert_allclose(
+        [r['tilt'] for r in rows], np.linspace(-REQ.tilt_limit, REQ.tilt_limit, 41), atol=1e-15
+    )
     assert max(loop_error(design.geometry, row) for row in rows) < 1e-9
 
 
 def test_requirements_are_checked():
-    for bad in ({'head_radius': 0.0}, {'tilt_limit': math.nan}, {'min_link': 3.0},
-                {'min_transmission': 2.0}, {'samples': 2}):
+    for bad in (
+        {'head_radius': 0.0},
+        {'tilt_limit': math.nan},
+        {'min_link': 3.0},
+        {'min_transmission': 2.0},
+        {'samples': 2},
+    ):
         with pytest.raises(ValueError):
             Requirements(**bad)
 
@@ -168,8 +174,12 @@ def test_no_random_design_is_more_compact_and_meets_r(result):
             variables = np.concatenate([variables, near])
         scores = _batch_scores(_batch(*variables.T, assembly, 1.22, tilt), 1.22)
         crank = np.hypot(variables[:, 2], (variables[:, 1] - variables[:, 0]) / 2)
-        ok = (scores['valid'] & (scores['deviation'] <= REQ.head_radius)
-              & (scores['transmission'] >= REQ.min_transmission) & (crank <= REQ.max_link))
+        ok = (
+            scores['valid']
+            & (scores['deviation'] <= REQ.head_radius)
+            & (scores['transmission'] >= REQ.min_transmission)
+            & (crank <= REQ.max_link)
+        )
         if assembly == 'above':
             assert not np.any(ok)
             continue
@@ -216,8 +226,12 @@ def test_rounding_keeps_the_requirement():
 # --------------------------------------------------------------------------- shipped + CLI
 def loop_error(geometry: LinkageGeometry, row: dict) -> float:
     """Loop closure (m) of one table row from the geometry alone, pivots derived here."""
-    l0, l1, l2, l3 = (geometry.ground_link, geometry.input_crank, geometry.coupler,
-                      geometry.output_crank)
+    l0, l1, l2, l3 = (
+        geometry.ground_link,
+        geometry.input_crank,
+        geometry.coupler,
+        geometry.output_crank,
+    )
     assert l1 == l3
     side = 1.0 if geometry.assembly == 'above' else -1.0
     y0 = -side * math.sqrt(l1**2 - ((l2 - l0) / 2) ** 2)
@@ -227,9 +241,12 @@ def loop_error(geometry: LinkageGeometry, row: dict) -> float:
     c = 2 * s - b
     coupler = c - b
     normal = np.array([-coupler[1], coupler[0]]) / l2
-    return max(abs(np.linalg.norm(coupler) - l2), abs(np.linalg.norm(c - d) - l3),
-               float(np.linalg.norm(h - (s + geometry.head_height * normal))),
-               abs(math.atan2(coupler[1], coupler[0]) + row['tilt']))
+    return max(
+        abs(np.linalg.norm(coupler) - l2),
+        abs(np.linalg.norm(c - d) - l3),
+        float(np.linalg.norm(h - (s + geometry.head_height * normal))),
+        abs(math.atan2(coupler[1], coupler[0]) + row['tilt']),
+    )
 
 
 def test_shipped_geometry_is_the_synthesised_design(result):
@@ -240,9 +257,13 @@ def test_shipped_geometry_is_the_synthesised_design(result):
 def test_cli_json_plot_and_params(tmp_path):
     png, yaml_path = tmp_path / 'plots' / 'linkage.png', tmp_path / 'out' / 'platform.yaml'
     done = subprocess.run(
-        [str(SPHEROPLAT), 'synth', '--json', '--plot', str(png), '--write-params',
-         str(yaml_path)], cwd=REPO_ROOT, capture_output=True, text=True, timeout=120,
-        check=False)
+        [str(SPHEROPLAT), 'synth', '--json', '--plot', str(png), '--write-params', str(yaml_path)],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)  # exactly one JSON object
     geometry = LinkageGeometry(**out['geometry'])
@@ -250,9 +271,11 @@ def test_cli_json_plot_and_params(tmp_path):
     assert out['tilt_limit_rad'] == pytest.approx(math.radians(20.0))
     table = out['table']
     assert len(table) >= 41
-    np.testing.assert_allclose([r['tilt'] for r in table],
-                               np.linspace(-out['tilt_limit_rad'], out['tilt_limit_rad'],
-                                           len(table)), atol=1e-12)
+    np.testing.assert_allclose(
+        [r['tilt'] for r in table],
+        np.linspace(-out['tilt_limit_rad'], out['tilt_limit_rad'], len(table)),
+        atol=1e-12,
+    )
     assert max(loop_error(geometry, row) for row in table) < 1e-9
     deviation = [math.hypot(r['head'][0], r['head'][1] - geometry.head_height) for r in table]
     assert max(deviation) <= out['head_deviation_m'] + 1e-12
@@ -269,8 +292,14 @@ def test_cli_json_plot_and_params(tmp_path):
 
 
 def test_cli_report_and_a_clear_failure():
-    done = subprocess.run([str(SPHEROPLAT), 'synth', '--assembly', 'above'], cwd=REPO_ROOT,
-                          capture_output=True, text=True, timeout=120, check=False)
+    done = subprocess.run(
+        [str(SPHEROPLAT), 'synth', '--assembly', 'above'],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert done.returncode == 1
     assert 'no linkage' in done.stderr and 'stillest found' in done.stderr
 

@@ -25,7 +25,8 @@ TOL = 1e-6  # m, and rad for orientations
 
 def test_shipped_urdf_is_what_the_generator_makes_from_the_shipped_config():
     assert SHIPPED_URDF.read_text() == build_urdf(PARAMS), (
-        'urdf/spheroplat.urdf is stale: run spheroplat urdf -o urdf/spheroplat.urdf')
+        'urdf/spheroplat.urdf is stale: run spheroplat urdf -o urdf/spheroplat.urdf'
+    )
 
 
 def test_spheroplat_urdf_writes_the_same_text(tmp_path, capsys):
@@ -63,9 +64,13 @@ def _poses(params):
 GEOMETRIES = {
     'shipped': PARAMS,
     # Another assembly and unequal cranks: the generator is not right by symmetry.
-    'above, unequal cranks': {**PARAMS, 'geometry.assembly': 'above',
-                              'geometry.output_crank': 0.55, 'geometry.coupler': 0.8,
-                              'geometry.rod_centre_height': 1.5},
+    'above, unequal cranks': {
+        **PARAMS,
+        'geometry.assembly': 'above',
+        'geometry.output_crank': 0.55,
+        'geometry.coupler': 0.8,
+        'geometry.rod_centre_height': 1.5,
+    },
 }
 
 
@@ -83,22 +88,30 @@ def test_urdf_tree_closes_the_loop_and_puts_the_head_where_the_kinematics_says(n
         robot.update_cfg(joints)
         yaw_pub, crank_pub = joints['yaw'], joints['crank']
         head = robot.get_transform(LINKS['head'], LINKS['base'])
-        np.testing.assert_allclose(head[:3, 3], kin.head_position(yaw_pub, crank_pub),
-                                   atol=TOL, err_msg=f'{name} yaw={yaw} crank={crank}')
+        np.testing.assert_allclose(
+            head[:3, 3],
+            kin.head_position(yaw_pub, crank_pub),
+            atol=TOL,
+            err_msg=f'{name} yaw={yaw} crank={crank}',
+        )
         # The loop closes: the coupler's C end is the output crank's tip.
-        c_from_coupler = robot.get_transform(LINKS['coupler'], LINKS['base']) \
-            @ np.array([g.coupler, 0.0, 0.0, 1.0])
-        c_from_output = robot.get_transform(LINKS['output_crank'], LINKS['base']) \
-            @ np.array([g.output_crank, 0.0, 0.0, 1.0])
+        c_from_coupler = robot.get_transform(LINKS['coupler'], LINKS['base']) @ np.array(
+            [g.coupler, 0.0, 0.0, 1.0]
+        )
+        c_from_output = robot.get_transform(LINKS['output_crank'], LINKS['base']) @ np.array(
+            [g.output_crank, 0.0, 0.0, 1.0]
+        )
         np.testing.assert_allclose(c_from_coupler, c_from_output, atol=TOL)
         # And the chair is turned as chair_quaternion says.
         chair = robot.get_transform(LINKS['chair'], LINKS['base'])
         x, y, z, w = kin.chair_quaternion(yaw_pub, crank_pub)
-        expected = np.array([
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ])
+        expected = np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+            ]
+        )
         np.testing.assert_allclose(chair[:3, :3], expected, atol=TOL)
 
 

@@ -29,11 +29,17 @@ DT = 0.004
 def _run(crank, yaw, crank_rate=None, yaw_rate=None):
     n = len(crank)
     zeros = np.zeros(n)
-    return CueingRun(np.arange(n) * DT, np.asarray(yaw, float),
-                     zeros if yaw_rate is None else np.asarray(yaw_rate, float), zeros,
-                     np.asarray(crank, float),
-                     zeros if crank_rate is None else np.asarray(crank_rate, float), zeros,
-                     np.zeros(n, bool), 0)
+    return CueingRun(
+        np.arange(n) * DT,
+        np.asarray(yaw, float),
+        zeros if yaw_rate is None else np.asarray(yaw_rate, float),
+        zeros,
+        np.asarray(crank, float),
+        zeros if crank_rate is None else np.asarray(crank_rate, float),
+        zeros,
+        np.zeros(n, bool),
+        0,
+    )
 
 
 def test_a_chair_held_tilted_back_feels_a_forward_force_of_g_sin_theta():
@@ -41,13 +47,18 @@ def test_a_chair_held_tilted_back_feels_a_forward_force_of_g_sin_theta():
     theta = math.radians(-8.0)  # back
     crank = float(washout.kinematics.crank_from_tilt(theta))
     head = head_motion(washout, _run([crank] * 50, [0.3] * 50), 'heading')
-    np.testing.assert_allclose(head.specific_force[10:-10],
-                               np.tile([STANDARD_GRAVITY * math.sin(-theta), 0.0,
-                                        STANDARD_GRAVITY * math.cos(theta)], (30, 1)), atol=1e-9)
+    np.testing.assert_allclose(
+        head.specific_force[10:-10],
+        np.tile(
+            [STANDARD_GRAVITY * math.sin(-theta), 0.0, STANDARD_GRAVITY * math.cos(theta)], (30, 1)
+        ),
+        atol=1e-9,
+    )
     # spherical: the same tilt with the plane turned to ψ is felt toward ψ
     head = head_motion(washout, _run([crank] * 50, [math.pi / 2] * 50), 'spherical')
-    np.testing.assert_allclose(head.specific_force[25, :2],
-                               [0.0, STANDARD_GRAVITY * math.sin(-theta)], atol=1e-9)
+    np.testing.assert_allclose(
+        head.specific_force[25, :2], [0.0, STANDARD_GRAVITY * math.sin(-theta)], atol=1e-9
+    )
 
 
 def test_turning_and_tilting_give_the_chair_frame_rates():
@@ -72,7 +83,7 @@ def test_scores_of_a_perfect_a_delayed_and_a_wrong_way_platform():
     assert perfect['delay_s'] == 0.0 and perfect['false_cues'] == 0
     # a delay, on a smooth random signal (a sine's delay is ambiguous by its period)
     rng = np.random.default_rng(3)
-    smooth = np.convolve(rng.normal(size=t.size + 400), np.hanning(400), 'valid')[:t.size + 75]
+    smooth = np.convolve(rng.normal(size=t.size + 400), np.hanning(400), 'valid')[: t.size + 75]
     late = score_channel(smooth[75:], smooth[:-75], 0.06, DT)
     assert late['delay_s'] == pytest.approx(75 * DT, abs=1e-9)
     early = score_channel(smooth[:-75], smooth[75:], 0.06, DT)
@@ -80,8 +91,9 @@ def test_scores_of_a_perfect_a_delayed_and_a_wrong_way_platform():
     wrong = score_channel(vehicle, -0.5 * vehicle, 0.15, DT)
     assert wrong['correlation'] == pytest.approx(-1.0)
     assert wrong['false_cues'] == 8  # each half period above 0.15 with the wrong sign
-    assert wrong['false_cue_s'] == pytest.approx(20.0 * (1 - 2 / math.pi * math.asin(0.3)),
-                                                 rel=0.01)
+    assert wrong['false_cue_s'] == pytest.approx(
+        20.0 * (1 - 2 / math.pi * math.asin(0.3)), rel=0.01
+    )
     # the same with a threshold so low that the gaps at the zero crossings are shorter
     # than 0.2 s: chatter, one episode
     assert score_channel(vehicle, -0.5 * vehicle, 0.06, DT)['false_cues'] == 1
@@ -91,9 +103,13 @@ def test_scores_of_a_perfect_a_delayed_and_a_wrong_way_platform():
 
 def test_evaluating_a_vehicle_at_rest_finds_nothing_to_render(tmp_path):
     t = np.arange(0.0, 5.0, 0.01)
-    still = VehicleMotion('still', 'standing', t,
-                          np.tile([0.0, 0.0, STANDARD_GRAVITY], (t.size, 1)),
-                          np.zeros((t.size, 3)))
+    still = VehicleMotion(
+        'still',
+        'standing',
+        t,
+        np.tile([0.0, 0.0, STANDARD_GRAVITY], (t.size, 1)),
+        np.zeros((t.size, 3)),
+    )
     s = evaluate(PARAMS, still).summary
     assert s['within_workspace'] and s['false_cues'] == 0
     assert s['workspace']['max_tilt_deg'] < 1e-9 and s['workspace']['max_yaw_deg'] < 1e-9
@@ -107,8 +123,9 @@ def test_braking_evaluation_correlates():
     assert c['correlation'] > 0.4 and 0.5 < c['delay_s'] < 5.0  # the tilt rate's lag
     assert e.summary['within_workspace']
     # a larger tilt rate limit renders the onset sooner: less delay, less error
-    faster = dataclasses.replace(CueingConfig.from_parameters(PARAMS),
-                                 tilt_rate_limit=math.radians(6.0))
+    faster = dataclasses.replace(
+        CueingConfig.from_parameters(PARAMS), tilt_rate_limit=math.radians(6.0)
+    )
     f = evaluate(PARAMS, braking_stop(), faster).summary['channels']['specific_force_x']
     assert f['delay_s'] < c['delay_s'] and f['rms_error'] < c['rms_error']
 
@@ -125,8 +142,9 @@ def test_the_setpoints_scored_as_measured_joints_give_the_simulated_scores(make_
     for joint, angle in (('yaw', run.yaw), ('crank', run.crank)):
         scaling = JointScaling.from_parameters(PARAMS, joint)
         counts[joint] = scaling.to_rad_array(np.array([scaling.to_counts(a) for a in angle]))
-    measured = evaluate_measured(PARAMS, motion, run.time, counts['yaw'],
-                                 counts['crank'])['channels']
+    measured = evaluate_measured(PARAMS, motion, run.time, counts['yaw'], counts['crank'])[
+        'channels'
+    ]
     assert set(measured) == set(CHANNELS)
     for name, want in simulated.items():
         got = measured[name]

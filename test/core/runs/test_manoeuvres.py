@@ -34,8 +34,7 @@ def _level_acceleration(m):
     roll = pitch = 0.0
     out = np.empty_like(m.specific_force)
     previous = 0.0
-    for k, (t, f, w) in enumerate(zip(m.time, m.specific_force, m.angular_velocity,
-                                      strict=True)):
+    for k, (t, f, w) in enumerate(zip(m.time, m.specific_force, m.angular_velocity, strict=True)):
         dt = t - previous
         previous = t
         if k:
@@ -164,8 +163,7 @@ def test_generic_csv_round_trip_in_a_named_convention(tmp_path):
     path = tmp_path / 'drive.csv'
     # written as AirSim would send it: forward-right-down
     frd = np.array([1.0, -1.0, -1.0])
-    rows = np.column_stack([truth.time, truth.specific_force * frd,
-                            truth.angular_velocity * frd])
+    rows = np.column_stack([truth.time, truth.specific_force * frd, truth.angular_velocity * frd])
     header = 't_s,fx_mps2,fy_mps2,fz_mps2,wx_radps,wy_radps,wz_radps'
     np.savetxt(path, rows, delimiter=',', header=header, comments='', fmt='%.12g')
     loaded = load_drive(path, 'airsim')
@@ -178,12 +176,12 @@ def test_generic_csv_quirks_nan_rows_repeated_times_and_missing_rates(tmp_path):
     path.write_text(
         't_s,fx_mps2,fy_mps2,fz_mps2\n'
         '10.0,0.1,0,9.8\n'
-        '10.1,nan,0,9.8\n'   # a NaN row: dropped
+        '10.1,nan,0,9.8\n'  # a NaN row: dropped
         '10.2,0.3,0,9.8\n'
-        '10.2,0.4,0,9.8\n'   # a repeated time: dropped
+        '10.2,0.4,0,9.8\n'  # a repeated time: dropped
         '10.15,0.5,0,9.8\n'  # time going back: dropped
         '10.3,0.6,0,9.8\n'
-        'garbage\n'          # a short row: ignored
+        'garbage\n'  # a short row: ignored
     )
     m = load_drive(path)
     np.testing.assert_allclose(m.time, [0.0, 0.2, 0.3], atol=1e-12)

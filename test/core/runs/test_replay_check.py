@@ -82,6 +82,7 @@ def test_log_positions_decode_only_the_drives_tpdo1s():
     assert positions['yaw_rad'].tolist() == [yaw.to_rad(1000)]
     assert positions['crank_rad'].size == 0
     replayed = _table([yaw.to_rad(1000), yaw.to_rad(1001)], [0.0, 0.0])
-    check = positions_from_log(replayed, {'yaw_rad': positions['yaw_rad']},
-                               encoder_tolerances(PARAMS))['yaw_rad']
+    check = positions_from_log(
+        replayed, {'yaw_rad': positions['yaw_rad']}, encoder_tolerances(PARAMS)
+    )['yaw_rad']
     assert check.rows == 2 and check.matched == 1 and not check.ok()

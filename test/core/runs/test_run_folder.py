@@ -65,10 +65,13 @@ def test_parameters_round_trip_through_a_ros_parameters_file(tmp_path, platform_
 
 def test_manifest_round_trip_keeps_every_field(tmp_path):
     manifest = RunManifest(
-        name='demo', command='spheroplat demo', start_time_unix_s=1.7e9 + 0.25,
+        name='demo',
+        command='spheroplat demo',
+        start_time_unix_s=1.7e9 + 0.25,
         bus=BusInfo('virtual', 'virtual', 'spheroplat-demo'),
         input={'kind': 'built-in', 'source': 'demo_drive()'},
-        durations_s={'drive': 60.0, 'wall': 61.5}, counts={'can_frames': 12},
+        durations_s={'drive': 60.0, 'wall': 61.5},
+        counts={'can_frames': 12},
         extra={'fps': 12},
     )
     folder = RunFolder(tmp_path)

@@ -41,8 +41,9 @@ def test_a_constant_velocity_has_the_steady_following_error_of_the_model(feedfor
     ramp_start = velocity / model.max_acceleration  # s: no acceleration step at the start
     run(motor, lambda t: (velocity * max(0.0, t - ramp_start), velocity), 1.0)
     error = velocity * (1.0 - ramp_start) - motor.position
-    assert error == pytest.approx((1 - feedforward) * velocity / model.position_gain,
-                                  rel=1e-3, abs=1.0)
+    assert error == pytest.approx(
+        (1 - feedforward) * velocity / model.position_gain, rel=1e-3, abs=1.0
+    )
     assert motor.velocity == pytest.approx(velocity, rel=1e-6)
 
 
@@ -77,16 +78,20 @@ def test_rest_is_still_on_a_standing_demand_within_the_rest_tolerance():
 
 
 @settings(max_examples=50, deadline=None)
-@given(velocity=st.floats(-2.0e6, 2.0e6).filter(lambda v: abs(v) > 1.0),
-       deceleration=st.floats(1.0e6, 1.0e7))
+@given(
+    velocity=st.floats(-2.0e6, 2.0e6).filter(lambda v: abs(v) > 1.0),
+    deceleration=st.floats(1.0e6, 1.0e7),
+)
 def test_the_brake_stops_within_the_distance_of_its_deceleration(velocity, deceleration):
     motor = Motor(MODEL, 0.0, velocity)
     steps = 0
     while motor.velocity != 0.0:
         before = motor.velocity
         motor.brake(deceleration, DT)
-        assert math.copysign(1.0, motor.velocity) == math.copysign(1.0, before) \
-            or motor.velocity == 0.0  # never turns back
+        assert (
+            math.copysign(1.0, motor.velocity) == math.copysign(1.0, before)
+            or motor.velocity == 0.0
+        )  # never turns back
         assert abs(before) - abs(motor.velocity) <= deceleration * DT * (1 + 1e-12)
         steps += 1
         assert steps < 10**6
@@ -105,19 +110,29 @@ def test_the_demand_is_interpolated_linearly_over_the_period():
     assert DemandSegment(0.0, 1.0, 7.0, 0.0).at(0.0) == (7.0, 0.0)  # no period: a step
 
 
-@pytest.mark.parametrize('span, steps', [(0.004, (8, 0.0005)), (0.0041, (9, 0.0041 / 9)),
-                                         (0.0001, (1, 0.0001)), (0.0005, (1, 0.0005))])
+@pytest.mark.parametrize(
+    'span, steps',
+    [
+        (0.004, (8, 0.0005)),
+        (0.0041, (9, 0.0041 / 9)),
+        (0.0001, (1, 0.0001)),
+        (0.0005, (1, 0.0005)),
+    ],
+)
 def test_a_time_span_is_split_into_steps_of_at_most_the_integration_step(span, steps):
     assert MODEL.steps(span) == steps
 
 
-@pytest.mark.parametrize('changes, message', [
-    ({'max_velocity': 0.0}, 'max_velocity must be positive'),
-    ({'max_acceleration': math.nan}, 'max_acceleration must be positive'),
-    ({'position_gain': -1.0}, 'position_gain must be positive'),
-    ({'velocity_feedforward': 1.5}, r'velocity_feedforward must be in \[0, 1\]'),
-    ({'integration_step': 0.01}, 'must not exceed the time constant'),
-])
+@pytest.mark.parametrize(
+    'changes, message',
+    [
+        ({'max_velocity': 0.0}, 'max_velocity must be positive'),
+        ({'max_acceleration': math.nan}, 'max_acceleration must be positive'),
+        ({'position_gain': -1.0}, 'position_gain must be positive'),
+        ({'velocity_feedforward': 1.5}, r'velocity_feedforward must be in \[0, 1\]'),
+        ({'integration_step': 0.01}, 'must not exceed the time constant'),
+    ],
+)
 def test_a_model_without_physical_sense_is_refused(changes, message):
     with pytest.raises(ValueError, match=message):
         MotorModel(**{'max_velocity': 1e6, 'max_acceleration': 4e6, **changes})

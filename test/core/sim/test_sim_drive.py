@@ -75,8 +75,9 @@ class Master:
         keep, out = [], []
         for msg in self.inbox:
             f, n = split_cob_id(msg.arbitration_id)
-            (out if (function is None or f is function) and node_id in (None, n)
-             else keep).append(msg)
+            (out if (function is None or f is function) and node_id in (None, n) else keep).append(
+                msg
+            )
         self.inbox = keep
         return out
 
@@ -100,8 +101,10 @@ class Master:
     def cycle(self, targets, controlwords, seconds=CYCLE):
         """One CSP cycle: SYNC, the RPDO1s, then time; return {node: Tpdo1}."""
         self.send(0x080)
-        answers = {split_cob_id(m.arbitration_id)[1]: pdo.decode_tpdo1(m.data)
-                   for m in self.take(CobFunction.TPDO1)}
+        answers = {
+            split_cob_id(m.arbitration_id)[1]: pdo.decode_tpdo1(m.data)
+            for m in self.take(CobFunction.TPDO1)
+        }
         for node_id, target in targets.items():
             self.send(0x200 + node_id, pdo.encode_rpdo1(controlwords[node_id], target))
         self.step(seconds)
@@ -122,8 +125,11 @@ class Master:
         TPDO of that SYNC is sampled before it: a command shows two SYNCs later.
         """
         states = []
-        for controlword, goal in ((0x06, S.READY_TO_SWITCH_ON), (0x07, S.SWITCHED_ON),
-                                  (0x0F, S.OPERATION_ENABLED)):
+        for controlword, goal in (
+            (0x06, S.READY_TO_SWITCH_ON),
+            (0x07, S.SWITCHED_ON),
+            (0x0F, S.OPERATION_ENABLED),
+        ):
             for _ in range(3):
                 answers = self.cycle({node_id: position}, {node_id: controlword})
                 state = decode_state(answers[node_id].statusword)
@@ -150,7 +156,8 @@ def booted(master, *node_ids):
     master.step(0.1)
     boot = master.take(CobFunction.HEARTBEAT)
     assert [(m.arbitration_id, bytes(m.data)) for m in boot] == [
-        (0x700 + n, b'\x00') for n in node_ids]
+        (0x700 + n, b'\x00') for n in node_ids
+    ]
     return master
 
 
@@ -261,7 +268,7 @@ def test_sdo_segmented_upload_by_hand(master):
         master.send(0x601, bytes([0x60 | toggle]) + bytes(7))
         (segment,) = master.take(CobFunction.SDO_TX)
         assert segment.data[0] & 0x10 == toggle
-        text += segment.data[1:8 - ((segment.data[0] >> 1) & 7)]
+        text += segment.data[1 : 8 - ((segment.data[0] >> 1) & 7)]
         toggle ^= 0x10
         if segment.data[0] & 1:
             break
@@ -286,8 +293,14 @@ def test_enable_sequence_over_rpdo_with_statusword_masks(master):
         seen.append(answers[1].statusword)
     # The RPDO of cycle k acts at SYNC k+1, after that SYNC's TPDO was sampled: the TPDO
     # of SYNC k+2 shows it (synchronous PDOs, transmission type 1).
-    expected = [S.SWITCH_ON_DISABLED, S.SWITCH_ON_DISABLED, S.READY_TO_SWITCH_ON,
-                S.READY_TO_SWITCH_ON, S.SWITCHED_ON, S.SWITCHED_ON]
+    expected = [
+        S.SWITCH_ON_DISABLED,
+        S.SWITCH_ON_DISABLED,
+        S.READY_TO_SWITCH_ON,
+        S.READY_TO_SWITCH_ON,
+        S.SWITCHED_ON,
+        S.SWITCHED_ON,
+    ]
     for statusword, state in zip(seen, expected, strict=True):
         mask, value = STATUSWORD_PATTERNS[state]
         assert statusword & mask == value, (hex(statusword), state)
@@ -345,8 +358,9 @@ def test_csp_following_has_the_model_s_finite_following_error(master):
     assert max(errors) == pytest.approx(expected, rel=0.02)
     drive = master.drives['yaw']
     assert drive.following_error_counts == pytest.approx(expected, rel=0.05)
-    assert master.sdo_read(1, ObjectIndex.FOLLOWING_ERROR_ACTUAL_VALUE, 0, 'i') == \
-        pytest.approx(expected, rel=0.05)
+    assert master.sdo_read(1, ObjectIndex.FOLLOWING_ERROR_ACTUAL_VALUE, 0, 'i') == pytest.approx(
+        expected, rel=0.05
+    )
     # Brake at 2e6 counts/s² to a standstill: the error settles, the drive on the target.
     target, speed = float(log[-1][0]), velocity
     for _ in range(200):
@@ -369,8 +383,14 @@ def _starved(master, at_arrival: bool, cycles: int = 25, velocity: float = 1.0e6
         for k in range(cycles):
             target += round(velocity * CYCLE)
             for arbitration_id, data in ((0x080, b''), (0x201, pdo.encode_rpdo1(0x0F, target))):
-                stamped.send(can.Message(arbitration_id=arbitration_id, data=data,
-                                         is_extended_id=False, timestamp=wall_start + k * CYCLE))
+                stamped.send(
+                    can.Message(
+                        arbitration_id=arbitration_id,
+                        data=data,
+                        is_extended_id=False,
+                        timestamp=wall_start + k * CYCLE,
+                    )
+                )
     finally:
         stamped.shutdown()
     master.clock.advance(cycles * CYCLE)
@@ -521,8 +541,9 @@ def test_emcy_injection_and_fault_reset(master):
     assert master.enable(1)[-1] is S.OPERATION_ENABLED
 
 
-@pytest.mark.parametrize(('option', 'final'), [(2, S.SWITCH_ON_DISABLED),
-                                                (6, S.QUICK_STOP_ACTIVE)])
+@pytest.mark.parametrize(
+    ('option', 'final'), [(2, S.SWITCH_ON_DISABLED), (6, S.QUICK_STOP_ACTIVE)]
+)
 def test_quick_stop_decelerates_and_holds_per_0x605a(master, option, final):
     operational(master)
     master.sdo_write(1, ObjectIndex.QUICK_STOP_OPTION_CODE, 0, option, 'h')
@@ -575,11 +596,14 @@ def test_both_drives_from_the_parameters_file(clock, platform_yaml):
         drives.step()
         frames = [master.recv(0.0) for _ in range(2)]
         assert sorted(m.arbitration_id for m in frames) == [
-            0x700 + params['drives.yaw.node_id'], 0x700 + params['drives.crank.node_id']]
+            0x700 + params['drives.yaw.node_id'],
+            0x700 + params['drives.crank.node_id'],
+        ]
         yaw = drives['yaw'].config.motor
         counts_per_rad = 131072 * 50 / (2 * math.pi)
-        assert yaw.max_velocity == pytest.approx(params['drives.yaw.max_velocity']
-                                                 * counts_per_rad)
+        assert yaw.max_velocity == pytest.approx(
+            params['drives.yaw.max_velocity'] * counts_per_rad
+        )
     finally:
         drives.close()
         master.shutdown()
@@ -588,9 +612,10 @@ def test_both_drives_from_the_parameters_file(clock, platform_yaml):
 
 # --------------------------------------------------------------------------- robustness
 @settings(max_examples=100, deadline=None)
-@given(st.lists(st.tuples(st.integers(0, 0x7FF), st.binary(max_size=8), st.booleans()),
-                max_size=30),
-       st.floats(0.0, 0.05))
+@given(
+    st.lists(st.tuples(st.integers(0, 0x7FF), st.binary(max_size=8), st.booleans()), max_size=30),
+    st.floats(0.0, 0.05),
+)
 def test_any_traffic_is_survived(frames, gap):
     clock = ManualClock()
     m = Master([SimDriveConfig('yaw', 1, MOTOR, boot_delay=0.0)], clock)
@@ -598,9 +623,15 @@ def test_any_traffic_is_survived(frames, gap):
         m.drives.power_on()
         m.nmt(NmtCommand.START, 1)
         for arbitration_id, data, remote in frames:
-            m.bus.send(can.Message(arbitration_id=arbitration_id, data=data,
-                                   is_remote_frame=remote, is_extended_id=False,
-                                   dlc=len(data)))
+            m.bus.send(
+                can.Message(
+                    arbitration_id=arbitration_id,
+                    data=data,
+                    is_remote_frame=remote,
+                    is_extended_id=False,
+                    dlc=len(data),
+                )
+            )
             m.step(gap)
         drive = m.drives['yaw']
         decode_state(drive.statusword)  # always a valid statusword
@@ -616,9 +647,15 @@ def test_real_canopen_trace_is_survived(clock):
         m.drives.power_on()
         m.step(0.001)
         for msg in can.LogReader(EXTDATA / 'canopen' / 'hilch_traces' / 'ixxat1.log'):
-            m.bus.send(can.Message(arbitration_id=msg.arbitration_id, data=msg.data,
-                                   is_remote_frame=msg.is_remote_frame, dlc=msg.dlc,
-                                   is_extended_id=msg.is_extended_id))
+            m.bus.send(
+                can.Message(
+                    arbitration_id=msg.arbitration_id,
+                    data=msg.data,
+                    is_remote_frame=msg.is_remote_frame,
+                    dlc=msg.dlc,
+                    is_extended_id=msg.is_extended_id,
+                )
+            )
             m.step(0.001)
         # The trace's master reset it, started it and read its identity by SDO.
         answers = m.take(CobFunction.SDO_TX, 3)

@@ -32,8 +32,9 @@ CONFIG = SimDriveConfig('crank', 2, MotorModel(1e6, 4e6), boot_delay=0.02)
 def remote():
     channel = f'canopen_{next(_channels)}'
     sim_bus = can.Bus(interface='virtual', channel=channel, receive_own_messages=False)
-    network = canopen.Network(bus=can.Bus(interface='virtual', channel=channel,
-                                          receive_own_messages=False))
+    network = canopen.Network(
+        bus=can.Bus(interface='virtual', channel=channel, receive_own_messages=False)
+    )
     network.connect()
     node = canopen.RemoteNode(CONFIG.node_id, drive_object_dictionary(CONFIG))
     network.add_node(node)
@@ -41,8 +42,10 @@ def remote():
     # boot-up that comes while it waits, and a loaded machine let the simulated drive
     # boot (20 ms after start) before this thread got there.
     booted = threading.Event()
-    network.subscribe(0x700 + CONFIG.node_id,
-                      lambda _cob_id, data, _stamp: bytes(data) == b'\x00' and booted.set())
+    network.subscribe(
+        0x700 + CONFIG.node_id,
+        lambda _cob_id, data, _stamp: bytes(data) == b'\x00' and booted.set(),
+    )
     drives = SimulatedDrives(sim_bus, [CONFIG], clock=time.monotonic)
     drives.start()
     try:
@@ -79,9 +82,11 @@ def test_canopen_sdo_client_reads_and_writes(remote):
     sdo.download(0x6065, 0, struct.pack('<I', 12345), force_segment=True)
     assert sdo['Following error window'].raw == 12345
     # Aborts come back as canopen's SdoAbortedError with the CiA 301 code.
-    for variable, value, code in ((sdo['Statusword'], 0, 0x06010002),
-                                  (sdo['Modes of operation'], 3, 0x06090030),
-                                  (sdo['Quick stop option code'], 9, 0x06090031)):
+    for variable, value, code in (
+        (sdo['Statusword'], 0, 0x06010002),
+        (sdo['Modes of operation'], 3, 0x06090030),
+        (sdo['Quick stop option code'], 9, 0x06090031),
+    ):
         with pytest.raises(canopen.SdoAbortedError) as aborted:
             variable.raw = value
         assert aborted.value.code == code
@@ -98,8 +103,12 @@ def test_canopen_nmt_and_state_machine_over_sdo(remote):
     deadline = time.monotonic() + 2.0
     while node.nmt.wait_for_heartbeat(timeout=2.0) != 'OPERATIONAL':
         assert time.monotonic() < deadline
-    expected = ((0x06, Cia402State.READY_TO_SWITCH_ON), (0x07, Cia402State.SWITCHED_ON),
-                (0x0F, Cia402State.OPERATION_ENABLED), (0x02, Cia402State.SWITCH_ON_DISABLED))
+    expected = (
+        (0x06, Cia402State.READY_TO_SWITCH_ON),
+        (0x07, Cia402State.SWITCHED_ON),
+        (0x0F, Cia402State.OPERATION_ENABLED),
+        (0x02, Cia402State.SWITCH_ON_DISABLED),
+    )
     for controlword, state in expected:
         node.sdo['Controlword'].raw = controlword
         assert decode_state(node.sdo['Statusword'].raw) is state
@@ -122,13 +131,15 @@ def test_value_encoding_matches_canopen(data):
     raw = reference.encode_raw(value)
     assert data_type.encode(value) == raw
     store = {}
-    server = SdoServer({(0x2000, 0): ObjectEntry('x', data_type, Access.RW, 0)},
-                       lambda i, s: store[i, s], lambda i, s, v: store.update({(i, s): v}))
+    server = SdoServer(
+        {(0x2000, 0): ObjectEntry('x', data_type, Access.RW, 0)},
+        lambda i, s: store[i, s],
+        lambda i, s, v: store.update({(i, s): v}),
+    )
     command = 0x23 | (4 - len(raw)) << 2
-    response = server.handle_request(struct.pack('<BHB', command, 0x2000, 0)
-                                     + raw.ljust(4, b'\0'))
+    response = server.handle_request(struct.pack('<BHB', command, 0x2000, 0) + raw.ljust(4, b'\0'))
     assert response is not None and response[0] == 0x60
     assert store[0x2000, 0] == value
     upload = server.handle_request(struct.pack('<BHB4s', 0x40, 0x2000, 0, bytes(4)))
     assert upload is not None
-    assert reference.decode_raw(upload[4:4 + len(raw)]) == value
+    assert reference.decode_raw(upload[4 : 4 + len(raw)]) == value

@@ -65,8 +65,7 @@ def check_state_matches_truth(state, yaw: float, crank: float) -> None:
     lever = KIN.geometry.head_height + KIN.geometry.input_crank + 1.0
     tol = lever * (res['yaw'] + res['crank'])
     np.testing.assert_allclose(state.head_position, KIN.head_position(yaw, crank), atol=tol)
-    np.testing.assert_allclose(state.chair_orientation, KIN.chair_quaternion(yaw, crank),
-                               atol=tol)
+    np.testing.assert_allclose(state.chair_orientation, KIN.chair_quaternion(yaw, crank), atol=tol)
     coupler, output = KIN.passive_joints(crank)
     assert state.joint('coupler')[0] == pytest.approx(float(coupler), abs=tol)
     assert state.joint('output_crank')[0] == pytest.approx(float(output), abs=tol)
@@ -125,8 +124,12 @@ def test_signs_of_the_published_pose():
 
 # ---------------------------------------------------------------------- velocity
 @settings(max_examples=60, deadline=None)
-@given(rate=st.floats(-1.5, 1.5), period=st.floats(0.001, 0.05), n=st.integers(2, 8),
-       start=st.floats(-0.5, 0.5))
+@given(
+    rate=st.floats(-1.5, 1.5),
+    period=st.floats(0.001, 0.05),
+    n=st.integers(2, 8),
+    start=st.floats(-0.5, 0.5),
+)
 def test_constant_velocity_recovered_within_the_quantisation_bound(rate, period, n, start):
     tr = tracker(**{'state.velocity_samples': n})
     times = [10.0 + k * period for k in range(n + 3)]
@@ -141,8 +144,13 @@ def test_constant_velocity_recovered_within_the_quantisation_bound(rate, period,
 
 
 @settings(max_examples=40, deadline=None)
-@given(a=st.floats(-5, 5), b=st.floats(-5, 5), c=st.floats(-5, 5), n=st.integers(2, 9),
-       period=st.floats(1e-3, 0.1))
+@given(
+    a=st.floats(-5, 5),
+    b=st.floats(-5, 5),
+    c=st.floats(-5, 5),
+    n=st.integers(2, 9),
+    period=st.floats(1e-3, 0.1),
+)
 def test_least_squares_slope_is_the_derivative_at_the_window_mean_time(a, b, c, n, period):
     est = VelocityEstimator(samples=n, max_gap=1.0)
     times = [k * period for k in range(n + 2)]
@@ -203,15 +211,16 @@ def test_passive_joint_velocities_published_with_the_crank_rate():
 
 # ---------------------------------------------------------------------- foreign traffic
 def _is_drive_id(arbitration_id: int) -> bool:
-    return any(arbitration_id in (base + n for n in NODE.values())
-               for base in (0x180, 0x080, 0x700))
+    return any(
+        arbitration_id in (base + n for n in NODE.values()) for base in (0x180, 0x080, 0x700)
+    )
 
 
 @settings(max_examples=300, deadline=None)
-@given(arbitration_id=st.integers(0, 0x7FF), data=st.binary(max_size=8),
-       remote=st.booleans())
+@given(arbitration_id=st.integers(0, 0x7FF), data=st.binary(max_size=8), remote=st.booleans())
 def test_any_standard_frame_is_taken_or_ignored_or_refused_never_a_crash(
-        arbitration_id, data, remote):
+    arbitration_id, data, remote
+):
     tr = tracker()
     feed_pose(tr, 0.3, 0.2, 0.0)
     before = tr.platform_state()
@@ -247,14 +256,13 @@ def test_a_tpdo1_of_the_wrong_length_is_counted_and_not_trusted(length):
     assert tr.drives['yaw'].malformed == 1 and tr.counters.malformed == 1
     report = tr.report()
     assert report['malformed frames'] == '1'
-    assert f'{length}' in report[f"yaw (node {NODE['yaw']}) last malformed"]
+    assert f'{length}' in report[f'yaw (node {NODE["yaw"]}) last malformed']
 
 
 def test_drive_heartbeat_emcy_and_power_state_are_reported():
     tr = tracker()
     yaw = NODE['yaw']
-    assert tr.feed(0x700 + yaw, encode_heartbeat(NmtState.OPERATIONAL), 0.0) \
-        is FrameKind.HEARTBEAT
+    assert tr.feed(0x700 + yaw, encode_heartbeat(NmtState.OPERATIONAL), 0.0) is FrameKind.HEARTBEAT
     assert tr.feed(0x080 + yaw, encode_emcy(0x8611, 0x20), 0.0) is FrameKind.EMCY
     assert tr.feed(0x700 + yaw, b'\x05\x00', 0.0) is FrameKind.MALFORMED
     assert tr.feed(0x700 + yaw, b'\x33', 0.0) is FrameKind.MALFORMED  # no such NMT state
@@ -281,8 +289,12 @@ def test_unknown_statusword_keeps_the_position_and_is_counted():
 
 
 # A linkage with limited crank travel (the shipped drag link turns a full circle).
-LIMITED_TRAVEL = {'geometry.ground_link': 0.5, 'geometry.input_crank': 0.5,
-                  'geometry.coupler': 0.9, 'geometry.output_crank': 0.5}
+LIMITED_TRAVEL = {
+    'geometry.ground_link': 0.5,
+    'geometry.input_crank': 0.5,
+    'geometry.coupler': 0.9,
+    'geometry.output_crank': 0.5,
+}
 
 
 def test_a_crank_the_linkage_cannot_take_raises_rather_than_inventing_a_pose():
@@ -331,7 +343,8 @@ def test_real_canopen_traffic_mixed_with_the_drives_is_ignored(trace):
     mixed = heapq.merge(
         ((m.timestamp, 0, i, m) for i, m in enumerate(foreign)),
         ((t, order, k, (arb, data, truth)) for t, order, k, arb, data, truth in own),
-        key=lambda item: (item[0], item[1], item[2]))
+        key=lambda item: (item[0], item[1], item[2]),
+    )
     gap = {'state.max_sample_gap': 2.0}
     tr, clean = tracker(**gap), tracker(**gap)
     kinds = dict.fromkeys(FrameKind, 0)
@@ -352,8 +365,9 @@ def test_real_canopen_traffic_mixed_with_the_drives_is_ignored(trace):
             assert state == clean.platform_state()
             check_state_matches_truth(state, *truth)
         poses += 1
-    heartbeats_of_node_1 = sum(1 for m in foreign if m.arbitration_id == 0x700 + NODE['yaw']
-                               and not m.is_remote_frame)
+    heartbeats_of_node_1 = sum(
+        1 for m in foreign if m.arbitration_id == 0x700 + NODE['yaw'] and not m.is_remote_frame
+    )
     assert kinds[FrameKind.MALFORMED] == 0
     assert kinds[FrameKind.TPDO1] == 0
     assert kinds[FrameKind.HEARTBEAT] == heartbeats_of_node_1
@@ -393,8 +407,8 @@ def sync_cycles(draw):
     any order, with foreign frames between), as (joint, counts) lists."""
     cycles = []
     for _ in range(draw(st.integers(1, 25))):
-        senders = draw(st.permutations(['yaw', 'crank']))[:draw(st.integers(0, 2))]
-        cycles.append([(j, draw(st.integers(-2**20, 2**20))) for j in senders])
+        senders = draw(st.permutations(['yaw', 'crank']))[: draw(st.integers(0, 2))]
+        cycles.append([(j, draw(st.integers(-(2**20), 2**20))) for j in senders])
     return cycles
 
 
@@ -412,8 +426,9 @@ def _expected_cycles(cycles):
 
 
 @settings(max_examples=200, deadline=None)
-@given(cycles=sync_cycles(), foreign=st.lists(st.sampled_from(FOREIGN), max_size=40),
-       data=st.data())
+@given(
+    cycles=sync_cycles(), foreign=st.lists(st.sampled_from(FOREIGN), max_size=40), data=st.data()
+)
 def test_every_sync_cycle_is_closed_once_with_its_own_samples(cycles, foreign, data):
     tr = tracker()
     frames = []
@@ -429,8 +444,13 @@ def test_every_sync_cycle_is_closed_once_with_its_own_samples(cycles, foreign, d
         if data.draw(st.booleans()):  # the reader takes them whenever it likes
             taken += tr.take_cycles()
     taken += tr.take_cycles()
-    got = [((SCALING['yaw'].to_counts(c.positions[0]), SCALING['crank'].to_counts(c.positions[1])),
-            c.complete) for c in taken]
+    got = [
+        (
+            (SCALING['yaw'].to_counts(c.positions[0]), SCALING['crank'].to_counts(c.positions[1])),
+            c.complete,
+        )
+        for c in taken
+    ]
     assert got == _expected_cycles(cycles)
     assert tr.cycles_closed == len(taken)
     assert tr.cycles_incomplete == sum(not complete for _, complete in got)
@@ -452,9 +472,15 @@ def test_without_sync_a_drives_second_tpdo1_closes_the_cycle():
 
 
 def test_a_full_cycle_backlog_keeps_the_newest_and_counts_the_rest():
-    tr = PlatformStateTracker(KIN, SCALING, NODE, PARAMS['limits.head_radius'],
-                              PARAMS['state.velocity_samples'], PARAMS['state.max_sample_gap'],
-                              cycle_backlog=3)
+    tr = PlatformStateTracker(
+        KIN,
+        SCALING,
+        NODE,
+        PARAMS['limits.head_radius'],
+        PARAMS['state.velocity_samples'],
+        PARAMS['state.max_sample_gap'],
+        cycle_backlog=3,
+    )
     for k in range(5):
         feed_pose(tr, 0.01 * k, 0.0, 0.004 * k)
     assert [round(c.positions[0], 6) for c in tr.take_cycles()] == [0.02, 0.03, 0.04]
