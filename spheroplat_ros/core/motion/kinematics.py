@@ -177,13 +177,11 @@ class LinkageGeometry:
         """Build from flat parameters (``geometry.ground_link``, ...), as in platform.yaml."""
         try:
             values = {name: float(params[f'geometry.{name}']) for name in LENGTHS}
+            assembly = params['geometry.assembly']
+            rod_centre_height = float(params['geometry.rod_centre_height'])
         except KeyError as exc:
             raise AssemblyError(f'missing parameter {exc.args[0]}') from exc
-        return cls(
-            **values,
-            assembly=params.get('geometry.assembly', 'above'),
-            rod_centre_height=float(params.get('geometry.rod_centre_height', 0.6)),
-        )
+        return cls(**values, assembly=assembly, rod_centre_height=rod_centre_height)
 
 
 def solve_fourbar(

@@ -148,7 +148,7 @@ def platform_limits(
     if not 0.0 < tilt < math.pi / 2:
         raise LimitsError(f'limits.tilt must be in (0, π/2) rad, got {tilt}')
     crank_lo, crank_hi = kinematics.crank_limits(tilt)
-    continuous = bool(params.get('limits.yaw_continuous', False))
+    continuous = bool(params['limits.yaw_continuous'])
     yaw_range = (
         JointRange(continuous=True)
         if continuous

@@ -265,7 +265,7 @@ def build_urdf(params: Mapping[str, Any]) -> str:
         'output_crank',
     )
 
-    if bool(params.get('limits.yaw_continuous', True)):
+    if bool(params['limits.yaw_continuous']):
         u.joint(
             'yaw',
             'continuous',
@@ -274,7 +274,7 @@ def build_urdf(params: Mapping[str, Any]) -> str:
             (0, 0, 0),
             (0, 0, 0),
             (0, 0, 1),
-            {'effort': 0.0, 'velocity': float(params.get('limits.yaw_velocity', 0.0))},
+            {'effort': 0.0, 'velocity': float(params['limits.yaw_velocity'])},
         )
     else:
         u.joint(
@@ -289,7 +289,7 @@ def build_urdf(params: Mapping[str, Any]) -> str:
                 'lower': float(params['limits.yaw_min']),
                 'upper': float(params['limits.yaw_max']),
                 'effort': 0.0,
-                'velocity': float(params.get('limits.yaw_velocity', 0.0)),
+                'velocity': float(params['limits.yaw_velocity']),
             },
         )
     crank_lo, crank_hi = kin.crank_limits(float(params['limits.tilt']))
@@ -305,7 +305,7 @@ def build_urdf(params: Mapping[str, Any]) -> str:
             'lower': crank_lo,
             'upper': crank_hi,
             'effort': 0.0,
-            'velocity': float(params.get('limits.crank_velocity', 0.0)),
+            'velocity': float(params['limits.crank_velocity']),
         },
     )
     # Passive joints: no actuator and no end stops of their own; the crank's range

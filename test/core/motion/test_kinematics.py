@@ -433,7 +433,11 @@ def test_geometry_parameters_are_checked_at_the_door():
             strict=True,
         )
     }
-    geometry = LinkageGeometry.from_parameters({**params, 'geometry.assembly': 'below'})
+    with pytest.raises(AssemblyError, match=r'missing parameter geometry\.assembly'):
+        LinkageGeometry.from_parameters(params)  # no default in code: platform.yaml has them
+    geometry = LinkageGeometry.from_parameters(
+        {**params, 'geometry.assembly': 'below', 'geometry.rod_centre_height': 0.6}
+    )
     assert geometry.assembly == 'below' and geometry.coupler == 0.9
 
 
