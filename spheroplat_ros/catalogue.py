@@ -13,7 +13,7 @@ from __future__ import annotations
 from spheroplat_ros.chain import DEMO_PARAMETERS
 from spheroplat_ros.core.can.can_bus import CAN_BUS_PARAMETERS, CAN_CYCLE_PARAMETERS
 from spheroplat_ros.core.can.canopen_ids import DRIVE_NODE_ID_PARAMETERS
-from spheroplat_ros.core.cueing.washout import CUEING_PARAMETERS
+from spheroplat_ros.core.cueing.parameters import CUEING_PARAMETERS
 from spheroplat_ros.core.driver.config import DRIVER_PARAMETERS
 from spheroplat_ros.core.driver.supervision import FOLLOWING_ERROR_PARAMETERS
 from spheroplat_ros.core.motion.joint_scaling import SCALING_PARAMETERS

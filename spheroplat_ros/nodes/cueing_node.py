@@ -50,8 +50,8 @@ from spheroplat_ros.core.cueing.input_conventions import (
     OdometryToSpecificForce,
     convention,
 )
+from spheroplat_ros.core.cueing.parameters import CUEING_PARAMETERS
 from spheroplat_ros.core.cueing.washout import (
-    CUEING_PARAMETERS,
     ClassicalWashout,
     CueingConfig,
     CueingError,

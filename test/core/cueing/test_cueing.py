@@ -10,8 +10,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from spheroplat_ros.core.config import load_parameters
+from spheroplat_ros.core.cueing.parameters import CUEING_PARAMETERS
 from spheroplat_ros.core.cueing.washout import (
-    CUEING_PARAMETERS,
     ClassicalWashout,
     CueingConfig,
     CueingError,
