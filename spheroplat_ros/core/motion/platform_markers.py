@@ -195,10 +195,12 @@ def segment_pose(start: ArrayLike, end: ArrayLike) -> tuple[Vector3, Quaternion,
         return _vec((a + b) / 2.0), IDENTITY, 0.0
     d = axis / length
     # Shortest rotation taking +z to d: axis z×d, half-angle form; antiparallel: about x.
+    # Antiparallel only when the whole (x, y, w) vanishes: near it, x² + y² ≈ 2w keeps the
+    # direction exact (a test on w alone sent (0, 1e-6, -1) straight down, 5e-7 m off).
     x, y, w = -float(d[1]), float(d[0]), 1.0 + float(d[2])
-    if w < 1e-12:
-        return _vec((a + b) / 2.0), (1.0, 0.0, 0.0, 0.0), length
     norm = math.sqrt(x * x + y * y + w * w)
+    if norm < 1e-12:
+        return _vec((a + b) / 2.0), (1.0, 0.0, 0.0, 0.0), length
     return _vec((a + b) / 2.0), (x / norm + 0.0, y / norm + 0.0, 0.0, w / norm), length
 
 

@@ -49,6 +49,13 @@ def test_segment_pose_puts_the_cylinder_between_its_ends(start, end):
     np.testing.assert_allclose(np.array(centre) + length / 2 * axis, end, atol=1e-9)
 
 
+def test_segment_pose_nearly_straight_down_keeps_its_direction():
+    # Found by hypothesis: a micrometre off antiparallel was drawn straight down.
+    centre, quaternion, length = segment_pose((0, 0, 1), (0, 1e-6, 0))
+    axis = Rotation.from_quat(quaternion).apply([0.0, 0.0, 1.0])
+    np.testing.assert_allclose(np.array(centre) + length / 2 * axis, (0, 1e-6, 0), atol=1e-9)
+
+
 def test_segment_pose_straight_down():
     _, quaternion, _ = segment_pose((0, 0, 1), (0, 0, 0))
     np.testing.assert_allclose(Rotation.from_quat(quaternion).apply([0, 0, 1]), [0, 0, -1])
