@@ -195,9 +195,11 @@ def segment_pose(start: ArrayLike, end: ArrayLike) -> tuple[Vector3, Quaternion,
         return _vec((a + b) / 2.0), IDENTITY, 0.0
     d = axis / length
     # Shortest rotation taking +z to d: axis z×d, half-angle form; antiparallel: about x.
-    # Antiparallel only when the whole (x, y, w) vanishes: near it, x² + y² ≈ 2w keeps the
-    # direction exact (a test on w alone sent (0, 1e-6, -1) straight down, 5e-7 m off).
-    x, y, w = -float(d[1]), float(d[0]), 1.0 + float(d[2])
+    # Near antiparallel 1 + d_z cancels: there it is (d_x² + d_y²) / (1 - d_z), the same
+    # number without the cancellation. Antiparallel only when (x, y, w) all vanish (a test
+    # on w alone sent (0, 1e-6, -1) straight down, 5e-7 m off at its end).
+    x, y = -float(d[1]), float(d[0])
+    w = 1.0 + float(d[2]) if d[2] >= 0.0 else (x * x + y * y) / (1.0 - float(d[2]))
     norm = math.sqrt(x * x + y * y + w * w)
     if norm < 1e-12:
         return _vec((a + b) / 2.0), (1.0, 0.0, 0.0, 0.0), length

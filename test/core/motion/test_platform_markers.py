@@ -49,11 +49,16 @@ def test_segment_pose_puts_the_cylinder_between_its_ends(start, end):
     np.testing.assert_allclose(np.array(centre) + length / 2 * axis, end, atol=1e-9)
 
 
-def test_segment_pose_nearly_straight_down_keeps_its_direction():
-    # Found by hypothesis: a micrometre off antiparallel was drawn straight down.
-    centre, quaternion, length = segment_pose((0, 0, 1), (0, 1e-6, 0))
+@pytest.mark.parametrize(
+    ('start', 'end'), [((0, 0, 1), (0, 1e-6, 0)), ((0, 0, 0), (0, 1.192092896e-07, -1.0))]
+)
+def test_segment_pose_nearly_straight_down_keeps_its_direction(start, end):
+    # Found by hypothesis (the second in a fresh-clone run): a segment a hair off
+    # antiparallel was drawn straight down, or tilted by a cancelled 1 + d_z.
+    centre, quaternion, length = segment_pose(start, end)
     axis = Rotation.from_quat(quaternion).apply([0.0, 0.0, 1.0])
-    np.testing.assert_allclose(np.array(centre) + length / 2 * axis, (0, 1e-6, 0), atol=1e-9)
+    np.testing.assert_allclose(np.array(centre) - length / 2 * axis, start, atol=1e-12)
+    np.testing.assert_allclose(np.array(centre) + length / 2 * axis, end, atol=1e-12)
 
 
 def test_segment_pose_straight_down():
