@@ -17,6 +17,8 @@ import can
 import canopen
 import pytest
 
+from spheroplat_ros.chain import bus_parameters, node_command
+from spheroplat_ros.chain import node as chain_node
 from spheroplat_ros.core.can import pdo
 from spheroplat_ros.core.can.canopen_ids import CobFunction, NmtCommand, NmtState, split_cob_id
 from spheroplat_ros.core.can.cia402 import Cia402State, decode_state
@@ -96,18 +98,9 @@ def _cycle(watcher: Watcher, controlword: int, positions: dict[int, int]) -> dic
 
 def test_sim_drive_process_boots_answers_sync_and_stops_when_the_master_dies(ros_env):
     watcher = Watcher()  # open before the process starts: see the boot-ups
-    command = [
-        sys.executable,
-        '-m',
-        'spheroplat_ros.nodes.sim_drive_node',
-        '--ros-args',
-        '--params-file',
-        str(PLATFORM_YAML),
-        '-p',
-        'can.interface:=socketcan',
-        '-p',
-        'can.channel:=vcan0',
-    ]
+    command = node_command(
+        chain_node('sim_drive'), str(PLATFORM_YAML), bus_parameters('socketcan', 'vcan0')
+    )
     proc = subprocess.Popen(
         command,
         env=ros_env,

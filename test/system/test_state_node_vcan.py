@@ -6,7 +6,6 @@ and reads joint_states and the head pose the node publishes. Runs where vcan0 ex
 """
 
 import subprocess
-import sys
 import time
 
 import can
@@ -18,6 +17,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 
+from spheroplat_ros.chain import bus_parameters, node, node_command
 from spheroplat_ros.core.can.pdo import encode_tpdo1
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.motion.joint_scaling import JointScaling
@@ -52,18 +52,7 @@ def test_state_node_on_vcan0_publishes_the_drives_positions(ros_env):
         ),
         can.Message(arbitration_id=0x181, data=bytes(8), is_extended_id=False),  # refused
     ]
-    command = [
-        sys.executable,
-        '-m',
-        'spheroplat_ros.nodes.state_node',
-        '--ros-args',
-        '--params-file',
-        str(PLATFORM_YAML),
-        '-p',
-        'can.interface:=socketcan',
-        '-p',
-        'can.channel:=vcan0',
-    ]
+    command = node_command(node('state'), str(PLATFORM_YAML), bus_parameters('socketcan', 'vcan0'))
     proc = subprocess.Popen(
         command,
         env=ros_env,
