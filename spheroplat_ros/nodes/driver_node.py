@@ -414,6 +414,7 @@ def diagnostic_statuses(
         ),
         KeyValue(key='cycles', value=str(status.cycles)),
         KeyValue(key='SYNCs', value=str(status.syncs)),
+        KeyValue(key='late SYNCs', value=str(status.late_syncs)),
         KeyValue(key='faults', value='; '.join(str(f) for f in status.faults) or '-'),
     ]
     out = [bus]

@@ -74,8 +74,9 @@ class CycleCount:
     """The driver's own count of its cycles and of the SYNCs it saw, from /diagnostics."""
 
     stamp: float  #: s, system clock (the clock of the kernel's frame timestamps too)
-    cycles: int
-    syncs: int
+    cycles: int  #: cycles run: RPDOs sent
+    syncs: int  #: SYNCs seen
+    late_syncs: int  #: SYNCs seen a cycle or more late: no RPDO (DriveMaster's docstring)
 
 
 @dataclass(frozen=True)
@@ -192,7 +193,14 @@ class System:
             values = {v.key: v.value for v in status.values}
             if status.name == 'driver: bus' and 'cycles' in values:
                 stamp = message.header.stamp.sec + 1e-9 * message.header.stamp.nanosec
-                self.counts.append(CycleCount(stamp, int(values['cycles']), int(values['SYNCs'])))
+                self.counts.append(
+                    CycleCount(
+                        stamp,
+                        int(values['cycles']),
+                        int(values['SYNCs']),
+                        int(values['late SYNCs']),
+                    )
+                )
 
     def alive(self) -> None:
         for name, code in self.procs.exited().items():
@@ -350,6 +358,7 @@ def test_follows_a_setpoint_stream_with_the_kernels_sync(system, record_property
     assert len(window) >= 2, f'{len(window)} driver diagnostics in 6 s'
     first, last = window[0], window[-1]
     ran, saw = last.cycles - first.cycles, last.syncs - first.syncs
+    late = last.late_syncs - first.late_syncs
     # A report's counters are read a moment before it is stamped; how long a moment is
     # the loaded VM's, measured here as the reports' lateness against their period.
     period = float(PARAMS['driver.diagnostics_period'])
@@ -363,6 +372,7 @@ def test_follows_a_setpoint_stream_with_the_kernels_sync(system, record_property
     report.update(
         driver_cycles=ran,
         driver_syncs_seen=saw,
+        driver_syncs_seen_late=late,
         bus_syncs_in_window=bus_syncs,
         rpdos_in_window=on_bus,
         count_slack=slack,
@@ -374,12 +384,13 @@ def test_follows_a_setpoint_stream_with_the_kernels_sync(system, record_property
             record_property(f'driver_sync_{key}', round(value, 4))
     print('driver SYNC over vcan0:', json.dumps(report))
     # Behaviour: the kernel's SYNC at about the cycle; the driver runs one cycle on each
-    # SYNC it sees and sends one RPDO1 per drive per cycle (never a burst). How many of
-    # the SYNCs a loaded VM lets the driver see in time is the machine's, so that share is
-    # reported, not bounded: the bound is the driver's own count (a report's counters and
-    # its stamp are some cycles apart, hence the slack).
+    # SYNC it sees in time, none on one it sees late, and sends one RPDO1 per drive per
+    # cycle (never a burst). How many of the SYNCs a loaded VM lets the driver see, and
+    # see in time, is the machine's, so those shares are reported, not bounded: the bound
+    # is the driver's own count (a report's counters and its stamp are some cycles apart,
+    # hence the slack).
     assert abs(report['mean_period_ms'] - 1e3 * CYCLE) < 0.5 * 1e3 * CYCLE
-    assert ran > 0 and abs(ran - saw) <= 2, (ran, saw)  # one report: no slack needed
+    assert ran > 0 and abs(ran + late - saw) <= 2, (ran, late, saw)  # one report
     assert saw <= bus_syncs + slack, (saw, bus_syncs, slack)
     for joint, ratio in report['rpdo_per_sync'].items():
         assert ratio <= 1.05, (joint, ratio)

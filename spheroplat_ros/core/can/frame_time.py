@@ -17,6 +17,25 @@ import math
 MAX_FRAME_AGE = 1.0
 
 
+def frame_age(
+    frame_timestamp: float, wall_now: float, max_age: float = MAX_FRAME_AGE
+) -> float | None:
+    """How long ago (s) a frame stamped ``frame_timestamp`` arrived, or None if unknown.
+
+    ``wall_now`` is the present on the frames' time base (Unix time, s). None when the
+    stamp cannot be of that time base: in the future, or older than ``max_age`` s.
+
+    >>> frame_age(99.5, wall_now=100.0)
+    0.5
+    >>> frame_age(0.0, wall_now=100.0) is None  # an unstamped frame (python-can's 0.0)
+    True
+    """
+    age = wall_now - frame_timestamp
+    if not 0.0 <= age <= max_age:  # also NaN
+        return None
+    return age
+
+
 def arrival_time(
     frame_timestamp: float,
     wall_now: float,
@@ -37,7 +56,7 @@ def arrival_time(
     >>> arrival_time(99.5, wall_now=100.0, now=5.0, not_before=4.75)
     4.75
     """
-    age = wall_now - frame_timestamp
-    if not 0.0 <= age <= max_age:  # also NaN
+    age = frame_age(frame_timestamp, wall_now, max_age)
+    if age is None:
         return now
     return min(now, max(not_before, now - age))

@@ -32,7 +32,18 @@ Where the SYNC comes from (``use_bcm_sync``):
   Python wake-up of latency and never drift against the SYNC.
 
   If the process **stalls**, the kernel keeps sending SYNC: the drives hold the last
-  target (their following-error and acceleration limits apply), and since the master's
+  target (their following-error and acceleration limits apply). The SYNCs that piled up
+  meanwhile are *late* (seen a cycle or more after the kernel sent them, by their receive
+  timestamps): the next SYNC is already out, so an RPDO for them would reach the drives
+  together with the next one, and a drive applies only the last RPDO it holds at a SYNC.
+  Answering each late SYNC would advance the limiter once per SYNC in a burst and hand
+  the drives the sum as one step (a 200 ms stall at 1.5 rad/s: 0.3 rad at once, a
+  following-error fault at best). So a late SYNC is counted (TPDO1 supervision, the
+  diagnostics' ``late SYNCs``) but sends no RPDO, unless a fault is latched (the quick
+  stop then goes out at once, on the hold target). The drives' demand stood still, so
+  the limiter is set at rest on it, and the first SYNC seen in time moves it one cycle
+  on from there, accelerating within its limits. SYNCs seen only late for
+  ``sync_timeout`` count as missing (``SYNC_MISSING``). And since the master's
   heartbeat is sent by Python (deliberately not by the BCM), a stall longer than the
   drives' consumer time (0x1016, 3 x 100 ms) makes them stop by themselves. If the
   process **dies**, the kernel closes its sockets, the BCM task dies with its socket, the
@@ -91,6 +102,7 @@ from spheroplat_ros.core.can.cia402 import (
     Controlword,
     controlword_towards,
 )
+from spheroplat_ros.core.can.frame_time import frame_age
 from spheroplat_ros.core.can.pdo import (
     FrameError,
     decode_emcy,
@@ -126,6 +138,11 @@ from spheroplat_ros.core.motion.limits import LimitsError, MotionLimiter
 from spheroplat_ros.core.realtime import RealtimeGrant, RealtimeLoop, ReceiveThread
 
 logger = logging.getLogger(__name__)
+
+#: s: a SYNC's receive timestamp older than this is of another time base (an unstamped
+#: frame's 0.0), not a stall, and the SYNC counts as seen in time. The heartbeat
+#: supervision ends any real stall long before.
+SYNC_AGE_TRUSTED = 60.0
 
 #: Cycles from an RPDO to the TPDO1 that shows its target reached: the RPDO sent after
 #: SYNC k is applied at SYNC k + 1 and its position is sampled at SYNC k + 2.
@@ -163,10 +180,13 @@ class DriveMaster:
         config: MasterConfig,
         clock: Callable[[], float] = time.monotonic,
         on_fault: Callable[[Fault], None] | None = None,
+        wall_clock: Callable[[], float] = time.time,
     ) -> None:
         self.bus = bus
         self.config = config
         self.clock = clock
+        #: The frames' time base (python-can: Unix time, s), for the age of a SYNC.
+        self.wall_clock = wall_clock
         self.on_fault = on_fault
         self._lock = threading.RLock()
         self._changed = threading.Condition(self._lock)
@@ -199,6 +219,7 @@ class DriveMaster:
         self._cycling = False
         self._cycles = 0
         self._syncs = 0
+        self._late_syncs = 0  #: kernel SYNCs seen a cycle or more late (no RPDO sent)
         self._sync_task: can.broadcastmanager.CyclicSendTaskABC | None = None
         self._last_heartbeat_sent: float | None = None
         self._send_failed = False
@@ -264,7 +285,8 @@ class DriveMaster:
             return
         if function is CobFunction.SYNC:
             if self.config.use_bcm_sync:
-                self._on_sync_seen(now)
+                age = frame_age(msg.timestamp, self.wall_clock(), SYNC_AGE_TRUSTED)
+                self._on_sync_seen(now, 0.0 if age is None else age)
             return
         drive = self._by_node.get(node_id)
         if drive is None:
@@ -337,16 +359,31 @@ class DriveMaster:
             self._supervise(self.clock())
         self._report_faults()
 
-    def _on_sync_seen(self, now: float) -> None:
+    def _on_sync_seen(self, now: float, age: float) -> None:
+        """Handle a kernel SYNC seen at ``now``, ``age`` s after it was on the bus.
+
+        A late one (``age`` of a cycle or more: see the module docstring) sends no RPDO
+        and leaves :attr:`BusObservation.last_sync_seen`, so that only a SYNC answered
+        in time counts as seen.
+        """
         with self._lock:
             if not self._cycling:
                 return
-            self.bus_obs.last_sync_seen = now
+            late = age >= self.config.cycle_period
+            if late:
+                self._late_syncs += 1
+                self.bus_obs.late_syncs += 1
+            else:
+                self.bus_obs.last_sync_seen = now
             self._supervise(now, at_sync=True)  # N SYNCs without TPDO1 -> fault
             self._syncs += 1
             for drive in self._drives:
                 drive.obs.syncs_since_tpdo += 1
-            self._run_cycle(now, send_sync=False)
+            if not late or self._faults:
+                self._run_cycle(now, send_sync=False)
+            else:
+                for drive in self._drives:  # the drives hold their target: so does it
+                    drive.limiter.reset(drive.limiter.state.position)
             self._heartbeat_if_due(now)
         self._report_faults()
 
@@ -902,6 +939,7 @@ class DriveMaster:
                 self._setpoint_fresh,
                 self._cycles,
                 self._syncs,
+                self._late_syncs,
             )
 
     def close(self) -> None:

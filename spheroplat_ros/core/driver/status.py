@@ -62,5 +62,6 @@ class MasterStatus:
     drives: tuple[DriveStatus, ...]
     faults: tuple[Fault, ...]
     setpoint_fresh: bool  #: False: the watchdog holds the joints at neutral
-    cycles: int
-    syncs: int
+    cycles: int  #: cycles run (RPDOs sent)
+    syncs: int  #: SYNCs sent, or seen (the kernel's)
+    late_syncs: int = 0  #: the kernel's SYNCs seen a cycle or more late: no RPDO sent

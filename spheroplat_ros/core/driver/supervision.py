@@ -16,8 +16,9 @@ cause                           rule fires when
 ``BUS_DOWN``                    a send or receive failed (interface down), or bus-off
 ``BUS_ERROR_PASSIVE``           the controller reports error passive (error frame or state)
 ``TPDO_MISSING``                ``can.tpdo_missing_cycles`` SYNCs without a drive's TPDO1
-``SYNC_MISSING``                the kernel's SYNC (``driver.use_bcm_sync``) not seen on the
-                                bus for ``tpdo_missing_cycles`` periods (at least 0.2 s)
+``SYNC_MISSING``                the kernel's SYNC (``driver.use_bcm_sync``) not seen in time
+                                (within a cycle of its sending) for ``tpdo_missing_cycles``
+                                periods (at least 0.2 s)
 ``FOLLOWING_ERROR``             |position actual - demand| beyond ``following_error_window``
                                 (counts), or the drive's own statusword bit 13
 ``DRIVE_FAULT``                 a statusword shows fault or fault reaction active
@@ -159,7 +160,8 @@ class BusObservation:
 
     down: str = ''  #: why the bus is down ('' while it is up)
     error_passive: bool = False
-    last_sync_seen: float | None = None  #: s, kernel SYNC seen on the bus (BCM mode)
+    last_sync_seen: float | None = None  #: s, kernel SYNC seen in time (BCM mode)
+    late_syncs: int = 0  #: kernel SYNCs seen a cycle or more after they were sent
     error_frames: int = 0
 
 
@@ -262,7 +264,8 @@ def sync_missing(ctx: SupervisionContext) -> Iterator[Fault]:
             ctx,
             FaultCause.SYNC_MISSING,
             None,
-            f'no SYNC seen for {ctx.now - last:.3f} s (timeout {ctx.sync_timeout:.3f} s)',
+            f'no SYNC seen in time for {ctx.now - last:.3f} s '
+            f'(timeout {ctx.sync_timeout:.3f} s; {ctx.bus.late_syncs} seen late in all)',
         )
 
 

@@ -18,7 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from master_harness import Harness, platform_params, relaxed_params
 
-from spheroplat_ros.core.can.canopen_ids import NmtState
+from spheroplat_ros.core.can.canopen_ids import SYNC_COB_ID, NmtState
 from spheroplat_ros.core.can.cia402 import Cia402State, ObjectIndex
 from spheroplat_ros.core.can.pdo import encode_nmt
 from spheroplat_ros.core.driver.config import MasterConfig
@@ -32,7 +32,7 @@ from spheroplat_ros.core.driver.supervision import (
     FaultCause,
 )
 from spheroplat_ros.core.sim.drive import FaultKind
-from spheroplat_ros.core.sim.drives import SimulatedDrives
+from spheroplat_ros.core.sim.drives import ManualClock, SimulatedDrives
 
 QUICK_STOP = 0x02
 YAW, CRANK = 1, 2
@@ -541,6 +541,129 @@ def test_periodic_sync_that_stops_is_missed():
         while not master.faults and time.monotonic() < deadline:
             time.sleep(0.01)
         assert master.faults[0].cause is FaultCause.SYNC_MISSING
+
+
+# ---------------------------------------------------------------------------- the kernel's SYNC
+class KernelSync:
+    """The kernel's periodic SYNC (BCM mode) in a deterministic harness.
+
+    The master's own periodic task is stopped and this bus sends each SYNC instead,
+    stamped on a manual wall clock (the frames' time base) that the master reads too, so
+    a SYNC's age when the master reads it is exact. ``cycle()`` is one undisturbed
+    cycle; ``stall(n)`` is ``n`` SYNCs that the drives answer while the master's
+    process does not run, then the master reading them all at once.
+    """
+
+    def __init__(self, h: Harness) -> None:
+        self.h = h
+        self.wall = ManualClock(1000.0)
+        h.master.wall_clock = self.wall
+        self.bus = can.Bus(interface='virtual', channel=h.channel, preserve_timestamps=True)
+
+    def start(self) -> None:
+        self.h.master.start_cycle()
+        self.h.master._sync_task.stop()  # the test's SYNC source instead of the task's
+
+    def _sync(self) -> None:
+        self.h.clock.advance(self.h.dt)
+        self.wall.advance(self.h.dt)
+        self.bus.send(
+            can.Message(
+                arbitration_id=SYNC_COB_ID, data=b'', timestamp=self.wall(), is_extended_id=False
+            )
+        )
+        self.h.drives.step()
+
+    def cycle(self, cycles: int = 1) -> None:
+        for _ in range(cycles):
+            self._sync()
+            self.h.master.poll()
+            self.h.master.tick()
+            self.h._record()
+
+    def stall(self, cycles: int) -> None:
+        for _ in range(cycles):
+            self._sync()
+            self.h._record()
+        self.h.master.poll()
+        self.h.master.tick()
+        self.h._record()
+
+    def close(self) -> None:
+        self.bus.shutdown()
+
+
+@pytest.fixture
+def kernel_sync():
+    h = Harness(use_bcm_sync=True)
+    kernel = KernelSync(h)
+    try:
+        h.start_up()
+        kernel.start()
+        h.master.request_enable()
+        for _ in range(200):
+            kernel.cycle()
+            if h.master.phase is MasterPhase.ENABLED:
+                break
+        assert h.master.phase is MasterPhase.ENABLED, h.master.status()
+        yield h, kernel
+    finally:
+        kernel.close()
+        h.close()
+
+
+def test_a_stalled_master_answers_only_the_sync_it_sees_in_time(kernel_sync):
+    # The driver's process stalls for 20 cycles while the platform yaws at 0.3 rad/s; the
+    # kernel keeps sending SYNC and the drives keep answering (and hold their target).
+    # The 19 SYNCs the driver then reads late get no RPDO: an RPDO for each would have
+    # advanced the limiter 20 cycles in a burst, and a drive, which applies only the last
+    # RPDO it holds at a SYNC, would have taken them as one step of 20 cycles' motion
+    # (25 000 counts, past the 20 000-count following-error window).
+    h, kernel = kernel_sync
+    cfg = h.config.drive('yaw')
+    speed = 0.3  # rad/s
+    per_cycle = speed * h.dt * cfg.scaling.counts_per_rad
+    t = 0.0
+
+    def ramp(cycles: int = 1, stall: int = 0) -> None:
+        nonlocal t
+        for _ in range(cycles):
+            setpoint(h, speed * t, 0.0, yaw_velocity=speed)
+            kernel.stall(stall) if stall else kernel.cycle()
+            t += h.dt * max(stall, 1)
+
+    ramp(200)  # at speed
+    drive = h.drives['yaw']
+    start = len(h.frames)
+    before = h.rpdos(YAW)[-1][1]  # the drive holds it through the stall
+    ramp(stall=20)
+    assert len(h.rpdos(YAW, start)) == 1  # the one for the SYNC seen in time
+    assert h.master.status().late_syncs == 19
+    ramp()  # the drives apply it
+    step = drive.value(ObjectIndex.TARGET_POSITION) - before
+    assert 0 < step <= 1.01 * per_cycle + 1
+    ramp(100)  # it follows on, one RPDO per SYNC, catching up within the limits
+    targets = [t for _, t in h.rpdos(YAW, start)]
+    limit = cfg.limits.max_velocity * h.dt * cfg.scaling.counts_per_rad
+    assert all(0 <= b - a <= limit + 1 for a, b in pairwise(targets))
+    assert h.master.faults == ()  # 80 ms: within the SYNC and TPDO1 supervision
+
+
+def test_syncs_seen_only_late_count_as_missing_and_the_quick_stop_still_goes_out(kernel_sync):
+    # A master that reads every SYNC over a cycle late (here: its wall clock 1.5 cycles
+    # ahead) never sends a motion RPDO in time: after sync_timeout that is SYNC_MISSING,
+    # and the quick stop is sent on the late SYNCs all the same.
+    h, kernel = kernel_sync
+    h.master.wall_clock = lambda: kernel.wall() + 1.5 * h.dt
+    start = len(h.frames)
+    cycles = math.ceil(h.config.sync_timeout / h.dt) + 2
+    kernel.cycle(cycles)
+    assert [f.cause for f in h.master.faults] == [FaultCause.SYNC_MISSING]
+    assert 'in time' in h.master.faults[0].detail
+    words = [w for w, _ in h.rpdos(YAW, start)]
+    assert words and set(words) == {QUICK_STOP}  # no motion RPDO was sent late
+    kernel.cycle(5)
+    assert sim_state(h, 'yaw') is Cia402State.QUICK_STOP_ACTIVE
 
 
 # ---------------------------------------------------------------------------- config
