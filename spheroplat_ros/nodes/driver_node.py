@@ -24,6 +24,8 @@ times, is a sequence of the core (:mod:`spheroplat_ros.core.driver.lifecycle`); 
 calls it and logs or answers the outcome.
 
 Without a lifecycle manager, ``driver.autostart:=true`` configures and activates at start.
+A ``change_state`` request the current state does not offer is answered ``success:
+false`` (:mod:`~spheroplat_ros.nodes.lifecycle_guard`; rclpy 7.1.6 would end the spin).
 
 Topics and services:
 
@@ -51,7 +53,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import ExternalShutdownException
-from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
@@ -73,6 +75,7 @@ from spheroplat_ros.core.parameters import by_name, expand
 from spheroplat_ros.core.realtime import CONTROL_EXECUTOR_PRIORITY, RT_PARAMETERS
 from spheroplat_ros.nodes import logging_bridge
 from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor
+from spheroplat_ros.nodes.lifecycle_guard import GuardedLifecycleNode
 from spheroplat_ros.nodes.parameters import check, declare
 from spheroplat_ros.nodes.realtime_log import (
     claim_process_priority,
@@ -103,7 +106,7 @@ PARAMETERS = by_name(
 )
 
 
-class DriverNode(LifecycleNode):
+class DriverNode(GuardedLifecycleNode):
     """The driver's lifecycle node; ``bus`` may be injected (tests), else built in configure."""
 
     def __init__(self, bus: can.BusABC | None = None, **kwargs: Any) -> None:

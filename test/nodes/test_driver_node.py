@@ -281,3 +281,74 @@ def test_a_failed_activation_leaves_the_drives_disabled(harness):
     assert h.drives['crank'].state is not Cia402State.OPERATION_ENABLED
     activate_again = h.transition(Transition.TRANSITION_ACTIVATE)
     assert activate_again and h.node.master.phase is MasterPhase.ENABLED
+
+
+# ---------------------------------------------------------------------------- lifecycle requests
+#: The transitions each primary state offers, from the ROS 2 node lifecycle design
+#: (design.ros2.org/articles/node_lifecycle.html) in lifecycle_msgs' ids: the reference
+#: the guard is checked against, not the state machine it reads.
+OFFERED = {
+    State.PRIMARY_STATE_UNCONFIGURED: {
+        Transition.TRANSITION_CONFIGURE,
+        Transition.TRANSITION_UNCONFIGURED_SHUTDOWN,
+    },
+    State.PRIMARY_STATE_INACTIVE: {
+        Transition.TRANSITION_CLEANUP,
+        Transition.TRANSITION_ACTIVATE,
+        Transition.TRANSITION_INACTIVE_SHUTDOWN,
+    },
+    State.PRIMARY_STATE_ACTIVE: {
+        Transition.TRANSITION_DEACTIVATE,
+        Transition.TRANSITION_ACTIVE_SHUTDOWN,
+    },
+    State.PRIMARY_STATE_FINALIZED: set(),
+}
+OFFERED_LABELS = {
+    State.PRIMARY_STATE_UNCONFIGURED: {'configure', 'shutdown'},
+    State.PRIMARY_STATE_INACTIVE: {'cleanup', 'activate', 'shutdown'},
+    State.PRIMARY_STATE_ACTIVE: {'deactivate', 'shutdown'},
+    State.PRIMARY_STATE_FINALIZED: set(),
+}
+LABELS = {'configure', 'cleanup', 'activate', 'deactivate', 'shutdown'}
+FOREIGN_LABELS = ['ACTIVATE', 'unconfigured_shutdown', 'on_configure', 'x' * 1000, 'ü', ' ']
+
+
+def change_state_all(h, transitions, batch=8):
+    """Send every request (a few at a time: the service keeps 10); return the answers."""
+    client = h.client.create_client(ChangeState, 'driver/change_state')
+    h.wait(client.service_is_ready, 'driver/change_state')
+    answers = []
+    for start in range(0, len(transitions), batch):
+        futures = [
+            client.call_async(ChangeState.Request(transition=t))
+            for t in transitions[start : start + batch]
+        ]
+        h.wait(lambda: all(f.done() for f in futures), 'the answers')  # noqa: B023
+        answers += [f.result().success for f in futures]
+    return answers
+
+
+def test_every_transition_a_state_does_not_offer_is_refused_and_the_node_lives_on(harness):
+    # rclpy 7.1.6 raised out of the service callback for any of these, which ended the
+    # spin (nodes/lifecycle_guard.py): every id 0..255 and label, in every primary state.
+    h = harness
+    path = [
+        (State.PRIMARY_STATE_UNCONFIGURED, Transition.TRANSITION_CONFIGURE),
+        (State.PRIMARY_STATE_INACTIVE, Transition.TRANSITION_ACTIVATE),
+        (State.PRIMARY_STATE_ACTIVE, Transition.TRANSITION_ACTIVE_SHUTDOWN),
+        (State.PRIMARY_STATE_FINALIZED, None),
+    ]
+    for state, onward in path:
+        assert h.state() == state
+        invalid = [Transition(id=i) for i in range(256) if i not in OFFERED[state]]
+        invalid += [Transition(label=t) for t in sorted(LABELS - OFFERED_LABELS[state])]
+        invalid += [Transition(label=t) for t in FOREIGN_LABELS]
+        refused_before = h.node.refused_transitions
+        answers = change_state_all(h, invalid)
+        assert not any(answers), state
+        assert h.node.refused_transitions - refused_before == len(invalid)
+        assert h.state() == state  # nothing moved, and the node still answers
+        assert h.node.available_transitions().keys() == OFFERED[state]
+        if onward is not None:
+            assert h.transition(onward)
+    assert h.drives['yaw'].state is not Cia402State.OPERATION_ENABLED  # shut down: disabled
