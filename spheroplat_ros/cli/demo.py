@@ -419,7 +419,16 @@ def play(run: Any, motion: Any, startup_limit_s: float, tail_s: float) -> dict[s
     from spheroplat_ros.cli.progress import ProgressLine
 
     boot_started = time.monotonic()
-    if not run.spin_for(startup_limit_s, run.platform_ready):
+
+    def ready() -> bool:
+        # A fault while the platform comes up is recovered from as one during the drive
+        # (and reported as such), not left to the start-up limit.
+        news = run.handle_faults()
+        if news:
+            print(news, file=sys.stderr, flush=True)
+        return bool(run.platform_ready())
+
+    if not run.spin_for(startup_limit_s, ready):
         raise RuntimeError(
             f'the platform did not come up within {startup_limit_s:.0f} s '
             '(driver not enabled or no joint states)'

@@ -62,7 +62,7 @@ from spheroplat_ros.core.motion.limits import JOINT_LIMIT_PARAMETERS
 from spheroplat_ros.core.parameters import by_name
 from spheroplat_ros.nodes import logging_bridge
 from spheroplat_ros.nodes.parameters import check, declare
-from spheroplat_ros.nodes.realtime_log import freeze_start_up
+from spheroplat_ros.nodes.realtime_log import enable_stack_dump, freeze_start_up
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown
 
 #: Input topics in priority order.
@@ -284,6 +284,7 @@ def main(args: list[str] | None = None) -> None:
     node = CueingNode()
     executor = EventsExecutor()
     executor.add_node(node)
+    enable_stack_dump()
     freeze_start_up(node)  # a full collection would hold the 250 Hz output back by 25 ms+
     try:
         # Not executor.spin(): in rclpy 7.1 the EventsExecutor's spin() does not return

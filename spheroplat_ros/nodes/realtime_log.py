@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import faulthandler
+import signal
+import sys
 from typing import Any
 
 from spheroplat_ros.core.realtime import RealtimeGrant, freeze_heap, make_process_realtime
@@ -17,6 +20,18 @@ def log_grant(logger: Any, grant: RealtimeGrant | None, thread: str = 'a cycle t
         logger.info(grant.describe())
 
 
+#: ``kill -USR1 <pid>`` prints every thread's Python stack to the node's stderr (its log).
+#: faulthandler writes it from the C signal handler, so it answers even while a thread
+#: holds the GIL or blocks in C: what a stalled cycle thread is waiting behind
+#: (``tools/stall_watch.py`` sends it when the driver's SYNC stops).
+STACK_DUMP_SIGNAL = signal.SIGUSR1
+
+
+def enable_stack_dump() -> None:
+    """Make :data:`STACK_DUMP_SIGNAL` dump every thread's stack (once per process)."""
+    faulthandler.register(STACK_DUMP_SIGNAL, file=sys.stderr, all_threads=True)
+
+
 def freeze_start_up(node: Any) -> None:
     """Freeze what the process has built so far, with one line in ``node``'s log.
 
@@ -27,13 +42,14 @@ def freeze_start_up(node: Any) -> None:
 
 
 def claim_process_priority(node: Any, executor_priority: int) -> None:
-    """In ``main()``: freeze the start-up's heap, the executor's thread at SCHED_FIFO.
+    """In ``main()``: stack dumps on a signal, the heap frozen, the executor at SCHED_FIFO.
 
     The scheduling only when ``rt.priority`` is on (``executor_priority``). See
     :data:`spheroplat_ros.core.realtime.CONTROL_EXECUTOR_PRIORITY` for why the rest of
     the process follows the cycle threads into real-time scheduling, and at which level.
     The heap is frozen either way: a full garbage collection stops every thread.
     """
+    enable_stack_dump()
     freeze_start_up(node)
     priority = int(node.get_parameter('rt.priority').value)
     log_grant(
