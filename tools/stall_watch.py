@@ -54,6 +54,41 @@ def find_driver(timeout_s: float) -> tuple[int, list[str]]:
     raise SystemExit(f'stall_watch: no {DRIVER_MODULE} process within {timeout_s} s')
 
 
+#: /proc/<pid>/task/<tid>/stat fields after the command name (0-based from the state):
+#: state, utime, stime (clock ticks), processor, rt_priority, policy.
+_STATE, _UTIME, _STIME, _CPU, _RTPRIO, _POLICY = 0, 11, 12, 36, 37, 38
+_TICK_S = 1.0 / os.sysconf('SC_CLK_TCK')
+
+
+def threads() -> dict[int, tuple[str, str, float, int, int]]:
+    """Every thread: tid -> (name, state, CPU time s, last CPU, SCHED_FIFO priority or 0)."""
+    out = {}
+    for task in Path('/proc').glob('[0-9]*/task/[0-9]*/stat'):
+        try:
+            text = task.read_text()
+        except OSError:
+            continue
+        name = text[text.index('(') + 1 : text.rindex(')')]
+        f = text[text.rindex(')') + 2 :].split()
+        fifo = int(f[_RTPRIO]) if int(f[_POLICY]) in (1, 2) else 0
+        cpu_s = (int(f[_UTIME]) + int(f[_STIME])) * _TICK_S
+        out[int(task.parent.name)] = (name, f[_STATE], cpu_s, int(f[_CPU]), fifo)
+    return out
+
+
+def who_ran(before: dict, after: dict, seconds: float, top: int = 8) -> list[str]:
+    """The threads that used the most CPU between two :func:`threads` snapshots."""
+    used = sorted(((after[t][2] - before[t][2], t) for t in after if t in before), reverse=True)[
+        :top
+    ]
+    return [
+        f'{after[t][0]} (tid {t}, FIFO {after[t][4]}, cpu{after[t][3]}): '
+        f'{1e3 * d:.0f} ms of {1e3 * seconds:.0f}'
+        for d, t in used
+        if d > 0
+    ]
+
+
 def bus_of(argv: list[str]) -> tuple[str, str]:
     """(interface, channel) from the driver's ``-p can.interface:=...`` overrides."""
     found = dict(re.findall(r'^can\.(interface|channel):=(.*)$', '\n'.join(argv), re.M))
@@ -74,14 +109,20 @@ def main() -> int:
     bus = can.Bus(**bus_arguments(interface, channel))
     print(f'stall_watch: driver pid {pid} on {interface} {channel}', flush=True)
     last_sync: float | None = None
-    dumped = False
+    dumped, dumped_at, at_dump = False, 0.0, {}
     try:
         while True:
             msg = bus.recv(timeout=0.005)
             now = time.monotonic()
             if msg is not None and msg.arbitration_id == SYNC_COB_ID:
                 if dumped:
-                    print(f'stall_watch: SYNC again after {now - last_sync:.3f} s', flush=True)
+                    print(
+                        f'stall_watch: SYNC again after {now - last_sync:.3f} s '
+                        f'(at {time.time():.3f}, Unix time); the CPU meanwhile went to:',
+                        flush=True,
+                    )
+                    for line in who_ran(at_dump, threads(), now - dumped_at):
+                        print(f'  {line}', flush=True)
                 last_sync, dumped = now, False
             elif last_sync is not None and now - last_sync > QUIET_END_S:
                 print(f'stall_watch: no SYNC for {QUIET_END_S} s: the driver stopped', flush=True)
@@ -91,8 +132,17 @@ def main() -> int:
                     os.kill(pid, signal.SIGUSR1)
                 except ProcessLookupError:
                     return 0
-                dumped = True
-                print(f'stall_watch: no SYNC for {now - last_sync:.3f} s: dumped', flush=True)
+                dumped, dumped_at, at_dump = True, now, threads()
+                running = [
+                    f'{name} (FIFO {fifo}, cpu{cpu})'
+                    for name, state, _, cpu, fifo in at_dump.values()
+                    if state == 'R'
+                ]
+                print(
+                    f'stall_watch: no SYNC for {now - last_sync:.3f} s: dumped; '
+                    f'runnable now: {", ".join(running)}',
+                    flush=True,
+                )
     except KeyboardInterrupt:
         return 0
     finally:

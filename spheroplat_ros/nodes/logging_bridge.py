@@ -21,8 +21,13 @@ console output and /rosout like the node's own, once:
   installed (INFO unless ``--ros-args --log-level``), so the core does not even build
   the records that rclpy would drop.
 * The thread that logs only queues the record (``logging.handlers.QueueHandler``: a put,
-  no I/O); one listener thread, started by the first :func:`install` at normal
-  scheduling, hands the records to rclpy in order. The core logs from its SCHED_FIFO
+  no I/O); one listener thread, started by the first :func:`install`, hands the records
+  to rclpy in order. A real-time node's ``main()`` then gives it the executor's
+  SCHED_FIFO level (:func:`follow_scheduling`): inside rclpy it holds the interpreter
+  lock, and at normal scheduling any busy process preempted it there while the cycle
+  threads waited for the lock (``tools/stall_watch.py`` caught two driver stalls of 178
+  and 214 ms beside a busy loop, each starting at a driver log line, the cycle thread's
+  stack waiting at its first line). The core logs from its SCHED_FIFO
   cycle and receive threads, some lines under the master's lock; handed to rclpy there,
   each would wait for the console and for a /rosout publish over DDS (seen: a 4 s demo
   beside a busy loop lost the driver's heartbeat for 300 ms during start-up, and the
@@ -36,6 +41,7 @@ from __future__ import annotations
 
 import logging
 import logging.handlers
+import os
 import queue
 import threading
 import weakref
@@ -155,6 +161,23 @@ def remove(node: Any) -> None:
             _HANDLER.listener = None
         package.setLevel(_HANDLER.saved[0])
         package.propagate = _HANDLER.saved[1]
+
+
+def follow_scheduling() -> bool:
+    """Give the listener thread the calling thread's scheduling policy and priority.
+
+    For a node's ``main()`` once it is real-time (``nodes/realtime_log``). Returns
+    whether the listener now has it (False: no listener, or the OS refused).
+    """
+    listener = _HANDLER.listener
+    thread = getattr(listener, '_thread', None)  # QueueListener's, while started
+    if thread is None or thread.native_id is None or not hasattr(os, 'sched_setscheduler'):
+        return False
+    try:
+        os.sched_setscheduler(thread.native_id, os.sched_getscheduler(0), os.sched_getparam(0))
+    except OSError:
+        return False
+    return True
 
 
 def flush() -> None:

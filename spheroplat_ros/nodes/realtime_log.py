@@ -8,6 +8,7 @@ import sys
 from typing import Any
 
 from spheroplat_ros.core.realtime import RealtimeGrant, freeze_heap, make_process_realtime
+from spheroplat_ros.nodes import logging_bridge
 
 
 def log_grant(logger: Any, grant: RealtimeGrant | None, thread: str = 'a cycle thread') -> None:
@@ -57,3 +58,4 @@ def claim_process_priority(node: Any, executor_priority: int) -> None:
         make_process_realtime(priority, executor_priority),
         'the executor thread',
     )
+    logging_bridge.follow_scheduling()  # it holds the interpreter lock inside rclpy

@@ -2,6 +2,8 @@
 logger, and so /rosout, once, at their severity; a driver fault is said exactly once."""
 
 import logging
+import os
+import threading
 import time
 
 import pytest
@@ -12,6 +14,7 @@ from rclpy.logging import LoggingSeverity
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from test_driver_node import Harness, activate
 
+from spheroplat_ros.core.realtime import make_current_thread_realtime
 from spheroplat_ros.core.sim.drive import FaultKind
 from spheroplat_ros.nodes import logging_bridge
 
@@ -176,3 +179,36 @@ def test_a_driver_fault_is_logged_once(context, capfd):
     assert all('[ERROR]' in ln and '[driver]: FAULT' in ln for ln in lines), lines
     assert lines[0].endswith(f'FAULT {faults[0]}: quick stop of both drives; recover clears it')
     assert 'EMCY 0x2310' in printed  # the core's other lines come through too
+
+
+def test_the_listener_follows_the_scheduling_of_a_real_time_main(context):
+    # The listener holds the interpreter lock inside rclpy: in a real-time node it runs
+    # at its main()'s SCHED_FIFO level, so no ordinary process preempts it there.
+    node = rclpy.create_node('bridge_scheduling_test', context=context)
+    logging_bridge.install(node)
+    seen = {}
+
+    def a_real_time_main():
+        grant = make_current_thread_realtime(1)
+        seen['followed'] = logging_bridge.follow_scheduling()
+        listener = logging_bridge._HANDLER.listener._thread.native_id
+        seen['ours'] = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
+        seen['listener'] = (
+            os.sched_getscheduler(listener),
+            os.sched_getparam(listener).sched_priority,
+        )
+        seen['granted'] = not grant.refused
+
+    try:
+        main = threading.Thread(target=a_real_time_main)
+        main.start()
+        main.join(10)
+        assert seen['followed']
+        assert seen['listener'] == seen['ours']
+        if seen['granted']:  # root here, and in CI; elsewhere both stay SCHED_OTHER
+            assert seen['listener'] == (os.SCHED_FIFO, 1)
+        DRIVE_MASTER.info('still delivered')
+        logging_bridge.flush()
+    finally:
+        logging_bridge.remove(node)
+        node.destroy_node()

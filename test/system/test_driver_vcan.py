@@ -9,7 +9,7 @@ vcan0 exists:
     tools/vcan_vm.sh .venv/bin/python -m pytest -m vcan test/system/test_driver_vcan.py
 
 The VM emulates its CPU (Python there is about 15x slower than on the host) and runs
-three Python processes on two virtual cores, so the cycle here is 50 ms with
+three Python processes on two virtual cores, so the cycle here is 100 ms with
 proportionally wider supervision times and following-error windows; what is asserted is
 behaviour (the sequence of frames and states), not timing. The processes start once
 (module fixture) and the tests run in order, each leaving the platform enabled again.
@@ -62,10 +62,23 @@ PARAMS = load_parameters(PLATFORM_YAML)
 NODES = {j: int(PARAMS[f'drives.{j}.node_id']) for j in ('yaw', 'crank')}
 SCALING = {j: JointScaling.from_parameters(PARAMS, j) for j in NODES}
 DEADLINE = 120.0  # s: a guard against a hang (the VM emulates the CPU), not a timing
-CYCLE = VM_CYCLE  # s
+#: s: the chain test's cycle (test_chain_vcan.CYCLE). At VM_CYCLE (50 ms), beside a busy
+#: loop and a demo on the host, the driver read 66 of 99 SYNCs over a cycle late, so it
+#: rightly sent no RPDO for them (DriveMaster: a late SYNC), and the sine never reached
+#: the drives whole; how late the emulated VM lets it read is the machine's.
+CYCLE = 2 * VM_CYCLE
+#: s: the test's setpoints come from a process that shares the VM's two cores with the
+#: driver and the drives; a stream that stalls for the shipped 0.1 s ramps the joints
+#: home mid-test. The watchdog's own timing is tested on the host (test/core/driver).
+SETPOINT_TIMEOUT = 1.0
 QUICK_STOP, ENABLE_OPERATION = 0x02, 0x0F
 BUS = ['-p', 'can.interface:=socketcan', '-p', 'can.channel:=vcan0']
-VM_TIMING = [*vm_can_timing(CYCLE), *VM_NORMAL_SCHEDULING]  # conftest.vm_can_timing: why
+VM_TIMING = [
+    *vm_can_timing(CYCLE),  # conftest.vm_can_timing: why
+    *VM_NORMAL_SCHEDULING,
+    '-p',
+    f'driver.setpoint_timeout:={SETPOINT_TIMEOUT}',
+]
 REPORT = REPO_ROOT / 'build' / 'vcan' / 'driver_sync_jitter.json'
 
 
@@ -331,14 +344,14 @@ def test_follows_a_setpoint_stream_with_the_kernels_sync(system, record_property
     mark = system.recorder.mark()
     counts_before = len(system.counts)
     start = time.monotonic()
-    while time.monotonic() - start < 6.0:  # a 0.25 Hz sine, published every cycle
+    while time.monotonic() - start < 8.0:  # two periods of a 0.25 Hz sine, each cycle
         t = time.monotonic() - start
         system.publish(0.1 * math.sin(0.5 * math.pi * t), 0.03 * math.sin(0.5 * math.pi * t))
         system.executor.spin_once(timeout_sec=CYCLE)
     system.alive()
     syncs = [f.timestamp for f in system.recorder.since(mark, CobFunction.SYNC)]
     periods_ms = sorted(1e3 * (b - a) for a, b in pairwise(syncs))
-    assert len(periods_ms) > 50, f'{len(syncs)} SYNCs in 6 s'
+    assert len(periods_ms) > 50, f'{len(syncs)} SYNCs in 8 s'
     jitter = [abs(p - 1e3 * CYCLE) for p in periods_ms]
     report = {
         'cycle_ms': 1e3 * CYCLE,
@@ -355,7 +368,7 @@ def test_follows_a_setpoint_stream_with_the_kernels_sync(system, record_property
     # The driver's own counts over the same stretch of the bus: between two of its
     # /diagnostics reports, by the kernel's receive timestamps.
     window = system.counts[counts_before:]
-    assert len(window) >= 2, f'{len(window)} driver diagnostics in 6 s'
+    assert len(window) >= 2, f'{len(window)} driver diagnostics in 8 s'
     first, last = window[0], window[-1]
     ran, saw = last.cycles - first.cycles, last.syncs - first.syncs
     late = last.late_syncs - first.late_syncs
@@ -418,7 +431,7 @@ def test_a_stale_setpoint_ramps_to_neutral(system):
         lambda: abs(system.position(mark, 'yaw') or 1.0) < 1e-3,
         'yaw back at neutral without setpoints',
     )
-    assert time.monotonic() - stopped > PARAMS['driver.setpoint_timeout']
+    assert time.monotonic() - stopped > SETPOINT_TIMEOUT
     targets = [
         pdo.decode_rpdo1(f.data).target_counts
         for f in system.recorder.since(mark, CobFunction.RPDO1, NODES['yaw'])
