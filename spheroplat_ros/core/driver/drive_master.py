@@ -219,7 +219,6 @@ class DriveMaster:
         self._cycling = False
         self._cycles = 0
         self._syncs = 0
-        self._late_syncs = 0  #: kernel SYNCs seen a cycle or more late (no RPDO sent)
         self._sync_task: can.broadcastmanager.CyclicSendTaskABC | None = None
         self._last_heartbeat_sent: float | None = None
         self._send_failed = False
@@ -371,7 +370,6 @@ class DriveMaster:
                 return
             late = age >= self.config.cycle_period
             if late:
-                self._late_syncs += 1
                 self.bus_obs.late_syncs += 1
             else:
                 self.bus_obs.last_sync_seen = now
@@ -939,7 +937,7 @@ class DriveMaster:
                 self._setpoint_fresh,
                 self._cycles,
                 self._syncs,
-                self._late_syncs,
+                self.bus_obs.late_syncs,
             )
 
     def close(self) -> None:
