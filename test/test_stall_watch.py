@@ -15,7 +15,7 @@ from conftest import REPO_ROOT
 
 _ports = itertools.count(os.getpid() % 1000)
 
-STAND_IN = '''
+STAND_IN = """
 import sys, threading, time
 import can
 from spheroplat_ros.core.can.can_bus import bus_arguments
@@ -38,7 +38,7 @@ cycle(1.0)
 the_stall_of_this_test()
 cycle(0.5)
 bus.shutdown()
-'''
+"""
 
 
 def test_a_stall_of_the_sync_dumps_the_stacks_of_the_stalled_process():
