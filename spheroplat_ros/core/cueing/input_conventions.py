@@ -173,6 +173,11 @@ class OdometryToSpecificForce:
     (-2.0, 9.80665)
     """
 
+    #: m/s²: a velocity that changes faster than this between two samples has jumped (a
+    #: glitch, a reset of the odometry), it did not accelerate: the derivative restarts.
+    #: As high as ``cueing.max_specific_force`` may be set.
+    MAX_ACCELERATION = 1000.0
+
     def __init__(self, time_constant: float = 0.05) -> None:
         if not (math.isfinite(time_constant) and time_constant > 0.0):
             raise ConventionError('the odometry time constant must be positive')
@@ -186,21 +191,38 @@ class OdometryToSpecificForce:
         self._time = None
         self._accel = [0.0, 0.0, 0.0]
 
+    def _restart(self, time: float, velocity: Vector) -> None:
+        self.reset()
+        self._time, self._velocity = time, _vector(velocity)
+
     def update(self, time: float, velocity: Vector, angular_velocity: Vector) -> Vector | None:
         """Take one odometry sample (s, m/s, rad/s); return f (m/s²), or None for the first.
 
-        A sample whose time does not increase is ignored (None).
+        A sample at the time of the last is ignored (None), and so is one with a NaN or
+        an infinity, which never reaches the history. One whose time goes back, or whose
+        velocity jumps (:data:`MAX_ACCELERATION`), starts afresh (None): one bad sample
+        costs one, never every sample after it.
+
+        >>> odo = OdometryToSpecificForce()
+        >>> [odo.update(t, (v, 0.0, 0.0), (0.0, 0.0, 0.0)) is None
+        ...  for t, v in ((0.0, 1.0), (0.01, 1e300), (0.02, 1.0), (0.03, 1.0))]
+        [True, True, True, False]
         """
-        if self._time is None:
-            self._time, self._velocity = time, _vector(velocity)
+        if not all(math.isfinite(x) for x in (time, *velocity, *angular_velocity)):
+            return None
+        if self._time is None or time < self._time:
+            self._restart(time, velocity)
             return None
         dt = time - self._time
         if not dt > 0.0:
             return None
+        slopes = [(velocity[i] - self._velocity[i]) / dt for i in range(3)]
+        if not all(abs(slope) <= self.MAX_ACCELERATION for slope in slopes):
+            self._restart(time, velocity)
+            return None
         alpha = math.exp(-dt / self.time_constant)
         for i in range(3):
-            slope = (velocity[i] - self._velocity[i]) / dt
-            self._accel[i] = alpha * self._accel[i] + (1.0 - alpha) * slope
+            self._accel[i] = alpha * self._accel[i] + (1.0 - alpha) * slopes[i]
         self._time, self._velocity = time, _vector(velocity)
         vx, vy, vz = velocity
         wx, wy, wz = angular_velocity

@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from spheroplat_ros.core.cueing.input_conventions import (
     PRESETS,
     ConventionError,
+    OdometryToSpecificForce,
     convention,
 )
 from spheroplat_ros.core.physics import STANDARD_GRAVITY
@@ -97,3 +98,33 @@ def test_docs_table_names_every_preset():
 def test_unknown_convention_lists_the_known_ones():
     with pytest.raises(ConventionError, match='rep103'):
         convention('unity')
+
+
+# ---------------------------------------------------------------------------- odometry
+_bad_value = st.sampled_from([math.nan, math.inf, -math.inf, 1e308, -1e308, 1e200, 1e6])
+
+
+@given(
+    at=st.integers(1, 60),
+    field=st.sampled_from(['time', 'vx', 'vy', 'wz']),
+    value=_bad_value,
+)
+def test_one_bad_odometry_sample_costs_only_itself(at, field, value):
+    # Braking at 3 m/s² in a straight line, 100 Hz; one sample of it replaced by a bad one.
+    odo = OdometryToSpecificForce()
+    out = []
+    for k in range(200):
+        t, v, w = 0.01 * k, [20.0 - 0.03 * k, 0.0, 0.0], [0.0, 0.0, 0.0]
+        if k == at:
+            if field == 'time':
+                t = value if not math.isfinite(value) else math.copysign(1e9, value)
+            elif field == 'wz':
+                w[2] = value
+            else:
+                v['xy'.index(field[1])] = value
+        out.append(odo.update(t, tuple(v), tuple(w)))
+    # After the bad one the derivative is back within ten time constants (0.05 s).
+    for f in out[at + 50 :]:
+        assert f is not None
+        assert f[0] == pytest.approx(-3.0, abs=1e-3)
+        assert f[1] == pytest.approx(0.0, abs=1e-9) and f[2] == pytest.approx(G)
