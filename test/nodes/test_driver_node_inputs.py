@@ -111,7 +111,19 @@ def well_formed(names, positions, velocities):
 def active():
     """One driver, active, shared by the examples (start-up takes seconds)."""
     context = private_context()
-    h = Harness(context, **{'driver.setpoint_timeout': SETPOINT_TIMEOUT})
+    # Ten times the harness's following-error windows (~1.9 rad): the simulated drives
+    # are a thread of this process, and these tests run the joints from end to end at
+    # full speed while the test thread builds messages. A 0.13 s stall of that thread at
+    # 1.5 rad/s was seen to trip the yaw drive's 0.19 rad window (EMCY 0x8611); here the
+    # RPDO1 targets themselves are the subject, checked against the limits.
+    h = Harness(
+        context,
+        **{
+            'driver.setpoint_timeout': SETPOINT_TIMEOUT,
+            'drives.yaw.following_error_window': 2_000_000,
+            'drives.crank.following_error_window': 4_000_000,
+        },
+    )
     spy = RpdoSpy(h.spy)
     activate(h)
     yield h, spy
@@ -188,8 +200,8 @@ def test_a_setpoint_of_any_shape_is_taken_or_refused_and_never_unsafe(active, me
         while time.monotonic() < end:
             assert not h.status().setpoint_fresh, messages
             time.sleep(0.01)
-    assert_alive(h)
     assert_within_limits(h, spy)
+    assert_alive(h)
 
 
 def test_a_setpoint_of_ten_to_the_five_entries(active):
@@ -219,8 +231,8 @@ def test_a_setpoint_of_ten_to_the_five_entries(active):
         assert time.monotonic() < end, 'the drives did not follow the long setpoint'
         h.setpoints.publish(taken)
         time.sleep(0.25)
-    assert_alive(h)
     assert_within_limits(h, spy)
+    assert_alive(h)
 
 
 def test_an_empty_velocity_is_a_zero_velocity(active):
@@ -232,8 +244,8 @@ def test_an_empty_velocity_is_a_zero_velocity(active):
             publish(h, ['yaw', 'crank'], [yaw, 0.03], velocity)
             time.sleep(0.01)
         assert h.status().setpoint_fresh
-    assert_alive(h)
     assert_within_limits(h, spy)
+    assert_alive(h)
 
 
 def test_a_flood_of_setpoints_is_survived_and_its_refusals_said_a_few_times(active, capfd):
@@ -261,8 +273,8 @@ def test_a_flood_of_setpoints_is_survived_and_its_refusals_said_a_few_times(acti
     assert sent > 500, sent
     # Throttled: one line a SETPOINT_WARNING_PERIOD (and the first), not one a message.
     assert 1 <= len(lines) <= math.ceil((elapsed + 0.5) / SETPOINT_WARNING_PERIOD) + 1, lines
-    assert_alive(h)
     assert_within_limits(h, spy)
+    assert_alive(h)
 
 
 # ------------------------------------------------------------------ services in every state
