@@ -34,7 +34,9 @@ Topics and services:
   lengths, NaN/inf) are refused with a throttled warning. Every target goes through the
   motion limiter; no setpoint for ``driver.setpoint_timeout`` s ramps to neutral.
 * ``driver/init``, ``driver/halt`` (quick stop, latched), ``driver/recover`` (fault reset,
-  re-enable): std_srvs/Trigger, named as ros2_canopen names them.
+  re-enable): std_srvs/Trigger, named as ros2_canopen names them. While a lifecycle
+  transition runs, init and recover answer ``success: false`` (both restart or re-enable
+  the drives that the transition is moving); halt always acts at once.
 * ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, out): each drive's NMT state, CiA 402
   state, statusword, position, following error and faults, and the bus state.
 
@@ -44,6 +46,9 @@ TPDO1s itself), so the driver publishes none.
 
 from __future__ import annotations
 
+import functools
+import threading
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
@@ -106,6 +111,20 @@ PARAMETERS = by_name(
 )
 
 
+_Transition = Callable[['DriverNode', LifecycleState], TransitionCallbackReturn]
+
+
+def _one_at_a_time(transition: _Transition) -> _Transition:
+    """Run a lifecycle transition holding the drives: init and recover refuse meanwhile."""
+
+    @functools.wraps(transition)
+    def run(node: DriverNode, state: LifecycleState) -> TransitionCallbackReturn:
+        with node._drives_busy:
+            return transition(node, state)
+
+    return run
+
+
 class DriverNode(GuardedLifecycleNode):
     """The driver's lifecycle node; ``bus`` may be injected (tests), else built in configure."""
 
@@ -119,6 +138,11 @@ class DriverNode(GuardedLifecycleNode):
         self._bus: can.BusABC | None = None
         self.master: DriveMaster | None = None
         self._cycle: CycleRunner | None = None
+        # Held by a lifecycle transition, or by driver/init or driver/recover: both sides
+        # restart or enable the drives, and two at once fought over them (an init during
+        # configure failed its SDO start-up; a recover during deactivate re-enabled the
+        # drives it was disabling). A transition waits for a service; a service refuses.
+        self._drives_busy = threading.Lock()
 
         # The cycle is not an executor callback: it runs on the CycleRunner's thread (and
         # the master's receive thread), real-time where permitted, so that neither the
@@ -196,6 +220,7 @@ class DriverNode(GuardedLifecycleNode):
         return {name: self._param(name) for name in PARAMETERS}
 
     # ------------------------------------------------------------------ lifecycle
+    @_one_at_a_time
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Open the bus, start the receive and cycle threads, start the drives up."""
         params = self._parameter_values()
@@ -237,6 +262,7 @@ class DriverNode(GuardedLifecycleNode):
         freeze_start_up(self)  # the master, its object dictionaries: kept until cleanup
         return TransitionCallbackReturn.SUCCESS
 
+    @_one_at_a_time
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Start the cycle and enable both drives (operation enabled)."""
         master = self.master
@@ -251,6 +277,7 @@ class DriverNode(GuardedLifecycleNode):
         )
         return super().on_activate(state)
 
+    @_one_at_a_time
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Brake to rest within the limits, then disable both drives and stop the cycle."""
         master = self.master
@@ -261,16 +288,19 @@ class DriverNode(GuardedLifecycleNode):
             self.get_logger().error(f'deactivate: {exc}; quick stop')
         return super().on_deactivate(state)
 
+    @_one_at_a_time
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Release the master, the timer and the bus."""
         self._release()
         return TransitionCallbackReturn.SUCCESS
 
+    @_one_at_a_time
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Bring the drives to rest (if enabled) and release everything."""
         self._release(graceful=True)
         return TransitionCallbackReturn.SUCCESS
 
+    @_one_at_a_time
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Quick-stop, release everything and go back to unconfigured."""
         if self.master is not None:
@@ -318,7 +348,30 @@ class DriverNode(GuardedLifecycleNode):
             return
         master.set_setpoint(setpoint)
 
-    def _on_init(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+    def _on_init(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        return self._without_a_transition(self._init, request, response)
+
+    def _on_recover(
+        self, request: Trigger.Request, response: Trigger.Response
+    ) -> Trigger.Response:
+        return self._without_a_transition(self._recover, request, response)
+
+    def _without_a_transition(
+        self,
+        handler: Callable[[Trigger.Request, Trigger.Response], Trigger.Response],
+        request: Trigger.Request,
+        response: Trigger.Response,
+    ) -> Trigger.Response:
+        if not self._drives_busy.acquire(blocking=False):
+            response.success = False
+            response.message = 'a lifecycle transition is under way: call again after it'
+            return response
+        try:
+            return handler(request, response)
+        finally:
+            self._drives_busy.release()
+
+    def _init(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         master = self.master
         response.success, response.message = False, ''
         if master is None:
@@ -346,9 +399,7 @@ class DriverNode(GuardedLifecycleNode):
         response.message = 'quick stop of both drives; driver/recover to resume'
         return response
 
-    def _on_recover(
-        self, _request: Trigger.Request, response: Trigger.Response
-    ) -> Trigger.Response:
+    def _recover(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         master = self.master
         if master is None:
             response.success, response.message = False, 'not configured'

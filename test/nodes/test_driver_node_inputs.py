@@ -16,10 +16,12 @@ import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from lifecycle_msgs.msg import State, Transition
+from lifecycle_msgs.srv import ChangeState
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from test_driver_node import DEADLINE, Harness, activate
 
+from spheroplat_ros.core.can.cia402 import Cia402State
 from spheroplat_ros.core.can.pdo import decode_rpdo1
 from spheroplat_ros.core.driver.status import MasterPhase
 from spheroplat_ros.nodes.driver_node import SETPOINT_WARNING_PERIOD
@@ -349,5 +351,50 @@ def test_the_services_answer_in_every_lifecycle_state_even_all_at_once(context):
                 assert h.call('driver/recover').success  # the last halt's fault cleared
             if onward is not None:
                 assert h.transition(onward), state
+    finally:
+        h.close()
+
+
+def test_the_services_answer_while_a_transition_runs_and_never_undo_it(context):
+    # The services have a callback group of their own, so they run beside a transition
+    # (configure and activate block for the start-up, deactivate for the braking). They
+    # must answer, and must not take the drives from under it: an init during configure
+    # once failed its SDO start-up (two at once on one bus), a recover during deactivate
+    # re-enabled the drives that it was disabling (it quick-stopped after 5 s).
+    h = Harness(context)
+    try:
+        change = h.client.create_client(ChangeState, 'driver/change_state')
+        h.wait(change.service_is_ready, 'driver/change_state')
+        refused = 0  # init and recover answers: 'a lifecycle transition is under way'
+        for transition, after in (
+            (Transition.TRANSITION_CONFIGURE, State.PRIMARY_STATE_INACTIVE),
+            (Transition.TRANSITION_ACTIVATE, State.PRIMARY_STATE_ACTIVE),
+            (Transition.TRANSITION_DEACTIVATE, State.PRIMARY_STATE_INACTIVE),
+            (Transition.TRANSITION_CLEANUP, State.PRIMARY_STATE_UNCONFIGURED),
+        ):
+            started = time.monotonic()
+            future = change.call_async(ChangeState.Request(transition=Transition(id=transition)))
+            answers = call_all(h, list(SERVICES) * 2)
+            assert all(isinstance(a.success, bool) and a.message for a in answers), answers
+            refused += sum('transition is under way' in a.message for a in answers)
+            h.wait(future.done, f'transition {transition}')
+            took = time.monotonic() - started
+            calls = list(SERVICES) * 2
+            halted = any(a.success for n, a in zip(calls, answers, strict=True) if 'halt' in n)
+            if transition == Transition.TRANSITION_ACTIVATE and halted:
+                # A halt may stop an activation (so it should); once recovered, it goes.
+                if not future.result().success:
+                    assert h.call('driver/recover').success
+                    assert h.transition(transition)
+            else:
+                assert future.result().success, transition
+            assert h.state() == after
+            assert took < 5.0, f'transition {transition} took {took:.1f} s'
+            if after == State.PRIMARY_STATE_INACTIVE:
+                for joint in JOINTS:
+                    assert h.drives[joint].state is not Cia402State.OPERATION_ENABLED, joint
+            if after != State.PRIMARY_STATE_UNCONFIGURED:
+                assert h.call('driver/recover').success
+        assert refused > 0  # some did arrive during a transition (configure takes ~1 s)
     finally:
         h.close()
