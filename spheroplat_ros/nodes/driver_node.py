@@ -60,6 +60,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, qos_profile_services_default
 from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -91,6 +92,15 @@ from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
 
 #: Warnings about refused setpoints at most this often (s).
 SETPOINT_WARNING_PERIOD = 1.0
+
+#: QoS of driver/init, driver/halt, driver/recover: rmw's for services, but keeping every
+#: request. With its depth of 10, calls beyond the tenth at once were dropped unanswered
+#: (30 at once: 10 answers); a reliable reader that keeps all holds the client back instead.
+SERVICE_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_ALL,
+    reliability=qos_profile_services_default.reliability,
+    durability=qos_profile_services_default.durability,
+)
 
 #: Every parameter the driver reads, by name (values: config/platform.yaml). Geometry,
 #: limits, bus and drives are read-only: changing them under a moving platform makes no
@@ -172,7 +182,9 @@ class DriverNode(GuardedLifecycleNode):
             ('driver/halt', self._on_halt),
             ('driver/recover', self._on_recover),
         ):
-            self.create_service(Trigger, name, handler, callback_group=self._service_group)
+            self.create_service(
+                Trigger, name, handler, qos_profile=SERVICE_QOS, callback_group=self._service_group
+            )
         self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_timer(
             float(self._param('driver.diagnostics_period')),

@@ -281,9 +281,9 @@ def test_a_flood_of_setpoints_is_survived_and_its_refusals_said_a_few_times(acti
 
 # ------------------------------------------------------------------ services in every state
 SERVICES = ('driver/init', 'driver/halt', 'driver/recover')
-#: Calls each service's queue takes at once: services keep 10 requests (rmw's default
-#: QoS), so more in flight at once may be dropped by the middleware, not the node.
-BATCH = 8
+#: Calls at once of halt and of recover, each: with rmw's default service QoS (10 kept)
+#: only the first 10 were answered (driver_node.SERVICE_QOS).
+MANY = 30
 
 
 def call_all(h, names):
@@ -299,8 +299,9 @@ def call_all(h, names):
     return [f.result() for f in futures]
 
 
-_calls = st.lists(st.sampled_from(SERVICES), min_size=1, max_size=3 * BATCH).filter(
-    lambda calls: all(calls.count(s) <= BATCH for s in SERVICES)
+#: Any mix of calls at once; a few inits only, as each may run the start-up (~1 s).
+_calls = st.lists(st.sampled_from(SERVICES), min_size=1, max_size=24).filter(
+    lambda calls: calls.count('driver/init') <= 4
 )
 
 
@@ -339,7 +340,7 @@ def test_the_services_answer_in_every_lifecycle_state_even_all_at_once(context):
         for state, onward in path:
             assert h.state() == state
             answers_every_call(state)
-            answers = call_all(h, [s for s in SERVICES for _ in range(BATCH)])  # the most
+            answers = call_all(h, ['driver/halt', 'driver/recover'] * MANY + ['driver/init'] * 4)
             assert all(a.message for a in answers)
             if state in (State.PRIMARY_STATE_UNCONFIGURED, State.PRIMARY_STATE_FINALIZED):
                 assert not any(a.success for a in answers)  # nothing to act on
