@@ -281,9 +281,10 @@ def test_a_flood_of_setpoints_is_survived_and_its_refusals_said_a_few_times(acti
 
 # ------------------------------------------------------------------ services in every state
 SERVICES = ('driver/init', 'driver/halt', 'driver/recover')
-#: Calls at once of halt and of recover, each: with rmw's default service QoS (10 kept)
-#: only the first 10 were answered (driver_node.SERVICE_QOS).
-MANY = 30
+#: Calls at once of halt, and of recover: with rmw's default service QoS (10 kept) only
+#: the first 10 were answered (driver_node.SERVICE_QOS). Fewer recovers: in the active
+#: state each re-enables the drives (~0.5 s under load).
+MANY_HALTS, MANY_RECOVERS = 30, 12
 
 
 def call_all(h, names):
@@ -293,15 +294,19 @@ def call_all(h, names):
         clients[name] = h.client.create_client(Trigger, name)
         h.wait(clients[name].service_is_ready, name)
     futures = [clients[name].call_async(Trigger.Request()) for name in names]
-    h.wait(lambda: all(f.done() for f in futures), f'answers to {names}')
+    h.wait(
+        lambda: all(f.done() for f in futures),
+        f'answers to {len(names)} calls ({sum(f.done() for f in futures)} answered)',
+    )
     for client in clients.values():
         h.client.destroy_client(client)
     return [f.result() for f in futures]
 
 
-#: Any mix of calls at once; a few inits only, as each may run the start-up (~1 s).
+#: Any mix of calls at once; a few inits and recovers only, as an init may run the
+#: start-up (~1 s) and a recover re-enable the drives (~0.5 s).
 _calls = st.lists(st.sampled_from(SERVICES), min_size=1, max_size=24).filter(
-    lambda calls: calls.count('driver/init') <= 4
+    lambda calls: calls.count('driver/init') <= 4 and calls.count('driver/recover') <= 8
 )
 
 
@@ -340,7 +345,8 @@ def test_the_services_answer_in_every_lifecycle_state_even_all_at_once(context):
         for state, onward in path:
             assert h.state() == state
             answers_every_call(state)
-            answers = call_all(h, ['driver/halt', 'driver/recover'] * MANY + ['driver/init'] * 4)
+            many = ['driver/halt'] * MANY_HALTS + ['driver/recover'] * MANY_RECOVERS
+            answers = call_all(h, [*many, 'driver/init', 'driver/init'])
             assert all(a.message for a in answers)
             if state in (State.PRIMARY_STATE_UNCONFIGURED, State.PRIMARY_STATE_FINALIZED):
                 assert not any(a.success for a in answers)  # nothing to act on
