@@ -87,6 +87,7 @@ from spheroplat_ros.nodes.realtime_log import (
     claim_process_priority,
     freeze_start_up,
     log_grant,
+    publish_asynchronously,
 )
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
 
@@ -521,6 +522,7 @@ def diagnostic_statuses(
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run spheroplat_ros driver``."""
+    publish_asynchronously()  # before rclpy.init: realtime_log.PUBLICATION_MODE
     rclpy.init(args=args)
     node = DriverNode()
     executor = QueueOnceMultiThreadedExecutor(num_threads=4)

@@ -24,10 +24,8 @@ console output and /rosout like the node's own, once:
   no I/O); one listener thread, started by the first :func:`install`, hands the records
   to rclpy in order. A real-time node's ``main()`` then gives it the executor's
   SCHED_FIFO level (:func:`follow_scheduling`): inside rclpy it holds the interpreter
-  lock, and at normal scheduling any busy process preempted it there while the cycle
-  threads waited for the lock (``tools/stall_watch.py`` caught two driver stalls of 178
-  and 214 ms beside a busy loop, each starting at a driver log line, the cycle thread's
-  stack waiting at its first line). The core logs from its SCHED_FIFO
+  lock, and at normal scheduling any busy process can preempt it there while the cycle
+  threads wait for the lock. The core logs from its SCHED_FIFO
   cycle and receive threads, some lines under the master's lock; handed to rclpy there,
   each would wait for the console and for a /rosout publish over DDS (seen: a 4 s demo
   beside a busy loop lost the driver's heartbeat for 300 ms during start-up, and the

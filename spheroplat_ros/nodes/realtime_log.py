@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import faulthandler
+import os
 import signal
 import sys
 from typing import Any
@@ -26,6 +27,22 @@ def log_grant(logger: Any, grant: RealtimeGrant | None, thread: str = 'a cycle t
 #: holds the GIL or blocks in C: what a stalled cycle thread is waiting behind
 #: (``tools/stall_watch.py`` sends it when the driver's SYNC stops).
 STACK_DUMP_SIGNAL = signal.SIGUSR1
+
+
+#: rmw_fastrtps's publication mode for a real-time node's process (its environment
+#: variable; a user's own setting wins). Its default since Humble, SYNCHRONOUS, sends in
+#: the publishing thread, and rclpy's publish holds the interpreter lock throughout:
+#: beside busy loops the driver's SYNC stopped for 104 to 301 ms in 4 of 23 30 s demos,
+#: every stack dump inside a gap (``tools/stall_watch.py``) showing a ``/diagnostics``
+#: publish in Fast DDS's write and every other thread waiting for the lock. ASYNCHRONOUS
+#: queues the sample and sends it from Fast DDS's own thread: 0 gaps in 12 such demos.
+#: Other RMWs ignore it.
+PUBLICATION_MODE = ('RMW_FASTRTPS_PUBLICATION_MODE', 'ASYNCHRONOUS')
+
+
+def publish_asynchronously() -> None:
+    """Ask rmw_fastrtps for :data:`PUBLICATION_MODE`; call it before ``rclpy.init``."""
+    os.environ.setdefault(*PUBLICATION_MODE)
 
 
 def enable_stack_dump() -> None:

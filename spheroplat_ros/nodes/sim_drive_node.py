@@ -52,7 +52,11 @@ from spheroplat_ros.core.sim.drive import (
 from spheroplat_ros.core.sim.drives import SimulatedDrives
 from spheroplat_ros.nodes import logging_bridge
 from spheroplat_ros.nodes.parameters import check, declare
-from spheroplat_ros.nodes.realtime_log import claim_process_priority, log_grant
+from spheroplat_ros.nodes.realtime_log import (
+    claim_process_priority,
+    log_grant,
+    publish_asynchronously,
+)
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
 
 #: The value of ``sim.<joint>.inject_fault`` that ends the lasting injected faults.
@@ -191,6 +195,7 @@ class SimDriveNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run spheroplat_ros sim_drive``."""
+    publish_asynchronously()  # before rclpy.init: realtime_log.PUBLICATION_MODE
     rclpy.init(args=args)
     node = SimDriveNode()
     try:

@@ -88,7 +88,11 @@ from spheroplat_ros.core.state.platform_state import (
 )
 from spheroplat_ros.nodes import logging_bridge
 from spheroplat_ros.nodes.parameters import check, declare
-from spheroplat_ros.nodes.realtime_log import claim_process_priority, log_grant
+from spheroplat_ros.nodes.realtime_log import (
+    claim_process_priority,
+    log_grant,
+    publish_asynchronously,
+)
 from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
 
 #: History depth of the per-cycle topics (0.4 s of cycles at 4 ms).
@@ -430,6 +434,7 @@ class StateNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run spheroplat_ros state``."""
+    publish_asynchronously()  # before rclpy.init: realtime_log.PUBLICATION_MODE
     rclpy.init(args=args)
     node = StateNode()
     try:
