@@ -6,14 +6,13 @@ occasion: the watch must send SIGUSR1 during that gap, and the stand-in's faulth
 function in each thread's stack, from the C handler, while the GIL-holding thread sleeps.
 """
 
-import itertools
 import os
 import subprocess
 import sys
 
-from conftest import REPO_ROOT
+from spheroplat_ros.cli.demo import free_udp_port
 
-_ports = itertools.count(os.getpid() % 1000)
+from conftest import REPO_ROOT
 
 STAND_IN = """
 import sys, threading, time
@@ -42,7 +41,7 @@ bus.shutdown()
 
 
 def test_a_stall_of_the_sync_dumps_the_stacks_of_the_stalled_process():
-    channel = f'239.74.163.9:{44000 + next(_ports)}'
+    channel = f'239.74.163.9:{free_udp_port()}'  # below DDS's ports (cli/demo.py)
     env = {**os.environ, 'PYTHONPATH': str(REPO_ROOT)}
     stand_in = subprocess.Popen(
         [

@@ -49,8 +49,16 @@ ONE_PROCESS_OVERRIDES: dict[str, Any] = {
     'driver.setpoint_timeout': 0.5,  # s
 }
 #: The UDP multicast group of the demo's bus (administratively scoped, 239/8); the port
-#: is one the kernel hands out free, so two runs side by side never hear each other.
+#: is a free one of :data:`UDP_PORTS`, so two runs side by side never hear each other.
 UDP_GROUP = '239.74.163.1'
+#: Ports the demo's bus takes one of: below 7400, where DDS's default port mapping
+#: starts (7400 + 250 x domain + offset, up to 65 649 for domain 232), and below the
+#: kernel's ephemeral ports (32 768 and up). A port the kernel handed out free was, a
+#: moment later, a DDS participant's discovery port in the run's own domain: every 3 s
+#: the participants' announcements reached the simulated drives as frames that would
+#: not unpack, and each time the drives missed three SYNCs (TPDO1 missing, twice in a
+#: 4 s demo). Python-can's udp_multicast sockets listen on the port on every address.
+UDP_PORTS = range(6100, 7400)
 #: s, sys.setswitchinterval of the one-process demo: the interpreter lock changes hands
 #: sooner between its nodes' threads.
 ONE_PROCESS_SWITCH_INTERVAL_S = 0.001
@@ -155,12 +163,18 @@ class DemoBus:
 
 
 def free_udp_port() -> int:
-    """Return a UDP port the kernel reports free now (for the run's multicast bus)."""
+    """Return a port of :data:`UDP_PORTS` that no socket holds now, picked at random."""
+    import random
     import socket
 
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind(('', 0))
-        return int(probe.getsockname()[1])
+    for port in random.sample(UDP_PORTS, len(UDP_PORTS)):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            try:
+                probe.bind(('', port))
+            except OSError:
+                continue
+            return port
+    raise RuntimeError(f'no free UDP port in {UDP_PORTS.start}..{UDP_PORTS.stop - 1}')
 
 
 def udp_bus(why: str) -> DemoBus:

@@ -43,6 +43,7 @@ from typing import Self
 
 import can
 
+from spheroplat_ros.core.can.can_bus import is_foreign_datagram
 from spheroplat_ros.core.parameters import ParameterSpec
 
 logger = logging.getLogger(__name__)
@@ -295,6 +296,8 @@ class ReceiveThread(RealtimeLoop):
         self._on_error = on_error
         self._poll_s = poll_s
         self._backoff_s = error_backoff_s
+        #: datagrams that were no CAN frame (``can_bus.is_foreign_datagram``), dropped
+        self.foreign_datagrams = 0
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -303,6 +306,16 @@ class ReceiveThread(RealtimeLoop):
             except (can.CanError, OSError, ValueError) as exc:
                 if self._stop.is_set():
                     return
+                if is_foreign_datagram(exc):  # not a frame: dropped, the bus is fine
+                    self.foreign_datagrams += 1
+                    if self.foreign_datagrams in (1, 10, 100, 1000):
+                        logger.warning(
+                            '%s: not a CAN frame, dropped (%d so far): %s',
+                            self.thread.name,
+                            self.foreign_datagrams,
+                            exc.__cause__,
+                        )
+                    continue
                 self._on_error(exc)
                 self._stop.wait(self._backoff_s)
                 continue

@@ -1,11 +1,15 @@
 """Real-time scheduling of the cycle threads: what is asked, what the kernel says it got."""
 
 import os
+import socket
 import threading
+import time
 
 import can
 import pytest
 
+from spheroplat_ros.cli.demo import free_udp_port
+from spheroplat_ros.core.can.can_bus import is_foreign_datagram, open_bus
 from spheroplat_ros.core.realtime import (
     BACKGROUND_PRIORITY,
     RealtimeThread,
@@ -144,3 +148,33 @@ def test_freezing_the_heap_collects_garbage_first_then_keeps_live_objects_out_of
     finally:
         gc.unfreeze()
     assert kept[-1] == {'i': 19_999}
+
+
+def test_a_datagram_that_is_no_frame_is_dropped_and_the_bus_read_on():
+    # On python-can's udp_multicast bus, another program's datagram on the port (seen: a
+    # DDS participant's discovery announcements) is no frame: the reader drops it and
+    # reads on at once, and never takes it for the bus failing (which latches BUS_DOWN
+    # in the driver, and held the simulated drives back 50 ms: three SYNCs unanswered).
+    port = free_udp_port()
+    bus = open_bus('udp_multicast', f'239.74.163.9:{port}')
+    sender = open_bus('udp_multicast', f'239.74.163.9:{port}')
+    frames, errors = [], []
+    reader = ReceiveThread(bus, frames.append, errors.append, 'foreign-test', 0, poll_s=0.01)
+    reader.start()
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as foreign:
+            foreign.sendto(b'RTPS\x02\x03\x01\x0f not a frame', ('127.0.0.1', port))
+        deadline = time.monotonic() + 10.0
+        while reader.foreign_datagrams == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        sender.send(can.Message(arbitration_id=0x080, data=b'', is_extended_id=False))
+        while not frames and time.monotonic() < deadline:
+            time.sleep(0.01)
+    finally:
+        reader.stop()
+        bus.shutdown()
+        sender.shutdown()
+    assert reader.foreign_datagrams == 1
+    assert errors == []
+    assert [f.arbitration_id for f in frames] == [0x080]
+    assert is_foreign_datagram(can.CanOperationError('x')) is False  # no cause: the bus

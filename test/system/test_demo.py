@@ -8,6 +8,7 @@ platform's own supervision (no fault, no recovery)."""
 import itertools
 import json
 import re
+import socket
 import subprocess
 import sys
 
@@ -16,6 +17,7 @@ import numpy as np
 import pytest
 
 from spheroplat_ros.chain import CHAIN
+from spheroplat_ros.cli import demo
 from spheroplat_ros.core.can.can_log import read_can_log
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.motion.joint_scaling import JointScaling
@@ -54,6 +56,17 @@ def demo_run(tmp_path_factory):
         hog.wait()
     assert result.returncode == 0, result.stdout + result.stderr
     return RunFolder(out, create=False), result
+
+
+def test_the_bus_port_is_free_and_below_every_dds_port():
+    # DDS's default port mapping: 7400 + 250 x domain + offset. A demo bus on such a port
+    # heard a participant's discovery announcements as CAN frames (cli/demo.UDP_PORTS).
+    ports = {demo.free_udp_port() for _ in range(20)}
+    assert all(1024 < port < 7400 for port in ports), ports
+    assert len(ports) > 1  # picked at random: two runs side by side rarely try the same
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as held:
+        held.bind(('', demo.UDP_PORTS.start))
+        assert demo.UDP_PORTS.start not in {demo.free_udp_port() for _ in range(200)}
 
 
 def test_the_demo_says_which_bus_and_where_the_run_folder_is(demo_run):

@@ -105,6 +105,24 @@ UDP_MULTICAST = 'udp_multicast'
 UDP_DEFAULT_PORT = 43113
 
 
+def is_foreign_datagram(exc: BaseException) -> bool:
+    """Whether a receive error is a datagram that is not a frame, the bus itself fine.
+
+    python-can's udp_multicast raises ``CanOperationError('could not unpack received
+    message')``, from the decoding error, for any datagram on its port that is not one
+    of its frames: another program's traffic on that port (seen: a DDS participant's
+    discovery announcements, every 3 s). A reader counts it and reads on, as a CAN
+    controller drops a frame it cannot receive; a socket error (the interface gone) has
+    an ``OSError`` behind it, or none.
+    """
+    cause = exc.__cause__
+    return (
+        isinstance(exc, can.CanOperationError)
+        and cause is not None
+        and not isinstance(cause, OSError)
+    )
+
+
 def split_udp_channel(channel: str) -> tuple[str, int]:
     """(multicast group, port) of a ``udp_multicast`` channel ``GROUP[:PORT]``."""
     group, _, port_text = channel.partition(':')

@@ -17,6 +17,7 @@ from typing import Any
 
 import can
 
+from spheroplat_ros.core.can.can_bus import is_foreign_datagram
 from spheroplat_ros.core.can.frame_time import arrival_time
 from spheroplat_ros.core.motion.kinematics import ACTIVE_JOINTS
 from spheroplat_ros.core.realtime import RealtimeGrant, RealtimeThread
@@ -74,6 +75,8 @@ class SimulatedDrives:
         #: The time base of the frames' timestamps (python-can: Unix time, s).
         self.wall_clock = wall_clock
         self._handled_at = -math.inf  # clock time of the last frame handled
+        #: datagrams that were no CAN frame (``can_bus.is_foreign_datagram``), dropped
+        self.foreign_datagrams = 0
         self.drives: dict[str, SimulatedDrive] = {}
         for config in configs:
             if any(d.node_id == config.node_id for d in self.drives.values()):
@@ -156,6 +159,15 @@ class SimulatedDrives:
             try:
                 msg = self.bus.recv(timeout=wait)
             except can.CanError as exc:
+                if is_foreign_datagram(exc):  # not a frame: dropped, the bus is fine
+                    self.foreign_datagrams += 1
+                    if self.foreign_datagrams in (1, 10, 100, 1000):
+                        logger.warning(
+                            'not a CAN frame, dropped (%d so far): %s',
+                            self.foreign_datagrams,
+                            exc.__cause__,
+                        )
+                    continue
                 logger.error('bus receive failed: %s', exc)
                 self._stop.wait(max_wait)
                 continue

@@ -1,17 +1,17 @@
 """Opening the platform's bus: python-can's udp_multicast between processes, by GROUP:PORT."""
 
-import socket
-
 import can
 import pytest
 
+from spheroplat_ros.cli.demo import free_udp_port
 from spheroplat_ros.core.can.can_bus import bus_arguments, open_bus, split_udp_channel
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind(('', 0))
-        return probe.getsockname()[1]
+def _free_port(not_this: int = 0) -> int:
+    """A free port below DDS's (the demo's choice: cli/demo.py UDP_PORTS), not ``not_this``."""
+    while (port := free_udp_port()) == not_this:
+        pass
+    return port
 
 
 @pytest.mark.parametrize(
@@ -38,7 +38,8 @@ def test_the_group_alone_takes_python_cans_default_port():
 
 
 def test_two_processes_worth_of_buses_on_one_port_hear_each_other_and_not_another_port():
-    port, other = _free_port(), _free_port()
+    port = _free_port()
+    other = _free_port(not_this=port)
     a = open_bus('udp_multicast', f'239.74.163.9:{port}', receive_own_messages=True)
     b = open_bus('udp_multicast', f'239.74.163.9:{port}')
     c = open_bus('udp_multicast', f'239.74.163.9:{other}')
