@@ -43,7 +43,7 @@ from typing import Self
 
 import can
 
-from spheroplat_ros.core.can.can_bus import is_foreign_datagram
+from spheroplat_ros.core.can.can_bus import ForeignDatagrams
 from spheroplat_ros.core.parameters import ParameterSpec
 
 logger = logging.getLogger(__name__)
@@ -297,7 +297,7 @@ class ReceiveThread(RealtimeLoop):
         self._poll_s = poll_s
         self._backoff_s = error_backoff_s
         #: datagrams that were no CAN frame (``can_bus.is_foreign_datagram``), dropped
-        self.foreign_datagrams = 0
+        self.foreign = ForeignDatagrams(name)
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -306,15 +306,7 @@ class ReceiveThread(RealtimeLoop):
             except (can.CanError, OSError, ValueError) as exc:
                 if self._stop.is_set():
                     return
-                if is_foreign_datagram(exc):  # not a frame: dropped, the bus is fine
-                    self.foreign_datagrams += 1
-                    if self.foreign_datagrams in (1, 10, 100, 1000):
-                        logger.warning(
-                            '%s: not a CAN frame, dropped (%d so far): %s',
-                            self.thread.name,
-                            self.foreign_datagrams,
-                            exc.__cause__,
-                        )
+                if self.foreign.dropped(exc):  # not a frame: the bus is fine
                     continue
                 self._on_error(exc)
                 self._stop.wait(self._backoff_s)

@@ -163,9 +163,11 @@ def test_a_datagram_that_is_no_frame_is_dropped_and_the_bus_read_on():
     reader.start()
     try:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as foreign:
-            foreign.sendto(b'RTPS\x02\x03\x01\x0f not a frame', ('127.0.0.1', port))
+            # To the group: every socket on it gets it (a unicast one only one of them).
+            foreign.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 1)
+            foreign.sendto(b'RTPS\x02\x03\x01\x0f not a frame', ('239.74.163.9', port))
         deadline = time.monotonic() + 10.0
-        while reader.foreign_datagrams == 0 and time.monotonic() < deadline:
+        while reader.foreign.count == 0 and time.monotonic() < deadline:
             time.sleep(0.01)
         sender.send(can.Message(arbitration_id=0x080, data=b'', is_extended_id=False))
         while not frames and time.monotonic() < deadline:
@@ -174,7 +176,7 @@ def test_a_datagram_that_is_no_frame_is_dropped_and_the_bus_read_on():
         reader.stop()
         bus.shutdown()
         sender.shutdown()
-    assert reader.foreign_datagrams == 1
+    assert reader.foreign.count == 1
     assert errors == []
     assert [f.arbitration_id for f in frames] == [0x080]
     assert is_foreign_datagram(can.CanOperationError('x')) is False  # no cause: the bus

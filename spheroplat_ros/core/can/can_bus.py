@@ -26,12 +26,15 @@ ValueError: udp_multicast channel '239.74.163.1:0': the port must be 1..65535
 from __future__ import annotations
 
 import ipaddress
+import logging
 from typing import Any
 
 import can
 
 from spheroplat_ros.core.can.canopen_ids import NODE_ID_MAX, NODE_ID_MIN
 from spheroplat_ros.core.parameters import ParameterSpec
+
+logger = logging.getLogger(__name__)
 
 #: ``can.interface`` and ``can.channel``: the bus every node and tool opens (read-only).
 CAN_BUS_PARAMETERS: tuple[ParameterSpec, ...] = (
@@ -121,6 +124,28 @@ def is_foreign_datagram(exc: BaseException) -> bool:
         and cause is not None
         and not isinstance(cause, OSError)
     )
+
+
+class ForeignDatagrams:
+    """Counts the datagrams a reader dropped as no frame, saying so at 1, 10, 100, 1000."""
+
+    def __init__(self, reader: str) -> None:
+        self.reader = reader  #: who reads the bus, for the warning
+        self.count = 0
+
+    def dropped(self, exc: BaseException) -> bool:
+        """Count ``exc`` and return True if it is a foreign datagram (read on), else False."""
+        if not is_foreign_datagram(exc):
+            return False
+        self.count += 1
+        if self.count in (1, 10, 100, 1000):
+            logger.warning(
+                '%s: not a CAN frame, dropped (%d so far): %s',
+                self.reader,
+                self.count,
+                exc.__cause__,
+            )
+        return True
 
 
 def split_udp_channel(channel: str) -> tuple[str, int]:

@@ -17,7 +17,7 @@ from typing import Any
 
 import can
 
-from spheroplat_ros.core.can.can_bus import is_foreign_datagram
+from spheroplat_ros.core.can.can_bus import ForeignDatagrams
 from spheroplat_ros.core.can.frame_time import arrival_time
 from spheroplat_ros.core.motion.kinematics import ACTIVE_JOINTS
 from spheroplat_ros.core.realtime import RealtimeGrant, RealtimeThread
@@ -76,7 +76,7 @@ class SimulatedDrives:
         self.wall_clock = wall_clock
         self._handled_at = -math.inf  # clock time of the last frame handled
         #: datagrams that were no CAN frame (``can_bus.is_foreign_datagram``), dropped
-        self.foreign_datagrams = 0
+        self.foreign = ForeignDatagrams('simulated drives')
         self.drives: dict[str, SimulatedDrive] = {}
         for config in configs:
             if any(d.node_id == config.node_id for d in self.drives.values()):
@@ -159,14 +159,7 @@ class SimulatedDrives:
             try:
                 msg = self.bus.recv(timeout=wait)
             except can.CanError as exc:
-                if is_foreign_datagram(exc):  # not a frame: dropped, the bus is fine
-                    self.foreign_datagrams += 1
-                    if self.foreign_datagrams in (1, 10, 100, 1000):
-                        logger.warning(
-                            'not a CAN frame, dropped (%d so far): %s',
-                            self.foreign_datagrams,
-                            exc.__cause__,
-                        )
+                if self.foreign.dropped(exc):  # not a frame: the bus is fine
                     continue
                 logger.error('bus receive failed: %s', exc)
                 self._stop.wait(max_wait)
