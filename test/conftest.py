@@ -1,6 +1,7 @@
 """Shared test set-up: DDS on loopback, a ROS domain per process group, helpers."""
 
 import itertools
+import math
 import os
 from pathlib import Path
 
@@ -40,10 +41,21 @@ VM_NORMAL_SCHEDULING = ['-p', 'rt.priority:=0']
 VM_CYCLE = 0.05
 
 
+def vm_supervision_cycles(cycle_s: float) -> int:
+    """Cycles without TPDO1, or without a SYNC read in time, that the VM's driver allows.
+
+    The heartbeat timeout's 9 s. At 30 cycles (3 s at 100 ms) a fresh-clone chain test
+    on a quiet host faulted: the driver read SYNCs more than a cycle late for 3.0 s on
+    end (199 late in all), its emulated cores shared with four nodes. Timing in the VM
+    is not the behaviour under test (docs/realtime.md); the rules are tested on the host.
+    """
+    return math.ceil(9.0 / cycle_s)
+
+
 def vm_can_timing(cycle_s: float = VM_CYCLE) -> list[str]:
     """The VM's CAN timing, for the driver, the simulated drives and the state node.
 
-    A ``cycle_s`` cycle, 30 cycles without TPDO1, 3 s heartbeats (lost after 9 s), 10x
+    A ``cycle_s`` cycle, 9 s without TPDO1 or a timely SYNC, 3 s heartbeats (lost after 9 s), 10x
     the shipped following-error windows, patient SDO. Measured in the VM at a 50 ms
     cycle, the driver alone takes about half a virtual core and the simulated drives a
     fifth (Python there is ~15x slower), on a host whose other work the VM's virtual
@@ -56,7 +68,7 @@ def vm_can_timing(cycle_s: float = VM_CYCLE) -> list[str]:
         '-p',
         f'can.cycle_period:={cycle_s}',
         '-p',
-        'can.tpdo_missing_cycles:=30',
+        f'can.tpdo_missing_cycles:={vm_supervision_cycles(cycle_s)}',
         '-p',
         'can.master_heartbeat_period:=3.0',
         '-p',
