@@ -309,6 +309,14 @@ OFFERED_LABELS = {
     State.PRIMARY_STATE_ACTIVE: {'deactivate', 'shutdown'},
     State.PRIMARY_STATE_FINALIZED: set(),
 }
+#: (primary state, the transition that leaves it) from unconfigured to finalized: every
+#: primary state once, in the order a node goes through them.
+THROUGH_EVERY_STATE = [
+    (State.PRIMARY_STATE_UNCONFIGURED, Transition.TRANSITION_CONFIGURE),
+    (State.PRIMARY_STATE_INACTIVE, Transition.TRANSITION_ACTIVATE),
+    (State.PRIMARY_STATE_ACTIVE, Transition.TRANSITION_ACTIVE_SHUTDOWN),
+    (State.PRIMARY_STATE_FINALIZED, None),
+]
 LABELS = {'configure', 'cleanup', 'activate', 'deactivate', 'shutdown'}
 FOREIGN_LABELS = ['ACTIVATE', 'unconfigured_shutdown', 'on_configure', 'x' * 1000, 'ü', ' ']
 
@@ -332,13 +340,7 @@ def test_every_transition_a_state_does_not_offer_is_refused_and_the_node_lives_o
     # rclpy 7.1.6 raised out of the service callback for any of these, which ended the
     # spin (nodes/lifecycle_guard.py): every id 0..255 and label, in every primary state.
     h = harness
-    path = [
-        (State.PRIMARY_STATE_UNCONFIGURED, Transition.TRANSITION_CONFIGURE),
-        (State.PRIMARY_STATE_INACTIVE, Transition.TRANSITION_ACTIVATE),
-        (State.PRIMARY_STATE_ACTIVE, Transition.TRANSITION_ACTIVE_SHUTDOWN),
-        (State.PRIMARY_STATE_FINALIZED, None),
-    ]
-    for state, onward in path:
+    for state, onward in THROUGH_EVERY_STATE:
         assert h.state() == state
         invalid = [Transition(id=i) for i in range(256) if i not in OFFERED[state]]
         invalid += [Transition(label=t) for t in sorted(LABELS - OFFERED_LABELS[state])]

@@ -19,7 +19,7 @@ from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-from test_driver_node import DEADLINE, Harness, activate
+from test_driver_node import DEADLINE, THROUGH_EVERY_STATE, Harness, activate
 
 from spheroplat_ros.core.can.cia402 import Cia402State
 from spheroplat_ros.core.can.pdo import decode_rpdo1
@@ -336,13 +336,7 @@ def test_the_services_answer_in_every_lifecycle_state_even_all_at_once(context):
             assert h.node.master.faults == ()
 
     try:
-        path = [
-            (State.PRIMARY_STATE_UNCONFIGURED, Transition.TRANSITION_CONFIGURE),
-            (State.PRIMARY_STATE_INACTIVE, Transition.TRANSITION_ACTIVATE),
-            (State.PRIMARY_STATE_ACTIVE, Transition.TRANSITION_ACTIVE_SHUTDOWN),
-            (State.PRIMARY_STATE_FINALIZED, None),
-        ]
-        for state, onward in path:
+        for state, onward in THROUGH_EVERY_STATE:
             assert h.state() == state
             answers_every_call(state)
             many = ['driver/halt'] * MANY_HALTS + ['driver/recover'] * MANY_RECOVERS
