@@ -250,7 +250,6 @@ class DemoRun(DemoOperator):
     def __init__(
         self, folder: Any, params: dict[str, Any], demo_bus: DemoBus, motion: Any
     ) -> None:
-        import numpy as np
         import rclpy
 
         from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
@@ -304,15 +303,7 @@ class DemoRun(DemoOperator):
         )
         self.cueing = CueingNode(**ctx)
         # The drive starts once the platform is enabled (see wait_until_ready).
-        sample_period = float(np.median(np.diff(motion.time))) if motion.time.size > 1 else 0.01
-        self.drive = DrivePublisherNode(
-            motion.time,
-            motion.specific_force,
-            motion.angular_velocity,
-            start_time_unix_s=math.inf,
-            period_s=min(max(sample_period, 0.002), 0.02),
-            **ctx,
-        )
+        self.drive = DrivePublisherNode.held_for(motion, **ctx)
         # The demo's operator: asks the driver to recover after a fault (driver/recover).
         from std_srvs.srv import Trigger
 

@@ -41,7 +41,6 @@ class ProcessDemoRun(DemoOperator):
     """The chain as processes, the drive and the operator in this one."""
 
     def __init__(self, folder: Any, params: dict[str, Any], demo_bus: Any, motion: Any) -> None:
-        import numpy as np
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import SingleThreadedExecutor
@@ -65,15 +64,7 @@ class ProcessDemoRun(DemoOperator):
         rclpy.init(
             context=self.context, args=['spheroplat_demo', '--ros-args', '--log-level', 'warn']
         )
-        sample_period = float(np.median(np.diff(motion.time))) if motion.time.size > 1 else 0.01
-        self.drive = DrivePublisherNode(
-            motion.time,
-            motion.specific_force,
-            motion.angular_velocity,
-            start_time_unix_s=math.inf,
-            period_s=min(max(sample_period, 0.002), 0.02),
-            context=self.context,
-        )
+        self.drive = DrivePublisherNode.held_for(motion, context=self.context)
         self.operator = rclpy.create_node('demo_operator', context=self.context)
         self.recover_client = self.operator.create_client(Trigger, 'driver/recover')
         self.max_recoveries = int(params['demo.max_recoveries'])

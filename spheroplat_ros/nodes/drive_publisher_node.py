@@ -12,6 +12,7 @@ state and recorder nodes. The timer only looks up which samples are due.
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -59,6 +60,25 @@ class DrivePublisherNode(Node):
         self.published = 0
         self._publisher = self.create_publisher(Imu, 'vehicle/imu', 100)
         self._timer = self.create_timer(period_s, self._publish_due)
+
+    @classmethod
+    def held_for(cls, motion: Any, **kwargs: Any) -> DrivePublisherNode:
+        """Return a publisher of ``motion`` held until :attr:`start_time_unix_s` is set.
+
+        ``motion`` has ``time``, ``specific_force`` and ``angular_velocity``; the timer
+        checks at the drive's own sample period, within 2 to 20 ms. The demo's: it
+        starts the drive once the platform is enabled.
+        """
+        times = np.asarray(motion.time, dtype=np.float64)
+        sample_period = float(np.median(np.diff(times))) if times.size > 1 else 0.01
+        return cls(
+            times,
+            motion.specific_force,
+            motion.angular_velocity,
+            start_time_unix_s=math.inf,
+            period_s=min(max(sample_period, 0.002), 0.02),
+            **kwargs,
+        )
 
     @property
     def duration_s(self) -> float:
