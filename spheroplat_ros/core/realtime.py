@@ -17,7 +17,8 @@ says so and why, for one warning line in the node's log.
 
 :class:`RealtimeThread` is a daemon thread that does this first thing in ``run()``, and
 :class:`RealtimeLoop` a loop on one (the CAN receive loop on it is
-:class:`spheroplat_ros.core.can.receive_thread.ReceiveThread`).
+:class:`spheroplat_ros.core.can.receive_thread.ReceiveThread`); :class:`PeriodicLoop`
+calls a function at fixed deadlines on one (the cueing's setpoint output).
 
 >>> grant = RealtimeGrant('drive-cycle', 50, 'SCHED_OTHER', 0, False,
 ...                       'SCHED_FIFO 50 refused: Operation not permitted')
@@ -37,6 +38,7 @@ import logging
 import os
 import sys
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Self
@@ -194,16 +196,71 @@ def freeze_heap() -> int:
 def make_process_realtime(
     cycle_priority: int, executor_priority: int = BACKGROUND_PRIORITY
 ) -> RealtimeGrant:
-    """In a node's ``main()``: the calling thread at SCHED_FIFO ``executor_priority``.
+    """In a node's ``main()``: the process's ordinary threads at SCHED_FIFO ``executor_priority``.
 
-    Threads it starts afterwards (the executor's) inherit the policy (POSIX threads'
-    default, PTHREAD_INHERIT_SCHED). ``cycle_priority`` 0 (``rt.priority`` off) asks for
-    nothing; the executor stays below the cycle threads. Only for a process of its own:
-    a test's process keeps normal scheduling.
+    The calling thread, and every thread of the process still under normal scheduling
+    (:func:`raise_other_threads`): Fast DDS's receive, event and publishing threads,
+    which building the node started. Threads started afterwards (the executor's)
+    inherit the policy (POSIX threads' default, PTHREAD_INHERIT_SCHED).
+    ``cycle_priority`` 0 (``rt.priority`` off) asks for nothing; the rest stays below
+    the cycle threads. Only for a process of its own: a test's process keeps normal
+    scheduling.
     """
     if cycle_priority and executor_priority >= cycle_priority:
         executor_priority = max(cycle_priority - 1, 0)
-    return make_current_thread_realtime(executor_priority if cycle_priority else 0)
+    grant = make_current_thread_realtime(executor_priority if cycle_priority else 0)
+    if grant.realtime:
+        raise_other_threads(grant.priority)
+    return grant
+
+
+def raise_other_threads(priority: int) -> int:
+    """Put every thread of this process under normal scheduling at SCHED_FIFO ``priority``.
+
+    Return how many. Linux schedules threads: a thread started before the process asked
+    for real time keeps normal scheduling. Fast DDS starts its threads when the node is
+    built, so the driver's setpoints arrived through a receive thread that any busy
+    process could keep off the CPU (seen: "no setpoint for 0.100 s" mid-drive in 2 of
+    3 loaded benches), and the state node's joint states left through such a sending
+    thread (holes in the recording). Threads already real-time (the cycle's) keep their
+    priority.
+    """
+    raised = 0
+    for entry in os.listdir('/proc/self/task'):
+        tid = int(entry)
+        try:
+            if os.sched_getscheduler(tid) != os.SCHED_OTHER:
+                continue
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+            raised += 1
+        except OSError:  # ended meanwhile, or refused: it keeps what it has
+            continue
+    return raised
+
+
+#: Nice value of a process that only watches the cycle (the recorder). It stays under
+#: normal scheduling, so it never delays a real-time thread, but the kernel's fair
+#: scheduler weights it about 9 times a nice-0 process (each step is about 1.25 times):
+#: beside a busy loop it gets the CPU it needs without a real-time level of its own.
+#: Under SCHED_FIFO 1, it kept the drivers' lower-priority threads off the CPU and the
+#: drives were quick-stopped (TPDO1 missing, in the loaded bench).
+OBSERVER_NICENESS = -10
+
+
+def favour_current_thread(niceness: int = OBSERVER_NICENESS) -> str:
+    """Set the calling thread's nice value to ``niceness``; return the line to log.
+
+    In Linux the nice value is per thread and threads created later inherit it: call
+    it before the process starts its other threads (rclpy's, Fast DDS's, python-can's).
+    Refused (no ``CAP_SYS_NICE``), the thread keeps its niceness, and the line says so.
+    """
+    name = threading.current_thread().name
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, niceness)  # 0: the calling thread (Linux)
+    except (OSError, AttributeError) as exc:
+        reason = getattr(exc, 'strerror', None) or str(exc)
+        return f'{name}: nice {niceness} refused ({reason}); it may lose messages under load'
+    return f'{name}: nice {os.getpriority(os.PRIO_PROCESS, 0)}, normal scheduling'
 
 
 def current_policy() -> tuple[str, int]:
@@ -267,3 +324,40 @@ class RealtimeLoop:
         self._stop.set()
         if self.thread.is_alive() and self.thread is not threading.current_thread():
             self.thread.join(timeout)
+
+
+class PeriodicLoop(RealtimeLoop):
+    """Call ``body`` every ``period_s`` s, to absolute deadlines, on a real-time thread.
+
+    Small lateness does not accumulate (the next deadline is a period after the last
+    one, not after the call's end); after a call that ends past its next deadline, the
+    deadlines restart at once from now, with no burst of calls to catch up: ``body``
+    does what a late call owes (the cueing publishes the periods it missed on its own
+    grid). An exception out of ``body`` is logged with its traceback and ends the loop
+    (:attr:`error` holds it; the owner reports it): a body that failed once is not
+    called again on a person's platform.
+    """
+
+    def __init__(
+        self, body: Callable[[], None], period_s: float, name: str, priority: int
+    ) -> None:
+        if not period_s > 0.0:
+            raise ValueError(f'{name}: the period must be > 0 s, not {period_s}')
+        super().__init__(name, priority)
+        self._body = body
+        self.period_s = period_s
+        self.error: BaseException | None = None  #: what ended the loop, if anything did
+
+    def _run(self) -> None:
+        deadline = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                self._body()
+            except Exception as exc:  # the loop's owner reports it; the thread ends
+                self.error = exc
+                logger.exception('%s stopped: its body raised', self.thread.name)
+                return
+            deadline += self.period_s
+            now = time.monotonic()
+            deadline = max(deadline, now)
+            self._stop.wait(deadline - now)

@@ -14,7 +14,13 @@ Inputs (each optional and remappable; the first fresh one in this order is used)
 Output: ``platform/setpoint`` (sensor_msgs/JointState), names ``["yaw", "crank"]``,
 position (rad) and velocity (rad/s), at ``cueing.output_rate`` (default 250 Hz; 1 kHz
 works) whatever the input rate: one message per period, stamped with its period's time
-on the node's clock (a late timer callback publishes the periods it missed).
+on the node's clock (a late wake-up publishes the periods it missed). The output runs on
+a thread of its own (``cueing-output``, :class:`~spheroplat_ros.core.realtime.PeriodicLoop`)
+at SCHED_FIFO ``rt.priority`` where the OS permits, never on the executor: beside a busy
+process the executor's timer was held off for more than ``driver.setpoint_timeout``
+(0.1 s) twice in a 60 s demo, and the driver ramped the chair to neutral mid-drive. The
+executor's callbacks (inputs, parameters, diagnostics) share the cueing core with it
+under one lock.
 ``/diagnostics`` (every second): setpoints published, of them published late, the
 readers platform/setpoint has matched, and the input in use.
 
@@ -31,7 +37,9 @@ read-only here (shared with the driver).
 
 from __future__ import annotations
 
+import copy
 import math
+import threading
 from collections.abc import Mapping
 from typing import Any
 
@@ -64,9 +72,10 @@ from spheroplat_ros.core.cueing.washout import (
 from spheroplat_ros.core.motion.kinematics import ACTIVE_JOINTS, GEOMETRY_PARAMETERS
 from spheroplat_ros.core.motion.limits import JOINT_LIMIT_PARAMETERS
 from spheroplat_ros.core.parameters import by_name
+from spheroplat_ros.core.realtime import RT_PARAMETERS, PeriodicLoop
 from spheroplat_ros.nodes import logging_bridge
 from spheroplat_ros.nodes.parameters import check, declare, guard_parameter_services
-from spheroplat_ros.nodes.realtime_log import enable_stack_dump, freeze_start_up
+from spheroplat_ros.nodes.realtime_log import enable_stack_dump, freeze_start_up, log_grant
 from spheroplat_ros.nodes.shutdown import init_node_process, quiet_at_shutdown
 
 #: Input topics in priority order.
@@ -74,8 +83,12 @@ SOURCES = ('imu', 'accel', 'odom')
 #: Longest lag (s) one timer callback catches up with; past it the grid restarts at now.
 MAX_CATCH_UP = 1.0
 #: Parameters the cueing reads, by name: the platform's geometry and joint limits
-#: (read-only, shared with the driver) and its own.
-PARAMETERS = by_name((*GEOMETRY_PARAMETERS, *JOINT_LIMIT_PARAMETERS, *CUEING_PARAMETERS))
+#: (read-only, shared with the driver), the output thread's scheduling, and its own.
+PARAMETERS = by_name(
+    (*GEOMETRY_PARAMETERS, *JOINT_LIMIT_PARAMETERS, *RT_PARAMETERS, *CUEING_PARAMETERS)
+)
+#: The name of the thread that publishes the setpoints (its line in the node's log).
+OUTPUT_THREAD = 'cueing-output'
 #: s between this node's /diagnostics messages.
 DIAGNOSTICS_PERIOD = 1.0
 #: The /diagnostics key of how many readers platform/setpoint has matched.
@@ -106,6 +119,10 @@ class CueingNode(Node):
         self._odometry_time: float | None = None
         self._last_seen: dict[str, float] = {}
         self._pending: CueingConfig | None = None
+        # The cueing core, shared by the output thread (step) and the executor (submit,
+        # reconfigure, diagnostics): one at a time.
+        self._core_lock = threading.Lock()
+        self._output_lock = threading.Lock()  # the setpoint grid (_publish_due)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
 
@@ -116,11 +133,14 @@ class CueingNode(Node):
         )
         self.create_subscription(Odometry, 'vehicle/odom', self._on_odom, qos_profile_sensor_data)
         self._next_time: int | None = None  # ns on the node's clock
-        self._timer = self.create_timer(config.dt, self._on_timer)
         self.published = 0  #: setpoints published
-        self.caught_up = 0  #: of them, published late by a callback that caught up
+        self.caught_up = 0  #: of them, published late by a wake-up that caught up
         self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
+        self._output = PeriodicLoop(
+            self._publish_due, config.dt, OUTPUT_THREAD, int(params['rt.priority'])
+        ).start()
+        log_grant(self.get_logger(), self._output.grant, OUTPUT_THREAD)
         self.get_logger().info(
             f'cueing ({config.algorithm}) in {config.mode} mode, {config.input_convention} '
             'input, setpoints at '
@@ -153,7 +173,8 @@ class CueingNode(Node):
 
     def _apply_parameters(self, parameters: list[Parameter]) -> None:
         if self._pending is not None:
-            self._washout.reconfigure(self._pending)
+            with self._core_lock:
+                self._washout.reconfigure(self._pending)
             self._pending = None
             self.get_logger().info(
                 'cueing reconfigured: ' + ', '.join(f'{p.name}={p.value}' for p in parameters)
@@ -174,7 +195,8 @@ class CueingNode(Node):
         return True
 
     def _submit(self, sample: VehicleSample, source: str) -> None:
-        reason = self._washout.submit(sample)
+        with self._core_lock:
+            reason = self._washout.submit(sample)
         if reason is not None:
             self.get_logger().warning(
                 f'vehicle/{source} refused: {reason}', throttle_duration_sec=1.0
@@ -218,39 +240,41 @@ class CueingNode(Node):
 
     # ------------------------------------------------------------------ output
     @quiet_at_shutdown
-    def _on_timer(self) -> None:
+    def _publish_due(self) -> None:
         """Step the cueing for every period due by now and publish each setpoint.
 
-        The setpoints sample one trajectory on a fixed grid (the period of
-        ``cueing.output_rate``), each stamped with its grid time: a late timer callback
-        publishes the periods it missed (up to :data:`MAX_CATCH_UP` s), so the cueing's
-        time keeps up with the clock and every message is exactly one period after the
-        previous one.
+        Called by the output thread every period. The setpoints sample one trajectory
+        on a fixed grid (the period of ``cueing.output_rate``), each stamped with its
+        grid time: a late wake-up publishes the periods it missed (up to
+        :data:`MAX_CATCH_UP` s), so the cueing's time keeps up with the clock and every
+        message is exactly one period after the previous one.
         """
-        period = round(1e9 * self._washout.config.dt)  # ns: integer time, no float drift
-        now = self.get_clock().now().nanoseconds
-        if self._next_time is None or now - self._next_time > MAX_CATCH_UP * 1e9:
-            if self._next_time is not None:
-                self.get_logger().warning(
-                    f'cueing fell {(now - self._next_time) * 1e-9:.3f} s behind the clock: '
-                    'skipping',
-                    throttle_duration_sec=1.0,
-                )
-            self._next_time = now
-        steps = 0
-        while self._next_time <= now + period // 2:
-            t = self._next_time
-            out = self._washout.step(t * 1e-9)
-            message = JointState()
-            message.header.stamp = Time(nanoseconds=t).to_msg()
-            message.name = list(ACTIVE_JOINTS)
-            message.position = [out.yaw.position, out.crank.position]
-            message.velocity = [out.yaw.velocity, out.crank.velocity]
-            self._publisher.publish(message)
-            self.published += 1
-            self._next_time = t + period
-            steps += 1
-        self.caught_up += max(steps - 1, 0)
+        with self._output_lock:  # one caller at a time (the thread; a test's call)
+            period = round(1e9 * self._washout.config.dt)  # ns: integer time, no float drift
+            now = self.get_clock().now().nanoseconds
+            if self._next_time is None or now - self._next_time > MAX_CATCH_UP * 1e9:
+                if self._next_time is not None:
+                    self.get_logger().warning(
+                        f'cueing fell {(now - self._next_time) * 1e-9:.3f} s behind the clock: '
+                        'skipping',
+                        throttle_duration_sec=1.0,
+                    )
+                self._next_time = now
+            steps = 0
+            while self._next_time <= now + period // 2:
+                t = self._next_time
+                with self._core_lock:
+                    out = self._washout.step(t * 1e-9)
+                message = JointState()
+                message.header.stamp = Time(nanoseconds=t).to_msg()
+                message.name = list(ACTIVE_JOINTS)
+                message.position = [out.yaw.position, out.crank.position]
+                message.velocity = [out.yaw.velocity, out.crank.velocity]
+                self._publisher.publish(message)
+                self.published += 1
+                self._next_time = t + period
+                steps += 1
+            self.caught_up += max(steps - 1, 0)
 
     @quiet_at_shutdown
     def _publish_diagnostics(self) -> None:
@@ -266,6 +290,9 @@ class CueingNode(Node):
         status.message = (
             f'following vehicle/{fresh[0]}' if fresh else 'no fresh input: returning to neutral'
         )
+        if self._output.error is not None:
+            status.level = DiagnosticStatus.ERROR
+            status.message = f'no setpoints: the output stopped: {self._output.error!r}'
         status.values = [
             KeyValue(key='setpoints published', value=str(self.published)),
             KeyValue(key='published late (caught up)', value=str(self.caught_up)),
@@ -273,7 +300,8 @@ class CueingNode(Node):
             KeyValue(key='cueing algorithm', value=self._washout.config.algorithm),
         ]
         if isinstance(self._washout, ModelPredictiveCueing):
-            stats = self._washout.stats
+            with self._core_lock:
+                stats = copy.copy(self._washout.stats)
             status.values += [
                 KeyValue(key=MPC_SOLVES, value=str(stats.solves)),
                 KeyValue(key=MPC_FALLBACKS, value=str(stats.fallbacks)),
@@ -281,7 +309,7 @@ class CueingNode(Node):
                 KeyValue(key='MPC last status', value=stats.last_status),
             ]
             if stats.fallbacks:
-                status.level = DiagnosticStatus.WARN
+                status.level = max(status.level, DiagnosticStatus.WARN)
                 status.message += f'; {stats.fallbacks} MPC solves fell back to the washout'
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
@@ -293,7 +321,8 @@ class CueingNode(Node):
         return self._washout
 
     def destroy_node(self) -> None:
-        """Stop forwarding the core's log records here, then destroy the node."""
+        """Stop the output thread and the core's log forwarding, then destroy the node."""
+        self._output.stop()
         logging_bridge.remove(self)
         super().destroy_node()
 
@@ -301,8 +330,9 @@ class CueingNode(Node):
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run spheroplat_ros cueing``.
 
-    Spun by ``rclpy.experimental.EventsExecutor``: at a 1 kHz output it costs half the
-    CPU of the default SingleThreadedExecutor for the same setpoints
+    The setpoints go out from the node's own output thread; the inputs, parameters and
+    diagnostics are spun by ``rclpy.experimental.EventsExecutor``, which costs half the
+    CPU of the default SingleThreadedExecutor for the same callbacks
     (``bench/bench_cueing.py``; docs/cueing.md has the numbers).
     """
     init_node_process(args)  # nodes/shutdown: rclpy's signal handlers off

@@ -1,14 +1,17 @@
 """Real-time scheduling of the cycle threads: what is asked, what the kernel says it got."""
 
+import os
 import threading
 
 import pytest
 
 from spheroplat_ros.core.realtime import (
     BACKGROUND_PRIORITY,
+    PeriodicLoop,
     RealtimeThread,
     check_priority,
     current_policy,
+    favour_current_thread,
     freeze_heap,
 )
 
@@ -91,3 +94,77 @@ def test_freezing_the_heap_collects_garbage_first_then_keeps_live_objects_out_of
     finally:
         gc.unfreeze()
     assert kept[-1] == {'i': 19_999}
+
+
+def test_a_periodic_loop_calls_its_body_until_stopped_and_a_raising_body_ends_it():
+    calls = threading.Semaphore(0)
+    loop = PeriodicLoop(calls.release, 0.001, 'periodic-test', 0).start()
+    try:
+        for _ in range(5):  # called again and again, not once
+            assert calls.acquire(timeout=10.0)
+    finally:
+        loop.stop()
+    assert not loop.thread.is_alive() and loop.error is None
+
+    failures: list[int] = []
+
+    def fail() -> None:
+        failures.append(1)
+        raise ZeroDivisionError('cueing core')
+
+    broken = PeriodicLoop(fail, 0.001, 'periodic-broken', 0).start()
+    broken.thread.join(10.0)
+    assert not broken.thread.is_alive()  # ended by its body, not by a stop
+    assert isinstance(broken.error, ZeroDivisionError) and failures == [1]  # never again
+
+
+@pytest.mark.parametrize('period', [0.0, -0.004, float('nan')])
+def test_a_periodic_loop_refuses_a_period_that_is_not_positive(period):
+    with pytest.raises(ValueError, match='period must be > 0'):
+        PeriodicLoop(lambda: None, period, 'periodic-bad', 0)
+
+
+def test_a_process_made_real_time_raises_its_earlier_normal_threads_and_keeps_real_time_ones():
+    """Fast DDS's threads, started while the node was built, follow the process."""
+    import subprocess
+    import sys
+    import textwrap
+
+    script = textwrap.dedent(
+        """
+        import os, threading
+        from spheroplat_ros.core.realtime import RealtimeThread, make_process_realtime
+        hold = threading.Event()
+        early = threading.Thread(target=hold.wait, daemon=True)  # before the claim
+        early.start()
+        cycle = RealtimeThread(hold.wait, 'cycle', 50)
+        cycle.start()
+        cycle.wait_granted()
+        grant = make_process_realtime(50, 2)
+        def policy(tid):
+            return os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority
+        print(grant.realtime, policy(early.native_id), policy(cycle.native_id))
+        hold.set()
+        """
+    )
+    out = subprocess.run(
+        [sys.executable, '-c', script], capture_output=True, text=True, timeout=60, check=True
+    ).stdout.split(maxsplit=1)
+    assert out[0] == 'True'  # this suite runs as root, as a real-time user would
+    fifo = os.SCHED_FIFO
+    assert out[1].strip() == f'({fifo}, 2) ({fifo}, 50)'
+
+
+def test_an_observer_thread_is_favoured_by_the_fair_scheduler_and_says_so():
+    seen = {}
+
+    def favoured() -> None:
+        seen['line'] = favour_current_thread(-5)
+        seen['nice'] = os.getpriority(os.PRIO_PROCESS, 0)  # this thread's, in Linux
+
+    thread = threading.Thread(target=favoured, name='observer-test')
+    thread.start()
+    thread.join(10.0)
+    assert seen['nice'] == -5
+    assert seen['line'] == 'observer-test: nice -5, normal scheduling'
+    assert os.getpriority(os.PRIO_PROCESS, 0) == 0  # the test's own thread is untouched

@@ -92,6 +92,28 @@ def test_publishes_named_stamped_setpoints_at_its_rate_without_input(rig):
     assert node.washout.stale
 
 
+def test_setpoints_flow_while_nothing_spins_the_cueing_node():
+    """The output is the node's own thread: no executor of the cueing's is ever spun here."""
+    ctx = private_context()
+    node = CueingNode(context=ctx)
+    peer = rclpy.create_node('cueing_test_peer', context=ctx)
+    got: list[JointState] = []
+    peer.create_subscription(JointState, 'platform/setpoint', got.append, 100)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(peer)  # the reader only
+    try:
+        _spin(executor, DEADLINE, until=lambda: len(got) >= 50)
+        stamps = np.array([s.header.stamp.sec * 10**9 + s.header.stamp.nanosec for s in got])
+        assert np.all(np.diff(stamps) == round(node.washout.config.dt * 1e9))  # none lost
+        assert node.published >= len(got)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        peer.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    assert not node._output.thread.is_alive()  # destroy_node stopped it
+
+
 @pytest.mark.parametrize('rig', ['washout', 'mpc'], indirect=True)
 def test_forward_force_on_vehicle_imu_tilts_back_and_nan_is_refused(rig):
     node, peer, executor, got = rig

@@ -7,6 +7,8 @@ same error with the context still up must be raised, not hidden.
 """
 
 import itertools
+import os
+import signal
 
 import can
 import numpy as np
@@ -20,7 +22,7 @@ from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.nodes.cueing_node import CueingNode
 from spheroplat_ros.nodes.drive_publisher_node import DrivePublisherNode
 from spheroplat_ros.nodes.driver_node import DriverNode
-from spheroplat_ros.nodes.shutdown import quiet_at_shutdown, spin_until_shutdown
+from spheroplat_ros.nodes.shutdown import StopFlag, quiet_at_shutdown, spin_until_shutdown
 from spheroplat_ros.nodes.sim_drive_node import SimDriveNode
 from spheroplat_ros.nodes.state_node import StateNode
 
@@ -113,7 +115,7 @@ def test_every_publishing_callback_ends_quietly_after_shutdown(context):
         )
     assert state.tracker_report()['cycles'] == '1'
     callbacks = [
-        cueing._on_timer,
+        cueing._publish_due,
         drive._publish_due,
         driver._publish_diagnostics,
         sim._publish_diagnostics,
@@ -131,3 +133,14 @@ def test_every_publishing_callback_ends_quietly_after_shutdown(context):
             node.destroy_node()
         for bus in buses:
             bus.shutdown()
+
+
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
+def test_a_stop_flag_takes_the_signal_without_raising_and_puts_the_old_handler_back(signum):
+    before = signal.getsignal(signum)
+    with StopFlag() as stop:
+        assert not stop
+        os.kill(os.getpid(), signum)  # handled in this thread before the next bytecode
+        os.kill(os.getpid(), signal.SIGINT)  # a second signal: the first one says why
+        assert stop and stop.signal == signal.Signals(signum).name
+    assert signal.getsignal(signum) is before
