@@ -15,7 +15,6 @@ Example::
 from __future__ import annotations
 
 import argparse
-import signal
 import time
 from pathlib import Path
 from typing import Any
@@ -56,6 +55,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+#: s: longest a stopped recorder goes on taking the messages already queued for it.
+DRAIN_LIMIT_S = 30.0
+#: s: this long without a message, the queues are empty (a timer's turn brings none).
+_DRAIN_IDLE_S = 0.2
+
+
+def drain(executor: Any, node: Any, limit_s: float) -> int:
+    """Spin until no message is left queued (or ``limit_s`` s); return how many it took.
+
+    The recorder's subscriptions queue up to 20 000 messages each. Beside a busy loop
+    its executor fell up to 20 s behind the chain, and a stop that closed the tables at
+    once lost that backlog, messages DDS had already delivered: the last 17 to 20 s of
+    setpoint.csv and joint_states.csv in 3 of 4 loaded benches.
+    """
+
+    def taken() -> int:
+        return sum(node.mcap_messages.values())
+
+    before = count = taken()
+    now = time.monotonic()
+    end, idle_since = now + limit_s, now
+    while now < end and now - idle_since < _DRAIN_IDLE_S:  # one callback a turn
+        executor.spin_once(timeout_sec=_DRAIN_IDLE_S)
+        now = time.monotonic()
+        if taken() != count:
+            count, idle_since = taken(), now
+    return count - before
+
+
 def bus_kind(interface: str, channel: str) -> str:
     """Return the manifest's bus type: the channel for SocketCAN (vcan0), else the interface."""
     return channel if interface == 'socketcan' else interface
@@ -79,51 +107,66 @@ def spin_recorder(
 
     from spheroplat_ros.cli.progress import ProgressLine
     from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
+    from spheroplat_ros.core.realtime import favour_current_thread
     from spheroplat_ros.core.runs.run_folder import RunManifest
     from spheroplat_ros.nodes.recorder_node import RECORDED_TOPICS, RecorderNode
-    from spheroplat_ros.nodes.shutdown import raise_on_stop_signals
+    from spheroplat_ros.nodes.shutdown import StopFlag
 
     kinematics = PlatformKinematics(LinkageGeometry.from_parameters(params))
     start = time.time() if start_time_unix_s is None else start_time_unix_s
+    # Before rclpy.init, so that Fast DDS's receive threads inherit it too: at nice 0,
+    # beside a busy loop, the recorder fell behind the chain's 2.5 k messages and frames
+    # a second and lost a third of the setpoints (core.realtime.OBSERVER_NICENESS).
+    if int(params.get('rt.priority', 0)):
+        print(f'record: {favour_current_thread()}', file=sys.stderr, flush=True)
     context = rclpy.Context()
     rclpy.init(context=context)
     node = RecorderNode(
         folder, start, kinematics.neutral_head_position().tolist(), bus, context=context
     )
+    # Not rclpy 7.1's EventsExecutor, cheaper per callback: its spin_once raised
+    # SystemError ("null argument to internal routine") on the raw subscriptions.
     executor = rclpy.executors.SingleThreadedExecutor(context=context)
     executor.add_node(node)
     bar = ProgressLine('record', duration_s or 1.0)
     # rclpy installs no signal handler for a context of our own, and a process started
-    # in the background of a script inherits SIGINT ignored: without these, the demo's
-    # SIGINT went unheard, the recorder was killed and its tables never closed.
-    previous = raise_on_stop_signals()
-    try:
-        while context.ok() and (duration_s is None or time.time() - start < duration_s):
-            executor.spin_once(timeout_sec=0.1)
-            rows = node.rows
-            bar.update(
-                min(time.time() - start, duration_s or 0.0),
-                f'{time.time() - start:6.1f} s  ' + '  '.join(f'{k} {v}' for k, v in rows.items()),
+    # in the background of a script inherits SIGINT ignored: without a handler, the
+    # demo's SIGINT went unheard, the recorder was killed and its tables never closed.
+    # A flag, not a KeyboardInterrupt: see StopFlag.
+    with StopFlag() as stop:
+        try:
+            while (
+                not stop
+                and context.ok()
+                and (duration_s is None or time.time() - start < duration_s)
+            ):
+                executor.spin_once(timeout_sec=0.1)
+                rows = node.rows
+                bar.update(
+                    min(time.time() - start, duration_s or 0.0),
+                    f'{time.time() - start:6.1f} s  '
+                    + '  '.join(f'{k} {v}' for k, v in rows.items()),
+                )
+            if context.ok():
+                drained = drain(executor, node, DRAIN_LIMIT_S)
+                print(f'record: {drained} queued messages recorded', file=sys.stderr, flush=True)
+        except ExternalShutdownException:
+            pass
+        finally:
+            # Each step said, so that a log shows where a stop got stuck (a run folder
+            # without run.json means the recorder was killed before the end).
+            print(
+                'record: stopping, closing the tables, recording.mcap and can.log',
+                file=sys.stderr,
+                flush=True,
             )
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        # Each step said, so that a log shows where a stop got stuck (a run folder
-        # without run.json means the recorder was killed before the end).
-        print(
-            'record: stopping, closing the tables, recording.mcap and can.log',
-            file=sys.stderr,
-            flush=True,
-        )
-        node.close()
-        counts = node.rows
-        mcap_messages = node.mcap_messages
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        print('record: tables closed', file=sys.stderr, flush=True)
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
+            node.close()
+            counts = node.rows
+            mcap_messages = node.mcap_messages
+            executor.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown(context=context)
+            print('record: tables closed', file=sys.stderr, flush=True)
     bar.close(f'{time.time() - start:.1f} s recorded')
     folder.write_manifest(
         RunManifest(
@@ -146,7 +189,11 @@ def run(args: argparse.Namespace) -> int:
 
     import can
 
-    from spheroplat_ros.core.can.can_bus import open_bus
+    from spheroplat_ros.core.can.can_bus import (
+        RECORDER_RECEIVE_BUFFER_BYTES,
+        enlarge_receive_buffer,
+        open_bus,
+    )
     from spheroplat_ros.core.config import load_parameters, use_loopback_dds
     from spheroplat_ros.core.runs.run_folder import BusInfo, RunFolder
 
@@ -166,7 +213,11 @@ def run(args: argparse.Namespace) -> int:
                 '(--no-can records the ROS side only)'
             )
             return 1
-        print(f'recording CAN bus {interface} {channel} to {folder.can_log}')
+        buffer = enlarge_receive_buffer(bus, RECORDER_RECEIVE_BUFFER_BYTES)
+        print(
+            f'recording CAN bus {interface} {channel} to {folder.can_log} '
+            f'(receive buffer {buffer} bytes)'
+        )
     info = BusInfo(bus_kind(interface, channel), interface, channel) if bus else None
     try:
         counts = spin_recorder(

@@ -14,11 +14,12 @@ PlotJuggler and ``ros2 bag``. Four of them also become CSV tables:
 
 The vehicle inputs are subscribed best effort (:data:`INPUT_QOS`), as the cueing
 subscribes them: a simulator bridge publishes sensor data best effort, and a reliable
-subscription never matches such a publisher. The chain's own topics, published reliably,
-are subscribed reliably (:data:`CHAIN_QOS`), so that no message of theirs is lost on the
-way; ``/rosout`` transient local (:data:`ROSOUT_QOS`), so that a node's start-up lines,
-logged before the recorder joined, are recorded too. No publisher waits for the recorder: each
-keeps a bounded history (KEEP_LAST), and in the demo the recorder is a process of its own.
+subscription never matches such a publisher. The chain's own topics are published
+reliably and subscribed best effort (:data:`CHAIN_QOS` says why: a reliable recorder
+that fell behind stalled); ``/rosout`` transient local (:data:`ROSOUT_QOS`), so that a
+node's start-up lines, logged before the recorder joined, are recorded too. No
+publisher waits for the recorder: each keeps a bounded history (KEEP_LAST), and in the
+demo the recorder is a process of its own.
 
 And, given a bus of its own on the platform's CAN channel, writes every frame to
 ``can.log`` (:class:`spheroplat_ros.core.can.can_log.CanLogRecorder`). Times in the CSVs are
@@ -60,11 +61,17 @@ from spheroplat_ros.nodes import logging_bridge
 #: Deep queues: the recorder must not drop messages while the executor is busy elsewhere
 #: (80 s of a 250 Hz topic; the one-process demo's executor runs seconds behind).
 _DEPTH = 20000
-#: The chain's own topics: reliable, as their publishers offer them.
+#: The chain's own topics: best effort, although their publishers offer reliable. The
+#: recorder only watches; as a reliable reader that fell behind beside a busy loop, it
+#: received nothing more of platform/setpoint and joint_states for the rest of the run
+#: (the last 17 to 20 s of the 60 s demo, in 2 of 2 loaded benches), while the
+#: best-effort vehicle inputs kept arriving. A best-effort reader never stalls and never
+#: asks the cueing's or the state node's writer to repeat; what it loses shows as holes
+#: in the tables, which ``bench/bench_chain.py`` counts.
 CHAIN_QOS = QoSProfile(
     depth=_DEPTH,
     history=HistoryPolicy.KEEP_LAST,
-    reliability=ReliabilityPolicy.RELIABLE,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
     durability=DurabilityPolicy.VOLATILE,
 )
 #: ``/rosout``: transient local, as every logger publishes it (rcl's rosout QoS), so that

@@ -65,6 +65,39 @@ def raise_on_stop_signals() -> dict[int, Any]:
     return {signum: signal.signal(signum, raise_keyboard_interrupt) for signum in STOP_SIGNALS}
 
 
+class StopFlag:
+    """SIGINT and SIGTERM set a flag, raising nothing: for a loop that checks it each turn.
+
+    A ``KeyboardInterrupt`` raised by :func:`raise_keyboard_interrupt` surfaces wherever
+    the main thread next runs Python, also inside a C++ extension's call: raised while
+    rclpy's ``deserialize_message`` was converting its result, it came out as pybind11's
+    ``TypeError: Unable to convert function return value to a Python type`` and the
+    recorder ended with a traceback and exit 1 (a loaded bench's demo failed on it). A
+    loop that turns often (``spin_once`` with a timeout) takes the stop from this flag
+    between two turns instead. Use it as a context manager: the handlers it replaced are
+    put back on exit.
+    """
+
+    def __init__(self) -> None:
+        self.signal: str | None = None  #: the name of the stop signal received, if any
+        self._previous: dict[int, Any] = {}
+
+    def __bool__(self) -> bool:
+        return self.signal is not None
+
+    def _set(self, signum: int, _frame: Any) -> None:
+        if self.signal is None:  # the first one says why; later ones change nothing
+            self.signal = signal.Signals(signum).name
+
+    def __enter__(self) -> StopFlag:
+        self._previous = {signum: signal.signal(signum, self._set) for signum in STOP_SIGNALS}
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+
+
 def init_node_process(args: Sequence[str] | None = None) -> None:
     """``rclpy.init`` for a node process's ``main()``, without rclpy's signal handlers.
 

@@ -360,3 +360,33 @@ def test_the_mcap_file_holds_every_topic_as_foreign_readers_decode_it(context, t
     np.testing.assert_allclose(
         folder.read_table('joint_states').data[0][:5], [1.7, 0.09, -0.19, 0.01, -0.02], atol=1e-9
     )
+
+
+def test_a_stopped_recorder_drains_what_is_queued_for_it_then_returns(context, tmp_path):
+    """The messages DDS delivered before the stop are recorded, none left in the queues."""
+    from spheroplat_ros.cli.record import drain
+
+    recorder = RecorderNode(RunFolder(tmp_path / 'run'), 0.0, NEUTRAL, None, context=context)
+    talker = rclpy.create_node('recorder_drain_talker', context=context)
+    publisher = talker.create_publisher(JointState, 'platform/setpoint', 1000)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(recorder)  # the talker is never spun: its publish needs no executor
+    try:
+        _spin_until(
+            executor,
+            lambda: publisher.get_subscription_count() > 0,
+            lambda: 'the recorder never matched the talker',
+        )
+        count = 300
+        for k in range(count):
+            message = JointState(name=['yaw', 'crank'], position=[0.001 * k, 0.0])
+            _stamp(message, 1.0 + 0.004 * k)
+            publisher.publish(message)
+        time.sleep(1.0)  # DDS's own threads queue them for the recorder meanwhile
+        taken = drain(executor, recorder, DEADLINE)  # all topics: /rosout, /diagnostics too
+        assert recorder.rows['setpoint'] == count and taken >= count
+    finally:
+        recorder.close()
+        executor.shutdown()
+        recorder.destroy_node()
+        talker.destroy_node()

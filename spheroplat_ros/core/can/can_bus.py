@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import ipaddress
 import logging
+import socket
 from typing import Any
 
 import can
@@ -181,3 +182,35 @@ def bus_arguments(interface: str, channel: str, **options: Any) -> dict[str, Any
 def open_bus(interface: str, channel: str, **options: Any) -> can.BusABC:
     """Open the bus (see :func:`bus_arguments`); python-can's errors pass through."""
     return can.Bus(**bus_arguments(interface, channel, **options))
+
+
+#: <asm-generic/socket.h>: SO_RCVBUF past net.core.rmem_max, for CAP_NET_ADMIN (Linux;
+#: Python's socket module does not name it).
+SO_RCVBUFFORCE = 33
+#: bytes: the receive buffer a bus reader that may fall behind asks for (the recorder).
+#: The kernel's default (net.core.rmem_default, 212 992 here) holds about 0.2 s of the
+#: chain's frames as udp_multicast datagrams (each costs its bookkeeping too); beside a
+#: busy loop the recorder fell that far behind and can.log lost 1.2 s of frames in 60 s.
+RECORDER_RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
+
+
+def enlarge_receive_buffer(bus: can.BusABC, size_bytes: int) -> int:
+    """Ask for a ``size_bytes`` receive buffer on ``bus``'s socket; return what it has.
+
+    Through the socket python-can hands out (``bus.fileno()``, public API), duplicated
+    so the bus keeps its own. ``SO_RCVBUFFORCE`` where permitted (CAP_NET_ADMIN), else
+    ``SO_RCVBUF``, which the kernel caps at ``net.core.rmem_max``. A bus without a
+    socket (python-can's ``virtual``) returns 0 and is left as it is.
+    """
+    try:
+        fd = bus.fileno()
+    except NotImplementedError:
+        return 0
+    if fd < 0:
+        return 0
+    with socket.fromfd(fd, socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, size_bytes)
+        except OSError:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size_bytes)
+        return int(sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))

@@ -1,10 +1,17 @@
 """Opening the platform's bus: python-can's udp_multicast between processes, by GROUP:PORT."""
 
+import socket
+
 import can
 import pytest
 
 from spheroplat_ros.cli.demo import free_udp_port
-from spheroplat_ros.core.can.can_bus import bus_arguments, open_bus, split_udp_channel
+from spheroplat_ros.core.can.can_bus import (
+    bus_arguments,
+    enlarge_receive_buffer,
+    open_bus,
+    split_udp_channel,
+)
 
 
 def _free_port(not_this: int = 0) -> int:
@@ -53,3 +60,20 @@ def test_two_processes_worth_of_buses_on_one_port_hear_each_other_and_not_anothe
     finally:
         for bus in (a, b, c):
             bus.shutdown()
+
+
+def test_a_readers_receive_buffer_grows_on_its_own_socket_and_a_socketless_bus_is_left_alone():
+    bus = open_bus('udp_multicast', f'239.74.163.77:{_free_port()}')
+    virtual = can.Bus(interface='virtual', channel='receive-buffer-test')
+    try:
+        with socket.fromfd(bus.fileno(), socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            before = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+        size = 4 * before
+        got = enlarge_receive_buffer(bus, size)
+        assert got >= size  # the kernel doubles what it is asked for (its bookkeeping)
+        with socket.fromfd(bus.fileno(), socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            assert sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) == got  # the bus's own
+        assert enlarge_receive_buffer(virtual, size) == 0
+    finally:
+        bus.shutdown()
+        virtual.shutdown()
