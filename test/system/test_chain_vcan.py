@@ -150,12 +150,19 @@ class Chain:
         rclpy.init(context=self.context, domain_id=int(self.env['ROS_DOMAIN_ID']))
         self.node = rclpy.create_node('chain_vcan_test', context=self.context)
         self.joints: list[tuple[float, float]] = []  # (yaw, crank) rad, measured
+        self.setpoint_cranks: list[float] = []  # rad, what the cueing commanded
         self.deviations: list[float] = []  # m, head from its neutral point
         self.driver_bus = ''
         self.active_since = -math.inf  # Unix time (s) the test first saw the driver active
         self.driver_faults = '-'
         self.driver_heard: dict[str, str] = {}  # joint -> the driver's TPDO1 count
         self.node.create_subscription(JointState, 'joint_states', self._on_joints, 1000)
+        self.node.create_subscription(
+            JointState,
+            'platform/setpoint',
+            lambda m: self.setpoint_cranks.append(float(m.position[1])),
+            1000,
+        )
         self.node.create_subscription(
             Float64, 'platform/head_deviation', lambda m: self.deviations.append(m.data), 1000
         )
@@ -288,13 +295,21 @@ def test_a_sustained_forward_force_tilts_the_platform_back_and_it_returns(chain)
     assert tilts.min() >= target - math.radians(0.5)  # no overshoot past the cue
     yaw = np.array([y for y, _ in chain.joints])
     assert np.max(np.abs(yaw)) < 1e-3  # no rotation in the input, none of the turntable
-    back = len(chain.joints)
+    back, commanded = len(chain.joints), len(chain.setpoint_cranks)
     chain.wait(
         lambda: abs(chain.tilt()) < math.radians(0.05),
         'the return to neutral',
         distance=lambda: abs(chain.tilt()),
     )
-    assert max(tilt_of(c) for _, c in chain.joints[back:]) < math.radians(0.5)
+    # Never forward on the way back: what the chain commands, exactly (the cueing's
+    # low-pass plus onset never crosses neutral on a step down) ...
+    assert max(tilt_of(c) for c in chain.setpoint_cranks[commanded:]) < 1e-4
+    # ... and what the chair did, within how far a drive given targets CYCLE apart runs
+    # past the last one (its speed, at most the tilt rate limit, for one interval): at
+    # this test's 250 ms cycle 0.5° + 0.75° (seen: 0.52°, beside a loaded host); at the
+    # shipped 4 ms, 0.012°.
+    run_past = float(PARAMS['cueing.tilt_rate_limit']) * CYCLE
+    assert max(tilt_of(c) for _, c in chain.joints[back:]) < math.radians(0.5) + run_past
     radius = float(PARAMS['limits.head_radius'])
     assert chain.deviations and max(chain.deviations) <= radius
     assert chain.driver_bus.startswith('active'), chain.driver_bus  # no fault on the way
