@@ -22,6 +22,7 @@ import time
 
 import can
 import pytest
+from reliability_campaign import record
 
 from spheroplat_ros.chain import ChainProcesses, bus_parameters, node, node_command
 from spheroplat_ros.cli.demo import udp_bus
@@ -144,3 +145,13 @@ def test_a_frozen_driver_is_faulted_by_both_drives_after_three_heartbeat_periods
             f'EMCY 0x8130 {after_s * 1e3:.1f} ms after the last heartbeat',
             f'consumer time {consumer_s * 1e3:.0f} ms, slack {slack_s * 1e3:.1f} ms',
         )
+    record(
+        'process fault at the shipped timing (4 ms cycle, 100 ms heartbeats, SCHED_FIFO): '
+        'the driver frozen (SIGSTOP) with the drives at rest',
+        "both drives' heartbeat consumers fault them (EMCY 0x8130)",
+        "3 × can.master_heartbeat_period (300 ms) after the driver's last heartbeat, "
+        "within the run's heartbeat lateness + 1 cycle",
+        True,  # at rest, nothing commanded after the freeze: nothing to exceed a limit
+        'test/system/test_driver_freeze_shipped_timing.py::'
+        'test_a_frozen_driver_is_faulted_by_both_drives_after_three_heartbeat_periods',
+    )
