@@ -66,8 +66,8 @@ def drain(executor: Any, node: Any, limit_s: float) -> int:
 
     The recorder's subscriptions queue up to 20 000 messages each. Beside a busy loop
     its executor fell up to 20 s behind the chain, and a stop that closed the tables at
-    once lost that backlog, messages DDS had already delivered: the last 17 to 20 s of
-    setpoint.csv and joint_states.csv in 3 of 4 loaded benches.
+    once lost that backlog, messages DDS had already delivered (seen: setpoint.csv ending
+    13 s before the drive did). Drained, 4 000 to 7 000 more messages were recorded.
     """
 
     def taken() -> int:
