@@ -55,8 +55,11 @@ def vm_supervision_cycles(cycle_s: float) -> int:
 def vm_can_timing(cycle_s: float = VM_CYCLE) -> list[str]:
     """The VM's CAN timing, for the driver, the simulated drives and the state node.
 
-    A ``cycle_s`` cycle, 9 s without TPDO1 or a timely SYNC, 3 s heartbeats (lost after 9 s), 10x
-    the shipped following-error windows, patient SDO. Measured in the VM at a 50 ms
+    A ``cycle_s`` cycle, 9 s without TPDO1 or a timely SYNC, 3 s heartbeats (lost after 9 s),
+    100x the shipped following-error windows (at 10x, beside a busy loop on the host, the
+    VM's starved yaw drive lagged its target by 232 378 counts against 200 000, and the
+    driver rightly quick-stopped it mid-test; the windows' rule is tested on the host, as
+    test_process_faults.py uses the same 100x), patient SDO. Measured in the VM at a 50 ms
     cycle, the driver alone takes about half a virtual core and the simulated drives a
     fifth (Python there is ~15x slower), on a host whose other work the VM's virtual
     cores share. Beside a busy loop on the host, frames (even the BCM's) came late by a
@@ -75,9 +78,9 @@ def vm_can_timing(cycle_s: float = VM_CYCLE) -> list[str]:
         '-p',
         'can.drive_heartbeat_period:=3.0',
         '-p',
-        'drives.yaw.following_error_window:=200000',
+        'drives.yaw.following_error_window:=2000000',
         '-p',
-        'drives.crank.following_error_window:=400000',
+        'drives.crank.following_error_window:=4000000',
         '-p',
         'driver.sdo_timeout:=3.0',
         '-p',
