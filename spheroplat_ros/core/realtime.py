@@ -196,46 +196,19 @@ def freeze_heap() -> int:
 def make_process_realtime(
     cycle_priority: int, executor_priority: int = BACKGROUND_PRIORITY
 ) -> RealtimeGrant:
-    """In a node's ``main()``: the process's ordinary threads at SCHED_FIFO ``executor_priority``.
+    """In a node's ``main()``: the calling thread at SCHED_FIFO ``executor_priority``.
 
-    The calling thread, and every thread of the process still under normal scheduling
-    (:func:`raise_other_threads`): Fast DDS's receive, event and publishing threads,
-    which building the node started. Threads started afterwards (the executor's)
-    inherit the policy (POSIX threads' default, PTHREAD_INHERIT_SCHED).
-    ``cycle_priority`` 0 (``rt.priority`` off) asks for nothing; the rest stays below
-    the cycle threads. Only for a process of its own: a test's process keeps normal
-    scheduling.
+    Threads it starts afterwards (the executor's) inherit the policy (POSIX threads'
+    default, PTHREAD_INHERIT_SCHED). ``cycle_priority`` 0 (``rt.priority`` off) asks for
+    nothing; the executor stays below the cycle threads. Only for a process of its own:
+    a test's process keeps normal scheduling. Threads started before it (Fast DDS's,
+    when the node was built) keep normal scheduling: raised to SCHED_FIFO too, a
+    driver once did not end within 20 s of its SIGINT (1 of 3 fresh-clone suites), a
+    third-party thread that waits by spinning being the likely cause (not traced).
     """
     if cycle_priority and executor_priority >= cycle_priority:
         executor_priority = max(cycle_priority - 1, 0)
-    grant = make_current_thread_realtime(executor_priority if cycle_priority else 0)
-    if grant.realtime:
-        raise_other_threads(grant.priority)
-    return grant
-
-
-def raise_other_threads(priority: int) -> int:
-    """Put every thread of this process under normal scheduling at SCHED_FIFO ``priority``.
-
-    Return how many. Linux schedules threads: a thread started before the process asked
-    for real time keeps normal scheduling. Fast DDS starts its threads when the node is
-    built, so the driver's setpoints arrived through a receive thread that any busy
-    process could keep off the CPU (seen: "no setpoint for 0.100 s" mid-drive in 2 of
-    3 loaded benches), and the state node's joint states left through such a sending
-    thread (holes in the recording). Threads already real-time (the cycle's) keep their
-    priority.
-    """
-    raised = 0
-    for entry in os.listdir('/proc/self/task'):
-        tid = int(entry)
-        try:
-            if os.sched_getscheduler(tid) != os.SCHED_OTHER:
-                continue
-            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
-            raised += 1
-        except OSError:  # ended meanwhile, or refused: it keeps what it has
-            continue
-    return raised
+    return make_current_thread_realtime(executor_priority if cycle_priority else 0)
 
 
 #: Nice value of a process that only watches the cycle (the recorder). It stays under

@@ -124,37 +124,6 @@ def test_a_periodic_loop_refuses_a_period_that_is_not_positive(period):
         PeriodicLoop(lambda: None, period, 'periodic-bad', 0)
 
 
-def test_a_process_made_real_time_raises_its_earlier_normal_threads_and_keeps_real_time_ones():
-    """Fast DDS's threads, started while the node was built, follow the process."""
-    import subprocess
-    import sys
-    import textwrap
-
-    script = textwrap.dedent(
-        """
-        import os, threading
-        from spheroplat_ros.core.realtime import RealtimeThread, make_process_realtime
-        hold = threading.Event()
-        early = threading.Thread(target=hold.wait, daemon=True)  # before the claim
-        early.start()
-        cycle = RealtimeThread(hold.wait, 'cycle', 50)
-        cycle.start()
-        cycle.wait_granted()
-        grant = make_process_realtime(50, 2)
-        def policy(tid):
-            return os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority
-        print(grant.realtime, policy(early.native_id), policy(cycle.native_id))
-        hold.set()
-        """
-    )
-    out = subprocess.run(
-        [sys.executable, '-c', script], capture_output=True, text=True, timeout=60, check=True
-    ).stdout.split(maxsplit=1)
-    assert out[0] == 'True'  # this suite runs as root, as a real-time user would
-    fifo = os.SCHED_FIFO
-    assert out[1].strip() == f'({fifo}, 2) ({fifo}, 50)'
-
-
 def test_an_observer_thread_is_favoured_by_the_fair_scheduler_and_says_so():
     seen = {}
 
