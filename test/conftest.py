@@ -214,3 +214,47 @@ def load_bench(name: str):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+class BusFrameThread:
+    """A thread of the test's own that hands every frame on ``bus`` to :meth:`on_frame`.
+
+    Under ``self.lock``; datagrams that are no frame (DDS's, on a loaded udp_multicast
+    port) and error frames are counted in ``errors`` / skipped. :meth:`close` stops the
+    thread and shuts the bus down.
+    """
+
+    def __init__(self, bus) -> None:
+        import threading
+
+        self.bus = bus
+        self.errors = 0
+        self.lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def start(self):
+        self._thread.start()
+        return self
+
+    def on_frame(self, msg) -> None:
+        raise NotImplementedError
+
+    def _run(self) -> None:
+        import can
+
+        while not self._stop.is_set():
+            try:
+                msg = self.bus.recv(0.05)
+            except (can.CanError, OSError, ValueError):
+                self.errors += 1
+                continue
+            if msg is None or msg.is_error_frame:
+                continue
+            with self.lock:
+                self.on_frame(msg)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+        self.bus.shutdown()

@@ -17,7 +17,6 @@ freeze (plus one cycle), not a figure for this host.
 import itertools
 import json
 import signal
-import threading
 import time
 
 import can
@@ -30,7 +29,7 @@ from spheroplat_ros.core.can.pdo import decode_emcy, decode_rpdo1
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.driver.config import HEARTBEAT_TIMEOUT_FACTOR
 
-from conftest import PLATFORM_YAML, REPO_ROOT, fresh_domain_env, process_log_dir
+from conftest import PLATFORM_YAML, REPO_ROOT, BusFrameThread, fresh_domain_env, process_log_dir
 
 PARAMS = load_parameters()
 HEARTBEAT_S = float(PARAMS['can.master_heartbeat_period'])
@@ -43,48 +42,32 @@ REPORT = REPO_ROOT / 'build' / 'process_faults' / 'driver_freeze.json'
 GUARD_S = 90.0  # a guard against a hang while the processes start, not a timing check
 
 
-class Frames:
+class Frames(BusFrameThread):
     """The driver's heartbeats, the drives' EMCYs and RPDO1 controlwords, timestamped."""
 
     def __init__(self, bus: can.BusABC) -> None:
-        self.bus = bus
+        super().__init__(bus)
         self.heartbeats: list[float] = []
         self.emcy: dict[int, list[tuple[float, int]]] = {n: [] for n in DRIVE_NODES}
         self.controlword: dict[int, int] = {}
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
+        self.start()
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                msg = self.bus.recv(0.05)
-            except (can.CanError, OSError, ValueError):
-                continue  # a datagram that is no frame
-            if msg is None or msg.is_error_frame:
-                continue
-            node_id = msg.arbitration_id & 0x7F
-            with self._lock:
-                if msg.arbitration_id == MASTER_HEARTBEAT_ID:
-                    self.heartbeats.append(msg.timestamp)
-                elif msg.arbitration_id & 0x780 == 0x080 and node_id in DRIVE_NODES:
-                    self.emcy[node_id].append((msg.timestamp, decode_emcy(msg.data).error_code))
-                elif msg.arbitration_id & 0x780 == 0x200 and node_id in DRIVE_NODES:
-                    self.controlword[node_id] = decode_rpdo1(msg.data).controlword
+    def on_frame(self, msg: can.Message) -> None:
+        node_id = msg.arbitration_id & 0x7F
+        if msg.arbitration_id == MASTER_HEARTBEAT_ID:
+            self.heartbeats.append(msg.timestamp)
+        elif msg.arbitration_id & 0x780 == 0x080 and node_id in DRIVE_NODES:
+            self.emcy[node_id].append((msg.timestamp, decode_emcy(msg.data).error_code))
+        elif msg.arbitration_id & 0x780 == 0x200 and node_id in DRIVE_NODES:
+            self.controlword[node_id] = decode_rpdo1(msg.data).controlword
 
     def snapshot(self):
-        with self._lock:
+        with self.lock:
             return (
                 list(self.heartbeats),
                 {n: list(e) for n, e in self.emcy.items()},
                 dict(self.controlword),
             )
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(5.0)
-        self.bus.shutdown()
 
 
 def _wait(condition, what: str, processes: ChainProcesses) -> None:

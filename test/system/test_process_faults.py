@@ -29,7 +29,6 @@ import math
 import signal
 import threading
 import time
-from dataclasses import dataclass, field
 from itertools import pairwise
 
 import can
@@ -47,7 +46,7 @@ from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinem
 from spheroplat_ros.core.motion.limits import platform_limits
 from spheroplat_ros.core.physics import STANDARD_GRAVITY
 
-from conftest import PLATFORM_YAML, fresh_domain_env, process_log_dir
+from conftest import PLATFORM_YAML, BusFrameThread, fresh_domain_env, process_log_dir
 
 PARAMS = load_parameters()
 CYCLE_S = 0.01
@@ -89,64 +88,38 @@ QUICK_STOP, ENABLE_OPERATION = 0x02, 0x0F
 START_S = 90.0  # a guard against a hang while the chain starts, not a timing check
 
 
-@dataclass
-class BusLog:
+class BusLog(BusFrameThread):
     """Every frame of interest on the chain's bus, by a thread of the test's own."""
 
-    bus: can.BusABC
-    tpdo: dict[int, list[tuple[float, int]]] = field(default_factory=lambda: {1: [], 2: []})
-    rpdo: dict[int, list[tuple[float, int, int]]] = field(default_factory=lambda: {1: [], 2: []})
-    emcy: list[tuple[float, int, int]] = field(default_factory=list)
+    def __init__(self, bus: can.BusABC) -> None:
+        super().__init__(bus)
+        self.tpdo: dict[int, list[tuple[float, int]]] = {1: [], 2: []}
+        self.rpdo: dict[int, list[tuple[float, int, int]]] = {1: [], 2: []}
+        self.emcy: list[tuple[float, int, int]] = []
+        self.start()
 
-    def __post_init__(self) -> None:
-        self.errors = 0
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                msg = self.bus.recv(0.05)
-            except (can.CanError, OSError, ValueError):
-                self.errors += 1  # a datagram that is no frame (DDS's, on a loaded port)
-                continue
-            if msg is None or msg.is_error_frame:
-                continue
-            function, node_id = msg.arbitration_id & 0x780, msg.arbitration_id & 0x7F
-            with self._lock:
-                try:
-                    if function == 0x180 and node_id in JOINTS:
-                        self.tpdo[node_id].append(
-                            (msg.timestamp, decode_tpdo1(msg.data).position_counts)
-                        )
-                    elif function == 0x200 and node_id in JOINTS:
-                        rpdo = decode_rpdo1(msg.data)
-                        self.rpdo[node_id].append(
-                            (time.monotonic(), rpdo.controlword, rpdo.target_counts)
-                        )
-                    elif function == 0x080 and node_id in JOINTS:
-                        self.emcy.append(
-                            (time.monotonic(), node_id, decode_emcy(msg.data).error_code)
-                        )
-                except ValueError:
-                    pass
+    def on_frame(self, msg: can.Message) -> None:
+        function, node_id = msg.arbitration_id & 0x780, msg.arbitration_id & 0x7F
+        try:
+            if function == 0x180 and node_id in JOINTS:
+                self.tpdo[node_id].append((msg.timestamp, decode_tpdo1(msg.data).position_counts))
+            elif function == 0x200 and node_id in JOINTS:
+                rpdo = decode_rpdo1(msg.data)
+                self.rpdo[node_id].append((time.monotonic(), rpdo.controlword, rpdo.target_counts))
+            elif function == 0x080 and node_id in JOINTS:
+                self.emcy.append((time.monotonic(), node_id, decode_emcy(msg.data).error_code))
+        except ValueError:
+            pass
 
     def rpdos(self, node_id: int, since: float) -> list[tuple[float, int, int]]:
-        with self._lock:
+        with self.lock:
             return [r for r in self.rpdo[node_id] if r[0] >= since]
 
     def positions(self, node_id: int, since_unix: float) -> list[tuple[float, float]]:
         """(receive time, s Unix; position, rad) of each TPDO1 since ``since_unix``."""
         scaling = SCALING[JOINTS[node_id]]
-        with self._lock:
+        with self.lock:
             return [(t, scaling.to_rad(c)) for t, c in self.tpdo[node_id] if t >= since_unix]
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5)
-        self.bus.shutdown()
 
 
 def _rates(samples: list[tuple[float, float]], window_s: float) -> list[tuple[float, float]]:
