@@ -57,31 +57,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 #: s: longest a stopped recorder goes on taking the messages already queued for it.
 DRAIN_LIMIT_S = 30.0
-#: s: this long without a message, the queues are empty (a timer's turn brings none).
+#: s: this long without a message, the queues are empty.
 _DRAIN_IDLE_S = 0.2
+#: s between two passes of the recorder over its subscriptions' queues. Each queue
+#: holds ``recorder_node._DEPTH`` messages (80 s of a 250 Hz topic); a pass every 10 ms
+#: takes about 3 of each of the chain's 250 Hz topics.
+POLL_PERIOD_S = 0.01
 
 
-def drain(executor: Any, node: Any, limit_s: float) -> int:
-    """Spin until no message is left queued (or ``limit_s`` s); return how many it took.
+def drain(node: Any, limit_s: float) -> int:
+    """Take queued messages until none is left (or ``limit_s`` s); return how many.
 
     The recorder's subscriptions queue up to 20 000 messages each. Beside a busy loop
-    its executor fell up to 20 s behind the chain, and a stop that closed the tables at
-    once lost that backlog, messages DDS had already delivered (seen: setpoint.csv ending
-    13 s before the drive did). Drained, 4 000 to 7 000 more messages were recorded.
+    it fell up to 20 s behind the chain, and a stop that closed the tables at once lost
+    that backlog, messages DDS had already delivered (seen: setpoint.csv ending 13 s
+    before the drive did). Drained, 4 000 to 7 000 more messages were recorded.
     """
-
-    def taken() -> int:
-        return sum(node.mcap_messages.values())
-
-    before = count = taken()
+    count = 0
     now = time.monotonic()
     end, idle_since = now + limit_s, now
-    while now < end and now - idle_since < _DRAIN_IDLE_S:  # one callback a turn
-        executor.spin_once(timeout_sec=_DRAIN_IDLE_S)
+    while now < end and now - idle_since < _DRAIN_IDLE_S:
+        taken = node.take_queued()
         now = time.monotonic()
-        if taken() != count:
-            count, idle_since = taken(), now
-    return count - before
+        if taken:
+            count, idle_since = count + taken, now
+        else:
+            time.sleep(POLL_PERIOD_S)
+    return count
 
 
 def bus_kind(interface: str, channel: str) -> str:
@@ -103,13 +105,16 @@ def spin_recorder(
     import sys
 
     import rclpy
-    from rclpy.executors import ExternalShutdownException
 
     from spheroplat_ros.cli.progress import ProgressLine
     from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinematics
     from spheroplat_ros.core.realtime import favour_current_thread
     from spheroplat_ros.core.runs.run_folder import RunManifest
-    from spheroplat_ros.nodes.recorder_node import RECORDED_TOPICS, RecorderNode
+    from spheroplat_ros.nodes.recorder_node import (
+        DIAGNOSTICS_PERIOD_S,
+        RECORDED_TOPICS,
+        RecorderNode,
+    )
     from spheroplat_ros.nodes.shutdown import StopFlag
 
     kinematics = PlatformKinematics(LinkageGeometry.from_parameters(params))
@@ -124,15 +129,13 @@ def spin_recorder(
     node = RecorderNode(
         folder, start, kinematics.neutral_head_position().tolist(), bus, context=context
     )
-    # Not rclpy 7.1's EventsExecutor, cheaper per callback: its spin_once raised
-    # SystemError ("null argument to internal routine") on the raw subscriptions.
-    executor = rclpy.executors.SingleThreadedExecutor(context=context)
-    executor.add_node(node)
     bar = ProgressLine('record', duration_s or 1.0)
     # rclpy installs no signal handler for a context of our own, and a process started
     # in the background of a script inherits SIGINT ignored: without a handler, the
     # demo's SIGINT went unheard, the recorder was killed and its tables never closed.
-    # A flag, not a KeyboardInterrupt: see StopFlag.
+    # A flag, not a KeyboardInterrupt: see StopFlag. No executor: the node's queues are
+    # taken in passes (RecorderNode.take_queued), its diagnostics published from here.
+    next_report = time.monotonic()
     with StopFlag() as stop:
         try:
             while (
@@ -140,18 +143,19 @@ def spin_recorder(
                 and context.ok()
                 and (duration_s is None or time.time() - start < duration_s)
             ):
-                executor.spin_once(timeout_sec=0.1)
-                rows = node.rows
-                bar.update(
-                    min(time.time() - start, duration_s or 0.0),
-                    f'{time.time() - start:6.1f} s  '
-                    + '  '.join(f'{k} {v}' for k, v in rows.items()),
-                )
+                node.take_queued()
+                if time.monotonic() >= next_report:
+                    next_report += DIAGNOSTICS_PERIOD_S
+                    node.publish_diagnostics()
+                    bar.update(
+                        min(time.time() - start, duration_s or 0.0),
+                        f'{time.time() - start:6.1f} s  '
+                        + '  '.join(f'{k} {v}' for k, v in node.rows.items()),
+                    )
+                time.sleep(POLL_PERIOD_S)
             if context.ok():
-                drained = drain(executor, node, DRAIN_LIMIT_S)
+                drained = drain(node, DRAIN_LIMIT_S)
                 print(f'record: {drained} queued messages recorded', file=sys.stderr, flush=True)
-        except ExternalShutdownException:
-            pass
         finally:
             # Each step said, so that a log shows where a stop got stuck (a run folder
             # without run.json means the recorder was killed before the end).
@@ -163,7 +167,6 @@ def spin_recorder(
             node.close()
             counts = node.rows
             mcap_messages = node.mcap_messages
-            executor.shutdown()
             node.destroy_node()
             rclpy.try_shutdown(context=context)
             print('record: tables closed', file=sys.stderr, flush=True)

@@ -24,8 +24,10 @@ demo the recorder is a process of its own.
 And, given a bus of its own on the platform's CAN channel, writes every frame to
 ``can.log`` (:class:`spheroplat_ros.core.can.can_log.CanLogRecorder`). Times in the CSVs are
 the messages' header stamps (the receive time where a stamp is zero) minus the run's
-start, ``start_time_unix_s`` (s). Used in-process by ``spheroplat demo`` and standalone
-by ``spheroplat record``; the callbacks only turn a message into a row.
+start, ``start_time_unix_s`` (s). Used in-process by ``spheroplat demo`` (spun by its
+executor, a callback a message) and standalone by ``spheroplat record``, which spins no
+executor: it takes every queued message in one pass each turn (:meth:`RecorderNode.take_queued`).
+The callbacks only turn a message into a row.
 """
 
 from __future__ import annotations
@@ -95,6 +97,9 @@ INPUT_QOS = QoSProfile(
 MCAP_FILE = 'recording.mcap'
 #: s between two reports of the recorder on /diagnostics (``recorder: recording``).
 DIAGNOSTICS_PERIOD_S = 1.0
+#: Messages :meth:`RecorderNode.take_queued` takes from one subscription in one pass at
+#: most, so that one busy topic cannot hold a pass forever (a queue holds ``_DEPTH``).
+TAKE_BATCH_LIMIT = 2000
 
 
 @dataclass(frozen=True)
@@ -176,6 +181,7 @@ class RecorderNode(Node):
         }
         # Raw subscriptions: the CDR bytes go into the MCAP file untouched; the CSV
         # topics' messages are decoded once for their rows.
+        self._takers: list[tuple[Any, Callable[[bytes, dict[str, int]], None]]] = []
         subscriptions = [
             self.create_subscription(
                 spec.message_type,
@@ -200,10 +206,34 @@ class RecorderNode(Node):
             for sub, spec in zip(subscriptions, RECORDED_TOPICS, strict=True)
         }
         self.can_recorder = CanLogRecorder(bus, folder.can_log) if bus is not None else None
+        self._takers = [(sub, sub.callback) for sub in subscriptions]
         self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+        self.create_timer(DIAGNOSTICS_PERIOD_S, self.publish_diagnostics)
 
-    def _publish_diagnostics(self) -> None:
+    def take_queued(self) -> int:
+        """Record every message queued on the subscriptions now, without an executor.
+
+        Returns how many were taken. Each message goes through the callback an executor
+        would have run (``rcl_take`` through the subscription's handle, as rclpy's
+        executor takes it). Profiled with the chain's five 250 Hz topics, the recorder
+        spent 70 % of its time in rclpy's executor building and waiting on its wait set,
+        once or twice a message; a pass every few milliseconds takes them all in one go.
+        Not for a node an executor spins too (it would take the same queues).
+        """
+        taken = 0
+        for subscription, on_message in self._takers:
+            if self._closed:
+                break
+            with subscription.handle:
+                for _ in range(TAKE_BATCH_LIMIT):
+                    message = subscription.handle.take_message(subscription.msg_type, True)
+                    if message is None:
+                        break
+                    on_message(*message)
+                    taken += 1
+        return taken
+
+    def publish_diagnostics(self) -> None:
         """Report what has been recorded: messages per topic, rows, CAN frames."""
         if self._closed:
             return

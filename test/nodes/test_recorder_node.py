@@ -362,31 +362,86 @@ def test_the_mcap_file_holds_every_topic_as_foreign_readers_decode_it(context, t
     )
 
 
+def _wait_for_match(publisher) -> None:
+    end = time.monotonic() + DEADLINE
+    while publisher.get_subscription_count() == 0:  # matching is DDS's, no spin needed
+        assert time.monotonic() < end, 'the recorder never matched the talker'
+        time.sleep(0.05)
+
+
 def test_a_stopped_recorder_drains_what_is_queued_for_it_then_returns(context, tmp_path):
     """The messages DDS delivered before the stop are recorded, none left in the queues."""
     from spheroplat_ros.cli.record import drain
 
-    recorder = RecorderNode(RunFolder(tmp_path / 'run'), 0.0, NEUTRAL, None, context=context)
+    folder = RunFolder(tmp_path / 'run')
+    recorder = RecorderNode(folder, 0.0, NEUTRAL, None, context=context)
     talker = rclpy.create_node('recorder_drain_talker', context=context)
     publisher = talker.create_publisher(JointState, 'platform/setpoint', 1000)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(recorder)  # the talker is never spun: its publish needs no executor
-    try:
-        _spin_until(
-            executor,
-            lambda: publisher.get_subscription_count() > 0,
-            lambda: 'the recorder never matched the talker',
-        )
+    try:  # nothing is spun: spheroplat record takes the queues itself
+        _wait_for_match(publisher)
         count = 300
         for k in range(count):
             message = JointState(name=['yaw', 'crank'], position=[0.001 * k, 0.0])
             _stamp(message, 1.0 + 0.004 * k)
             publisher.publish(message)
         time.sleep(1.0)  # DDS's own threads queue them for the recorder meanwhile
-        taken = drain(executor, recorder, DEADLINE)  # all topics: /rosout, /diagnostics too
+        taken = drain(recorder, DEADLINE)  # all topics: /rosout, /diagnostics too
         assert recorder.rows['setpoint'] == count and taken >= count
+        assert recorder.take_queued() == 0  # nothing left behind
     finally:
         recorder.close()
-        executor.shutdown()
         recorder.destroy_node()
         talker.destroy_node()
+    # In the order published, each value where it was sent.
+    table = folder.read_table('setpoint')
+    np.testing.assert_allclose(table['time_s'], 1.0 + 0.004 * np.arange(count), atol=1e-6)
+    np.testing.assert_allclose(table.data[:, 1], 0.001 * np.arange(count), atol=1e-12)
+
+
+def test_a_pass_over_the_queues_records_what_the_executor_would(context, tmp_path):
+    """take_queued and an executor's callbacks write the same rows and MCAP messages."""
+    from mcap.reader import make_reader
+
+    def record(name: str, spin: bool) -> tuple[np.ndarray, dict[str, int]]:
+        folder = RunFolder(tmp_path / name)
+        recorder = RecorderNode(folder, 0.0, NEUTRAL, None, context=context)
+        talker = rclpy.create_node(f'recorder_pass_talker_{name}', context=context)
+        publisher = talker.create_publisher(JointState, 'joint_states', 1000)
+        executor = SingleThreadedExecutor(context=context)
+        if spin:
+            executor.add_node(recorder)
+        try:
+            _wait_for_match(publisher)
+            for k in range(200):
+                message = JointState(
+                    name=['yaw', 'crank', 'coupler', 'output_crank'],
+                    position=[0.01 * k, -0.002 * k, 0.0, 0.003 * k],
+                )
+                _stamp(message, 2.0 + 0.004 * k)
+                publisher.publish(message)
+            end = time.monotonic() + DEADLINE
+            while recorder.rows['joint_states'] < 200:
+                assert time.monotonic() < end, f'rows so far: {recorder.rows}'
+                if spin:
+                    executor.spin_once(timeout_sec=0.05)
+                else:
+                    recorder.take_queued()
+                    time.sleep(0.01)
+            messages = recorder.mcap_messages
+        finally:
+            recorder.close()
+            executor.shutdown()
+            recorder.destroy_node()
+            talker.destroy_node()
+        with folder.file('recording.mcap').open('rb') as stream:
+            summary = make_reader(stream).get_summary()
+        assert summary is not None
+        counts = summary.statistics.channel_message_counts
+        assert sum(counts.values()) == sum(messages.values())
+        return folder.read_table('joint_states').data, messages
+
+    spun, spun_messages = record('spun', spin=True)
+    taken, taken_messages = record('taken', spin=False)
+    assert spun.shape == (200, 9)
+    np.testing.assert_array_equal(taken, spun)
+    assert taken_messages['/joint_states'] == spun_messages['/joint_states'] == 200
