@@ -242,6 +242,8 @@ class DriveMaster:
         self._cycling = False
         self._cycles = 0
         self._syncs = 0
+        #: time.monotonic() (s) just after this master last sent a SYNC (None: never)
+        self.last_sync_monotonic_s: float | None = None
         self._sync_task: can.broadcastmanager.CyclicSendTaskABC | None = None
         self._last_heartbeat_sent: float | None = None
         self._send_failed = False
@@ -591,6 +593,7 @@ class DriveMaster:
         if send_sync:
             if not self._send(SYNC_COB_ID, encode_sync()):
                 return
+            self.last_sync_monotonic_s = time.monotonic()
             self._syncs += 1
             for drive in self._drives:
                 drive.obs.syncs_since_tpdo += 1
@@ -1029,10 +1032,10 @@ class CycleRunner(RealtimeLoop):
     path waits for rclpy, DDS or another callback. The thread asks for SCHED_FIFO
     ``priority`` (default: the master's ``realtime_priority``; see
     :mod:`~spheroplat_ros.core.realtime`). Sleeps to absolute deadlines (``period`` s
-    apart), so small lateness does not accumulate; a cycle more than
-    :data:`LATE_FRACTION` of a period late restarts the deadlines a full period after
-    it (counted in :attr:`late_cycles` when it missed a whole period), so that no two
-    SYNCs are ever less than ``1 - LATE_FRACTION`` periods apart.
+    apart), so small lateness does not accumulate; a cycle whose SYNC went out more
+    than :data:`LATE_FRACTION` of a period late restarts the deadlines a full period
+    after that SYNC (counted in :attr:`late_cycles` when it missed a whole period), so
+    that no two SYNCs are ever less than ``1 - LATE_FRACTION`` periods apart.
     """
 
     def __init__(
@@ -1048,8 +1051,14 @@ class CycleRunner(RealtimeLoop):
     def _run(self) -> None:
         deadline = time.monotonic()
         while not self._stop.is_set():
+            started = time.monotonic()
             self.master.cycle()
-            sent = time.monotonic()  # this cycle's SYNC and RPDOs are out
+            # The SYNC's own time when this cycle sent one (not the end of the cycle's
+            # work): a cycle's RPDOs and bookkeeping after its SYNC taking a millisecond
+            # moved the deadlines on as if the SYNC had been late, and beside a busy loop
+            # the SYNC period averaged 4.15 ms instead of 4 (1423 of 14888 periods rebased).
+            sync = self.master.last_sync_monotonic_s
+            sent = sync if sync is not None and sync >= started else time.monotonic()
             self.master.tick()
             deadline += self.period
             # Late: the next cycle a full period after this one, never a catch-up burst.

@@ -729,3 +729,46 @@ def test_a_late_cycle_is_followed_a_full_period_later_never_by_a_burst():
     assert len(syncs) > 100 and gaps.max() > 4 * period  # the stalls happened
     assert gaps.min() >= (1.0 - LATE_FRACTION) * period * 0.9, sorted(gaps)[:5]
     assert runner.late_cycles >= 2
+
+
+def test_work_after_the_sync_does_not_move_the_next_one():
+    # The deadlines follow the SYNC's own time: a cycle whose RPDOs go out slowly after
+    # its SYNC (here 0.3 of a period each, as a thread preempted between its sends) is
+    # not a late cycle, and the SYNCs stay on the grid. Measured after the RPDOs, as
+    # before, every cycle looked 0.6 period late and the period grew to 1.6 of its own.
+    params = relaxed_params()
+    channel = f'slow-rpdo-{time.monotonic_ns()}'
+    master_bus = can.Bus(interface='virtual', channel=channel)
+    spy = can.Bus(interface='virtual', channel=channel)
+    config = MasterConfig.from_parameters(params)
+    master = DriveMaster(master_bus, config)
+    period = config.cycle_period
+    send = master_bus.send
+
+    def slow_after_sync(message, timeout=None):
+        send(message, timeout)
+        if message.arbitration_id != 0x080:
+            time.sleep(0.3 * period)
+
+    master_bus.send = slow_after_sync
+    runner = CycleRunner(master, period=period, priority=0)
+    try:
+        with master._lock:
+            master._cycling = True  # SYNC/RPDO cycling without drives: only the timing
+        runner.start()
+        time.sleep(200 * period)
+        runner.stop()
+        syncs = []
+        while (msg := spy.recv(timeout=0.0)) is not None:
+            if msg.arbitration_id == 0x080:
+                syncs.append(msg.timestamp)
+    finally:
+        runner.stop()
+        master.close()
+        spy.shutdown()
+        master_bus.shutdown()
+    # The grid: SYNC k within the rebasing fraction of start + k periods, for most k
+    # (a loaded test machine may still hold a few back; those rebase, as they should).
+    assert len(syncs) > 100
+    mean_period = (syncs[-1] - syncs[0]) / (len(syncs) - 1)
+    assert mean_period < (1.0 + LATE_FRACTION) * period, mean_period / period
