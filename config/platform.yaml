@@ -73,8 +73,8 @@
     # --- real-time scheduling (docs/realtime.md) ---------------------------------------
     rt:
       # SCHED_FIFO priority of the threads on the cycle path: the driver's cycle and
-      # receive threads, the state node's receive thread, the simulated drives' loop,
-      # the cueing's setpoint output.
+      # receive threads, the simulated drives' loop; one level below it, the state
+      # node's receive thread and the cueing's setpoint output.
       # 0: normal scheduling. Refused by the OS (no rtprio), they run normally with a
       # warning. With it granted, the process's memory is locked too (mlockall).
       priority: 50

@@ -75,6 +75,13 @@ RT_PARAMETERS: tuple[ParameterSpec, ...] = (
 #: silent for 0.3 s, 2.4 s after activation, beside a busy loop).
 CONTROL_EXECUTOR_PRIORITY = 2
 MONITOR_EXECUTOR_PRIORITY = 1
+#: How far below ``rt.priority`` the real-time threads that carry data beside the cycle
+#: run: the state node's receive path and the cueing's setpoint output. Each has slack
+#: (a socket buffer; the driver holds the newest setpoint for ``driver.setpoint_timeout``);
+#: the cycle threads (the driver's, the drives' own) have none. At one level, a drive
+#: woken by its SYNC waited for a CPU while those threads ran (SCHED_FIFO threads of one
+#: priority never preempt each other), and its TPDO1 came after the next SYNC.
+DATA_PATH_PRIORITY_OFFSET = 1
 BACKGROUND_PRIORITY = MONITOR_EXECUTOR_PRIORITY  #: the lowest of them
 #: mlockall(2) flags, <sys/mman.h>: lock what is mapped now and what is mapped later.
 MCL_CURRENT, MCL_FUTURE = 1, 2
@@ -191,6 +198,19 @@ def freeze_heap() -> int:
     gc.collect()
     gc.freeze()
     return gc.get_freeze_count()
+
+
+def data_path_priority(cycle_priority: int) -> int:
+    """SCHED_FIFO priority of a data-path thread beside cycle threads at ``cycle_priority``.
+
+    Still above every executor (:data:`CONTROL_EXECUTOR_PRIORITY`); 0 (off) stays off.
+
+    >>> data_path_priority(50), data_path_priority(0)
+    (49, 0)
+    """
+    if not cycle_priority:
+        return 0
+    return max(cycle_priority - DATA_PATH_PRIORITY_OFFSET, CONTROL_EXECUTOR_PRIORITY + 1)
 
 
 def make_process_realtime(

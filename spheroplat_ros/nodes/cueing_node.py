@@ -16,7 +16,9 @@ position (rad) and velocity (rad/s), at ``cueing.output_rate`` (default 250 Hz; 
 works) whatever the input rate: one message per period, stamped with its period's time
 on the node's clock (a late wake-up publishes the periods it missed). The output runs on
 a thread of its own (``cueing-output``, :class:`~spheroplat_ros.core.realtime.PeriodicLoop`)
-at SCHED_FIFO ``rt.priority`` where the OS permits, never on the executor: beside a busy
+at SCHED_FIFO one level below ``rt.priority`` (under the cycle threads:
+:func:`~spheroplat_ros.core.realtime.data_path_priority`) where the OS permits, never on
+the executor: beside a busy
 process the executor's timer was held off for more than ``driver.setpoint_timeout``
 (0.1 s) twice in a 60 s demo, and the driver ramped the chair to neutral mid-drive. The
 executor's callbacks (inputs, parameters, diagnostics) share the cueing core with it
@@ -72,7 +74,7 @@ from spheroplat_ros.core.cueing.washout import (
 from spheroplat_ros.core.motion.kinematics import ACTIVE_JOINTS, GEOMETRY_PARAMETERS
 from spheroplat_ros.core.motion.limits import JOINT_LIMIT_PARAMETERS
 from spheroplat_ros.core.parameters import by_name
-from spheroplat_ros.core.realtime import RT_PARAMETERS, PeriodicLoop
+from spheroplat_ros.core.realtime import RT_PARAMETERS, PeriodicLoop, data_path_priority
 from spheroplat_ros.nodes import logging_bridge
 from spheroplat_ros.nodes.parameters import check, declare, guard_parameter_services
 from spheroplat_ros.nodes.realtime_log import enable_stack_dump, freeze_start_up, log_grant
@@ -138,7 +140,10 @@ class CueingNode(Node):
         self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics)
         self._output = PeriodicLoop(
-            self._publish_due, config.dt, OUTPUT_THREAD, int(params['rt.priority'])
+            self._publish_due,
+            config.dt,
+            OUTPUT_THREAD,
+            data_path_priority(int(params['rt.priority'])),
         ).start()
         log_grant(self.get_logger(), self._output.grant, OUTPUT_THREAD)
         self.get_logger().info(

@@ -80,7 +80,11 @@ from spheroplat_ros.core.motion.platform_markers import (
     platform_markers,
 )
 from spheroplat_ros.core.parameters import by_name, expand
-from spheroplat_ros.core.realtime import MONITOR_EXECUTOR_PRIORITY, RT_PARAMETERS
+from spheroplat_ros.core.realtime import (
+    MONITOR_EXECUTOR_PRIORITY,
+    RT_PARAMETERS,
+    data_path_priority,
+)
 from spheroplat_ros.core.state.platform_state import (
     ACTIVE_JOINTS,
     STATE_PARAMETERS,
@@ -184,16 +188,17 @@ class StateNode(Node):
             if bus is not None
             else open_bus(str(params['can.interface']), str(params['can.channel']))
         )
-        # The receive path on a thread of its own, SCHED_FIFO rt.priority where permitted:
-        # a cycle's stamp is its bus time either way, but a receive thread kept off the
-        # CPU falls behind the bus; recv timeout 0.1 s: stop() joins it within that.
+        # The receive path on a thread of its own, SCHED_FIFO just below rt.priority (the
+        # cycle threads') where permitted: a cycle's stamp is its bus time either way, but
+        # a receive thread kept off the CPU falls behind the bus (core.realtime's
+        # data_path_priority); recv timeout 0.1 s: stop() joins it within that.
         self._receive_error: Exception | None = None
         self._receiver = ReceiveThread(
             self._bus,
             self._on_frame,
             self._on_receive_error,
             'state-receive',
-            int(params['rt.priority']),
+            data_path_priority(int(params['rt.priority'])),
             poll_s=0.1,
         ).start()
         log_grant(self.get_logger(), self._receiver.grant, 'the receive thread')

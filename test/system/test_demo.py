@@ -21,6 +21,7 @@ from spheroplat_ros.cli import demo
 from spheroplat_ros.core.can.can_log import read_can_log
 from spheroplat_ros.core.config import load_parameters
 from spheroplat_ros.core.motion.joint_scaling import JointScaling
+from spheroplat_ros.core.realtime import data_path_priority
 from spheroplat_ros.core.runs.run_folder import RunFolder
 from spheroplat_ros.core.state.platform_state import PlatformStateTracker
 
@@ -134,16 +135,19 @@ def test_every_process_logged_into_the_run_folder_and_ended_cleanly(demo_run):
     for name in processes['returncodes']:
         log = folder.file(f'logs/{name}.log').read_text()
         assert log.startswith('$ ') and 'Traceback' not in log, (name, log[-2000:])
-    # Each cycle thread said what scheduling it got (real-time here: the tests run as
-    # root; elsewhere the same line says why not).
-    for name, thread in (
-        ('driver', 'drive-cycle'),
-        ('driver', 'drive-receive'),
-        ('state', 'state-receive'),
-        ('sim_drive', 'sim_drives'),
+    # Each real-time thread said what scheduling it got (real-time here: the tests run
+    # as root; elsewhere the same line says why not): the cycle threads at rt.priority,
+    # the data path one below.
+    cycle = int(folder.read_parameters()['rt.priority'])
+    for name, thread, priority in (
+        ('driver', 'drive-cycle', cycle),
+        ('driver', 'drive-receive', cycle),
+        ('sim_drive', 'sim_drives', cycle),
+        ('state', 'state-receive', data_path_priority(cycle)),
+        ('cueing', 'cueing-output', data_path_priority(cycle)),
     ):
         assert re.search(
-            rf'{thread}: (SCHED_FIFO priority 50|normal scheduling \()',
+            rf'{thread}: (SCHED_FIFO priority {priority},|normal scheduling \()',
             folder.file(f'logs/{name}.log').read_text(),
         ), (name, thread)
 
