@@ -48,7 +48,13 @@ killed after it (``--load 0 1``: one quiet row, one beside a busy loop). Its run
   either: the bus was quiet, a stall of the chain, or both sockets lost them). SYNC
   periods, cycles (``syncs_excluded``) and setpoints' waits (``latency_ms.excluded``)
   that overlap a lost span are left out of the figures above: the log says nothing of
-  the chain there.
+  the chain there;
+* ``vcpu_stalls`` (``--watch-stalls``; else None): tools/vcpu_stall_watch.py ran beside
+  the row (SCHED_FIFO 99, one process per CPU) and its stalls (stretches in which a CPU
+  ran nothing of this machine's: a hypervisor's steal) are in the run folder
+  (``vcpu_stalls.json``): how many, how long, ``/proc/stat``'s steal, how many missed
+  TPDO1s fell in a cycle a stall overlapped (``tpdo_missed_in_stalls``), and the share
+  of all cycles one overlapped (``cycles_in_stalls_share``: what chance would give).
 
 The issue's targets are printed under the table, met or missed per row; they are
 reported, never a reason to exit non-zero (a demo that fails to run is). Timing of
@@ -57,6 +63,7 @@ Python processes on a shared host: compare the rows of one run, not runs.
     .venv/bin/python bench/bench_chain.py                  # quiet and --load 1, 60 s each
     .venv/bin/python bench/bench_chain.py --load 0 1 2 --duration 20
     .venv/bin/python bench/bench_chain.py --tiny           # a 3 s smoke run (the test suite's)
+    .venv/bin/python bench/bench_chain.py --watch-stalls   # as root: misses vs. CPU stalls
 """
 
 from __future__ import annotations
@@ -66,6 +73,7 @@ import json
 import math
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -176,13 +184,15 @@ def log_silences(
 
 def bus_cycles(
     messages: list[Any], tpdo_ids: dict[str, int], period_s: float, lost: Intervals = NO_SPANS
-) -> dict[str, Any]:
+) -> tuple[dict[str, Any], Intervals, Intervals]:
     """SYNCs, missed TPDO1s and SYNC jitter of a log (frames in the order logged).
 
     The window opens at the first SYNC after every drive's first TPDO1 and closes at the
     last SYNC; a SYNC whose cycle (up to the next SYNC, the last one's up to the log's
     end) holds no TPDO1 of a drive is a miss of that drive. Cycles and periods that
-    overlap a span the recorder ``lost`` are left out (``syncs_excluded``).
+    overlap a span the recorder ``lost`` are left out (``syncs_excluded``). Returns the
+    summary, then the counted cycles and the missed ones (one per drive that missed),
+    as (SYNC, next SYNC) spans, Unix s.
     """
     by_id = {frame_id: joint for joint, frame_id in tpdo_ids.items()}
     heard: set[str] = set()
@@ -204,19 +214,71 @@ def bus_cycles(
     counted = ~overlapping(starts, ends, lost)
     missed = dict.fromkeys(tpdo_ids, 0)
     short = 0  # misses in a cycle under half a period long (a late SYNC, then one on time)
+    missed_cycles: list[int] = []
     for k in np.flatnonzero(counted):
         misses = [joint for joint in tpdo_ids if joint not in answers[k]]
         for joint in misses:
             missed[joint] += 1
+            missed_cycles.append(int(k))
         short += len(misses) * bool(ends[k] - starts[k] < period_s / 2)
     periods = (ends - starts)[:-1][counted[:-1]]
-    return {
+    summary = {
         'syncs': len(syncs),
         'syncs_excluded': int(np.count_nonzero(~counted)),
         'tpdo1_frames': tpdos,
         'tpdo_missed': {'total': sum(missed.values()), **missed, 'in_short_cycles': short},
         'sync_abs_jitter_ms': _percentiles(np.abs(periods - period_s), 1e3),
         'sync_mean_period_ms': float(1e3 * periods.mean()) if periods.size else None,
+    }
+    finite = np.minimum(ends, starts + 2.0 * period_s)  # the last cycle: up to the log's end
+    return (
+        summary,
+        (starts[counted], finite[counted]),
+        (starts[missed_cycles], finite[missed_cycles]),
+    )
+
+
+#: In a run folder of ``--watch-stalls``: tools/vcpu_stall_watch.py's output over the demo.
+STALLS_FILE = 'vcpu_stalls.json'
+
+
+def stall_spans(watched: list[dict[str, Any]]) -> Intervals:
+    """The union of every CPU's stalls in tools/vcpu_stall_watch.py's output (Unix s).
+
+    >>> stall_spans([{'stalls': [[10.0, 0.004]]}, {'stalls': [[10.002, 0.004], [20.0, 0.01]]}])
+    (array([10., 20.]), array([10.006, 20.01 ]))
+    """
+    spans = sorted(
+        (float(t), float(t) + float(length)) for w in watched for t, length in w['stalls']
+    )
+    merged: list[list[float]] = []
+    for start, end in spans:
+        if merged and start <= merged[-1][1]:
+            merged[-1][1] = max(merged[-1][1], end)
+        else:
+            merged.append([start, end])
+    return np.array([a for a, _ in merged]), np.array([b for _, b in merged])
+
+
+def tpdo_misses_in_stalls(
+    watched: list[dict[str, Any]], cycles: Intervals, missed: Intervals
+) -> dict[str, Any]:
+    """How many missed TPDO1s fell in a cycle that a CPU stall overlapped.
+
+    ``cycles_in_stalls_share``, the share of all counted cycles a stall overlaps, is what
+    chance alone would give: misses in stalls well above it are the machine's.
+    """
+    spans = stall_spans(watched)
+    in_stalls = overlapping(*missed, spans)
+    every = overlapping(*cycles, spans)
+    return {
+        'policy': sorted({str(w.get('policy', '')) for w in watched}),
+        'stalls': int(spans[0].size),
+        'stalled_s': float(np.sum(spans[1] - spans[0])),
+        'steal_s': float(sum(float(w.get('steal_s', 0.0)) for w in watched)),
+        'tpdo_missed': int(in_stalls.size),
+        'tpdo_missed_in_stalls': int(np.count_nonzero(in_stalls)),
+        'cycles_in_stalls_share': float(every.mean()) if every.size else None,
     }
 
 
@@ -323,7 +385,13 @@ def analyse_run(path: str | Path) -> dict[str, Any]:
         base + tables['joint_states']['time_s'],
         period_s,
     )
-    cycles = bus_cycles(messages, tpdo_ids, period_s, lost)
+    cycles, cycle_spans, missed_spans = bus_cycles(messages, tpdo_ids, period_s, lost)
+    stalls_file = folder.file(STALLS_FILE)
+    stalls = (
+        tpdo_misses_in_stalls(json.loads(stalls_file.read_text()), cycle_spans, missed_spans)
+        if stalls_file.is_file()
+        else None
+    )
     vehicle = tables['vehicle']['time_s']
     drive_start = float(vehicle[0]) if len(vehicle) else math.nan
     drive_end = drive_start + float(manifest.durations_s.get('drive', math.nan))
@@ -374,6 +442,7 @@ def analyse_run(path: str | Path) -> dict[str, Any]:
         },
         'cpu_per_played_s': {name: s / played for name, s in cpu.items()},
         'durations_s': dict(manifest.durations_s),
+        'vcpu_stalls': stalls,
     }
 
 
@@ -390,10 +459,43 @@ def busy_loops(count: int) -> Iterator[list[subprocess.Popen]]:
             proc.wait()
 
 
+@contextmanager
+def stall_watch(out: Path | None, guard_s: float) -> Iterator[None]:
+    """tools/vcpu_stall_watch.py over the block, its stalls written to ``out`` (None: no watch)."""
+    if out is None:
+        yield
+        return
+    watch = subprocess.Popen(
+        [
+            sys.executable,
+            str(REPO / 'tools' / 'vcpu_stall_watch.py'),
+            '--duration',
+            f'{guard_s:g}',
+            '--out',
+            str(out),
+        ],
+        stdout=subprocess.DEVNULL,
+    )
+    try:
+        yield
+    finally:
+        watch.send_signal(signal.SIGINT)  # it writes its file and ends
+        watch.wait(timeout=60)
+
+
 def run_demo(
-    folder: Path, load: int, duration: float | None, bus: str, env: dict[str, str]
+    folder: Path,
+    load: int,
+    duration: float | None,
+    bus: str,
+    env: dict[str, str],
+    watch_stalls: bool = False,
 ) -> tuple[int, str]:
-    """Run ``spheroplat demo`` into ``folder`` beside ``load`` busy loops; (exit code, output)."""
+    """Run ``spheroplat demo`` into ``folder`` beside ``load`` busy loops; (exit code, output).
+
+    ``watch_stalls``: tools/vcpu_stall_watch.py beside it, its output put in the run
+    folder as :data:`STALLS_FILE`.
+    """
     command = [
         sys.executable,
         '-m',
@@ -408,7 +510,8 @@ def run_demo(
     if duration is not None:
         command += ['--duration', f'{duration:g}']
     guard_s = 3 * (duration or 60.0) + 300.0  # against a hang, not a timing requirement
-    with busy_loops(load):
+    stalls = folder.with_name(folder.name + '_' + STALLS_FILE) if watch_stalls else None
+    with stall_watch(stalls, guard_s), busy_loops(load):
         proc = subprocess.run(
             command,
             cwd=REPO,
@@ -418,6 +521,8 @@ def run_demo(
             check=False,
             timeout=guard_s,
         )
+    if stalls is not None and stalls.is_file() and folder.is_dir():
+        stalls.replace(folder / STALLS_FILE)
     return proc.returncode, proc.stdout + proc.stderr
 
 
@@ -487,6 +592,20 @@ def table(rows: list[dict[str, Any]]) -> str:
         f'left out of SYNC, TPDO and latency figures: {lost}; silences of the bus: '
         f'{quiet})'
     )
+    watched = [r for r in done if r.get('vcpu_stalls')]
+    if watched:
+        lines.append(
+            '(TPDO1s missed in a cycle a CPU stall overlapped (tools/vcpu_stall_watch.py), '
+            'against the share of all cycles one overlapped: '
+            + ', '.join(
+                f'load {r["load"]}: {w["tpdo_missed_in_stalls"]} of {w["tpdo_missed"]} '
+                f'({100 * (w["cycles_in_stalls_share"] or 0.0):.1f} % of cycles; '
+                f'{w["stalls"]} stalls, {w["stalled_s"]:.2f} s; steal {w["steal_s"]:.2f} s)'
+                for r in watched
+                for w in [r['vcpu_stalls']]
+            )
+            + ')'
+        )
     lines.append('')
     lines.append(f'{"target":<46} ' + ' '.join(f'{"load " + str(r["load"]):>8}' for r in done))
     for name, _test in TARGETS:
@@ -521,6 +640,12 @@ def main(argv: list[str] | None = None) -> int:
         help="the demo's --bus (default auto: vcan0 where it opens, else udp)",
     )
     parser.add_argument('--tiny', action='store_true', help='a 3 s drive, load 0 (smoke test)')
+    parser.add_argument(
+        '--watch-stalls',
+        action='store_true',
+        help='run tools/vcpu_stall_watch.py beside each row (as root: SCHED_FIFO 99) and '
+        'say how many missed TPDO1s fell in a CPU stall',
+    )
     parser.add_argument('--out', type=Path, default=REPO / 'build' / 'bench' / 'bench_chain.json')
     parser.add_argument(
         '--runs',
@@ -542,7 +667,7 @@ def main(argv: list[str] | None = None) -> int:
         if folder.joinpath('run.json').is_file():
             shutil.rmtree(folder)  # an earlier run of this bench: none of it may be read
         print(f'load {load}: spheroplat demo into {folder} ...', file=sys.stderr, flush=True)
-        code, output = run_demo(folder, load, args.duration, args.bus, env)
+        code, output = run_demo(folder, load, args.duration, args.bus, env, args.watch_stalls)
         (runs / f'load{load}.out').write_text(output)
         if code != 0 or not folder.joinpath('evaluation.json').is_file():
             rows.append(

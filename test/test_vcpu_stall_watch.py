@@ -2,6 +2,7 @@
 
 Stopping the watch's processes (SIGSTOP, 0.3 s) is such a stretch, as a hypervisor's
 steal is: every CPU's watcher must report one stall of about that length, when it was.
+A SIGINT ends the watch before its duration, with the file written.
 """
 
 import json
@@ -23,7 +24,7 @@ def test_a_stopped_cpu_watcher_reports_the_stall_when_and_as_long_as_it_was(tmp_
             sys.executable,
             str(REPO_ROOT / 'tools' / 'vcpu_stall_watch.py'),
             '--duration',
-            '3',
+            '60',
             '--gap-ms',
             '50',
             '--out',
@@ -39,7 +40,9 @@ def test_a_stopped_cpu_watcher_reports_the_stall_when_and_as_long_as_it_was(tmp_
     os.killpg(proc.pid, signal.SIGSTOP)
     time.sleep(STOPPED_S)
     os.killpg(proc.pid, signal.SIGCONT)
-    output, _ = proc.communicate(timeout=60)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)  # the watch itself, not its workers
+    output, _ = proc.communicate(timeout=30)  # well before its 60 s
     assert proc.returncode == 0, output
     results = json.loads(out.read_text())
     assert sorted(r['cpu'] for r in results) == sorted(os.sched_getaffinity(0))

@@ -29,6 +29,7 @@ KEYS = {
     'fx_correlation',
     'cpu_per_played_s',
     'durations_s',
+    'vcpu_stalls',
     'targets',
 }
 
@@ -60,3 +61,4 @@ def test_bench_chain_tiny(ros_env, tmp_path):
     assert all(v >= 0 for v in row['cpu_per_played_s'].values()), row['cpu_per_played_s']
     assert set(row['targets']) == set(report['targets'])
     assert 'TPDO miss' in stdout and 'zero missed TPDOs' in stdout  # table and targets
+    assert row['vcpu_stalls'] is None  # no --watch-stalls
