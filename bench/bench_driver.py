@@ -67,7 +67,10 @@ from spheroplat_ros.core.sim.drive import SimDriveConfig  # noqa: E402
 from spheroplat_ros.core.sim.drives import SimulatedDrives  # noqa: E402
 from spheroplat_ros.core.sim.objects import drive_object_dictionary  # noqa: E402
 from spheroplat_ros.nodes.driver_node import DriverNode  # noqa: E402
-from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor  # noqa: E402
+from spheroplat_ros.nodes.executor import (  # noqa: E402
+    ExecutorThread,
+    QueueOnceMultiThreadedExecutor,
+)
 
 _channels = itertools.count()
 STEP = 0.002  # rad: the setpoint step whose RPDO1 the latency waits for
@@ -202,13 +205,11 @@ def drives_on(channel: str, params: dict[str, Any]) -> Iterator[SimulatedDrives]
 
 @contextmanager
 def spinning(executor: Any) -> Iterator[None]:
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
+    spinner = ExecutorThread(executor).start()
     try:
         yield
     finally:
-        executor.shutdown()
-        thread.join(timeout=5)
+        spinner.stop()
 
 
 def setpoint_publisher(context: Context) -> tuple[Node, Callable[[float], None]]:

@@ -29,7 +29,6 @@ import json
 import logging
 import os
 import sys
-import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,7 +49,10 @@ from bench_driver import drives_on, relaxed_params  # noqa: E402
 
 from spheroplat_ros.core.config import use_loopback_dds  # noqa: E402
 from spheroplat_ros.nodes.driver_node import DriverNode  # noqa: E402
-from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor  # noqa: E402
+from spheroplat_ros.nodes.executor import (  # noqa: E402
+    ExecutorThread,
+    QueueOnceMultiThreadedExecutor,
+)
 
 EXECUTORS = {
     'rclpy MultiThreadedExecutor': MultiThreadedExecutor,
@@ -124,8 +126,7 @@ def row(
         executor = EXECUTORS[name](num_threads=4, context=context)
         executor.add_node(node)
         executor.add_node(monitor)
-        spinner = threading.Thread(target=executor.spin, daemon=True)
-        spinner.start()
+        spinner = ExecutorThread(executor).start()
         try:
             node.trigger_configure()
             node.trigger_activate()
@@ -170,8 +171,7 @@ def row(
             node.trigger_cleanup()
         finally:
             logging.getLogger('spheroplat_ros.core.driver.drive_master').removeHandler(trips)
-            executor.shutdown()
-            spinner.join(timeout=5)
+            spinner.stop()
             node.destroy_node()
             monitor.destroy_node()
             bus.shutdown()

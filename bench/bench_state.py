@@ -125,7 +125,7 @@ def state_node(
         from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
         from rclpy.parameter import Parameter
 
-        from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor
+        from spheroplat_ros.nodes.executor import ExecutorThread, QueueOnceMultiThreadedExecutor
         from spheroplat_ros.nodes.state_node import StateNode
 
         context = Context()
@@ -143,14 +143,12 @@ def state_node(
         }
         executor = kinds[executor_kind](context=context)
         executor.add_node(node)
-        spinner = threading.Thread(target=executor.spin, daemon=True)
-        spinner.start()
+        spinner = ExecutorThread(executor).start()
 
         def close() -> None:
-            executor.shutdown()
+            spinner.stop()
             node.destroy_node()
             rclpy.try_shutdown(context=context)
-            spinner.join(timeout=5.0)
 
         return (lambda: int(node.tracker_report()['cycles published'])), close
 

@@ -18,6 +18,15 @@ again, and the spin thread waits (at most ``QUEUED_TASK_WAIT_S``) for the pool t
 it instead of spinning. A task leaves the "waiting" set when the pool thread returns from
 it, so a coroutine callback that awaits (and so must be resumed) is queued again when it
 is yielded again. ``bench/bench_executor.py`` measures both executors side by side.
+
+A second defect of the same wheel: ``Executor.shutdown()`` from one thread while another
+is inside ``spin()`` destroys the executor's guard condition under the spinning thread,
+which then ends with ``AttributeError: 'NoneType' object has no attribute 'handle'``
+(rclpy's ``_wait_for_ready_callbacks``, ``context_stack.enter_context(gc.handle)``;
+seen in a fresh-clone run of ``bench/bench_state.py --tiny``, whose smoke test fails on
+a traceback). :class:`ExecutorThread` spins an executor on a thread of its own and, on
+:meth:`~ExecutorThread.stop`, ends that spin and joins the thread before the executor
+shuts down.
 """
 
 from __future__ import annotations
@@ -28,6 +37,7 @@ from collections.abc import Callable
 from rclpy.context import Context
 from rclpy.executors import (
     ConditionReachedException,
+    Executor,
     ExternalShutdownException,
     MultiThreadedExecutor,
     ShutdownException,
@@ -37,6 +47,8 @@ from rclpy.executors import (
 from rclpy.task import Task
 
 QUEUED_TASK_WAIT_S = 0.01  # s: longest the spin thread waits for the pool to run a task
+#: s: the longest one turn of :class:`ExecutorThread`'s spin waits; a stop waits that long.
+SPIN_TURN_S = 0.05
 
 
 class QueueOnceMultiThreadedExecutor(MultiThreadedExecutor):
@@ -96,3 +108,44 @@ class QueueOnceMultiThreadedExecutor(MultiThreadedExecutor):
             if future.done():
                 self._futures.remove(future)
                 future.result()  # a callback's exception ends the spin, as in rclpy
+
+
+class ExecutorThread:
+    """``executor`` spun on a daemon thread until :meth:`stop`, which shuts it down safely.
+
+    For benches and tests that spin beside their own main thread. ``stop`` ends the spin
+    (within :data:`SPIN_TURN_S`), joins the thread, then calls ``executor.shutdown()``:
+    never while the thread is inside the executor (see the module docstring). A
+    callback's exception ends the spin, as ``spin()``'s would, and is raised by ``stop``.
+    """
+
+    def __init__(self, executor: Executor, name: str = 'spin') -> None:
+        self.executor = executor
+        self._stop = threading.Event()
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._spin, name=name, daemon=True)
+
+    def start(self) -> ExecutorThread:
+        """Start spinning; returns self."""
+        self._thread.start()
+        return self
+
+    @property
+    def alive(self) -> bool:
+        """Whether the spin thread is still running."""
+        return self._thread.is_alive()
+
+    def _spin(self) -> None:
+        try:
+            while not self._stop.is_set() and self.executor.context.ok():
+                self.executor.spin_once(timeout_sec=SPIN_TURN_S)
+        except BaseException as exc:
+            self._error = exc
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """End the spin, join the thread (at most ``timeout_s``), shut the executor down."""
+        self._stop.set()
+        self._thread.join(timeout_s)
+        self.executor.shutdown()
+        if self._error is not None:
+            raise self._error

@@ -11,11 +11,11 @@ import time
 import pytest
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.task import Future
 from std_msgs.msg import Int32
 
-from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor
+from spheroplat_ros.nodes.executor import ExecutorThread, QueueOnceMultiThreadedExecutor
 
 DEADLINE = 10.0  # s: a safety net against a hang, not a timing check
 
@@ -186,4 +186,46 @@ def test_every_message_is_delivered_once_in_order(context):
     finally:
         executor.shutdown()
         thread.join(timeout=5)
+        node.destroy_node()
+
+
+def test_an_executor_thread_stops_its_spin_before_the_executor_shuts_down(context):
+    """ExecutorThread: callbacks run on its thread; stop joins it, then shuts down.
+
+    rclpy 7.1.6's ``Executor.shutdown()`` under a spinning thread destroyed the guard
+    condition that thread was about to wait on (AttributeError in the spin, a bench's
+    traceback); after stop() the thread has ended and the executor is shut down.
+    """
+    node = rclpy.create_node('spun', context=context)
+    ticks: list[str] = []
+    node.create_timer(0.005, lambda: ticks.append(threading.current_thread().name))
+    executor = QueueOnceMultiThreadedExecutor(num_threads=2, context=context)
+    executor.add_node(node)
+    spinner = ExecutorThread(executor, name='spun-here').start()
+    try:
+        wait_for(lambda: len(ticks) >= 5, 'the timer on the executor thread')
+    finally:
+        spinner.stop()
+        node.destroy_node()
+    assert not spinner.alive
+    count = len(ticks)
+    time.sleep(0.05)
+    assert len(ticks) == count  # nothing runs any more
+
+
+def test_an_executor_thread_hands_a_callback_exception_to_stop(context):
+    node = rclpy.create_node('spun_raising', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+
+    def boom():
+        raise RuntimeError('callback failed')
+
+    node.create_timer(0.01, boom)
+    spinner = ExecutorThread(executor).start()
+    try:
+        wait_for(lambda: not spinner.alive, 'the spin to end on the exception')
+        with pytest.raises(RuntimeError, match='callback failed'):
+            spinner.stop()
+    finally:
         node.destroy_node()
