@@ -113,7 +113,8 @@ class QueueOnceMultiThreadedExecutor(MultiThreadedExecutor):
 class ExecutorThread:
     """``executor`` spun on a daemon thread until :meth:`stop`, which shuts it down safely.
 
-    For benches and tests that spin beside their own main thread. ``stop`` ends the spin
+    For the benches, which spin beside their own main thread (a traceback fails their
+    smoke tests). ``stop`` ends the spin
     (within :data:`SPIN_TURN_S`), joins the thread, then calls ``executor.shutdown()``:
     never while the thread is inside the executor (see the module docstring). A
     callback's exception ends the spin, as ``spin()``'s would, and is raised by ``stop``.

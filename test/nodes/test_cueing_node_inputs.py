@@ -9,6 +9,7 @@ that the test can publish as fast as it likes.
 """
 
 import math
+import threading
 import time
 from itertools import pairwise
 
@@ -27,7 +28,6 @@ from spheroplat_ros.core.motion.kinematics import LinkageGeometry, PlatformKinem
 from spheroplat_ros.core.motion.limits import platform_limits
 from spheroplat_ros.core.physics import STANDARD_GRAVITY
 from spheroplat_ros.nodes.cueing_node import CueingNode
-from spheroplat_ros.nodes.executor import ExecutorThread
 
 from conftest import private_context
 
@@ -57,7 +57,8 @@ class Rig:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.peer)
-        self._spinner = ExecutorThread(self.executor).start()
+        self._spinner = threading.Thread(target=self.executor.spin, daemon=True)
+        self._spinner.start()
         self.checked = 0  # setpoints checked so far (the last one stays, for continuity)
         self.wait(lambda: len(self.got) > 10, 'the first setpoints')
 
@@ -96,7 +97,8 @@ class Rig:
                 assert dv <= limits.max_acceleration * dt * (1 + 1e-6) + 1e-9, (joint, dv, dt)
 
     def close(self):
-        self._spinner.stop()
+        self.executor.shutdown()
+        self._spinner.join(timeout=5)
         self.node.destroy_node()
         self.peer.destroy_node()
         rclpy.try_shutdown(context=self.context)

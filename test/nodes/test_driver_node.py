@@ -3,6 +3,7 @@ simulated drives on the same channel (their own thread, the real clock), a clien
 driving the lifecycle, publishing setpoints, calling the services, reading diagnostics."""
 
 import itertools
+import threading
 import time
 
 import can
@@ -24,7 +25,7 @@ from spheroplat_ros.core.driver.supervision import FaultCause
 from spheroplat_ros.core.sim.drive import FaultKind
 from spheroplat_ros.core.sim.drives import SimulatedDrives
 from spheroplat_ros.nodes.driver_node import PARAMETERS, DriverNode
-from spheroplat_ros.nodes.executor import ExecutorThread, QueueOnceMultiThreadedExecutor
+from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor
 
 _channels = itertools.count()
 THIS = 'test/nodes/test_driver_node.py'
@@ -81,7 +82,8 @@ class Harness:
         self.executor = QueueOnceMultiThreadedExecutor(num_threads=4, context=context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.client)
-        self._spinner = ExecutorThread(self.executor).start()
+        self._spinner = threading.Thread(target=self.executor.spin, daemon=True)
+        self._spinner.start()
 
     def wait(self, condition, what='condition'):
         end = time.monotonic() + DEADLINE
@@ -134,7 +136,8 @@ class Harness:
         return {s.name: s for s in self.diagnostics[-1].status}
 
     def close(self):
-        self._spinner.stop()
+        self.executor.shutdown()
+        self._spinner.join(timeout=5)
         self.node.destroy_node()
         self.client.destroy_node()
         self.drives.close()

@@ -166,7 +166,14 @@ def test_a_driver_fault_is_logged_once(context, capfd):
             printed += captured.out + captured.err
             return [ln for ln in printed.splitlines() if 'FAULT' in ln]
 
-        h.wait(lambda: len(fault_lines()) >= len(faults), 'the FAULT lines')
+        try:
+            h.wait(lambda: len(fault_lines()) >= len(faults), 'the FAULT lines')
+        except AssertionError as exc:  # say what was printed, and to whom records go
+            nodes = [(ref(), claims) for ref, claims in logging_bridge._HANDLER.nodes]
+            raise AssertionError(
+                f'{exc}; faults {faults}; printed {printed[-3000:]!r}; bridge nodes {nodes}; '
+                f'listener {logging_bridge._HANDLER.listener}'
+            ) from None
         time.sleep(SETTLE)
     finally:
         h.close()
