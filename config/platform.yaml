@@ -78,6 +78,9 @@
       # 0: normal scheduling. Refused by the OS (no rtprio), they run normally with a
       # warning. With it granted, the process's memory is locked too (mlockall).
       priority: 50
+      # CPU the driver and the simulated drives share once real-time: a CPU number (one
+      # you isolated, docs/realtime.md), -1 the highest-numbered one, -2 none.
+      cpu: -1
     # --- CAN driver (issue 4): the CANopen master's own parameters -----------------------
     driver:
       setpoint_timeout: 0.1     # s without a platform/setpoint -> ramp to neutral, then hold

@@ -22,7 +22,7 @@ from spheroplat_ros.core.motion.joint_scaling import SCALING_PARAMETERS
 from spheroplat_ros.core.motion.kinematics import ACTIVE_JOINTS, GEOMETRY_PARAMETERS
 from spheroplat_ros.core.motion.limits import LIMIT_PARAMETERS
 from spheroplat_ros.core.parameters import ParameterSpec, by_name, expand, markdown
-from spheroplat_ros.core.realtime import RT_PARAMETERS
+from spheroplat_ros.core.realtime import CYCLE_CPU_PARAMETERS, RT_PARAMETERS
 from spheroplat_ros.core.sim.drive import (
     MOTOR_LIMIT_PARAMETERS,
     SIM_JOINT_PARAMETERS,
@@ -47,6 +47,7 @@ CATALOGUE: tuple[ParameterSpec, ...] = (
         ACTIVE_JOINTS,
     ),
     *RT_PARAMETERS,
+    *CYCLE_CPU_PARAMETERS,
     *DRIVER_PARAMETERS,
     *STATE_PARAMETERS,
     *SIM_PARAMETERS,

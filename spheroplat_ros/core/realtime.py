@@ -63,6 +63,24 @@ RT_PARAMETERS: tuple[ParameterSpec, ...] = (
         read_only=True,
     ),
 )
+#: ``rt.cpu`` values that name no CPU: the highest-numbered CPU the process may run on,
+#: and none (the kernel places the threads).
+CPU_LAST, CPU_ANY = -1, -2
+#: ``rt.cpu``, which the processes that keep the bus's cycle declare: the driver and the
+#: simulated drives (platform.yaml: -1, the last CPU; docs/realtime.md, "One CPU for the
+#: cycle").
+CYCLE_CPU_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec(
+        'rt.cpu',
+        int,
+        '',
+        'CPU the cycle processes (driver, simulated drives) share while they run '
+        'real-time: a CPU number, -1 the highest-numbered one the process may use, '
+        '-2 none (the kernel places them)',
+        CPU_ANY,
+        read_only=True,
+    ),
+)
 #: SCHED_FIFO priorities of a node process's other threads (its executor's), below every
 #: cycle thread and above every ordinary process. In CPython a real-time thread is only
 #: as prompt as the thread holding the interpreter lock; were that an ordinary thread,
@@ -254,6 +272,43 @@ def favour_current_thread(niceness: int = OBSERVER_NICENESS) -> str:
         reason = getattr(exc, 'strerror', None) or str(exc)
         return f'{name}: nice {niceness} refused ({reason}); it may lose messages under load'
     return f'{name}: nice {os.getpriority(os.PRIO_PROCESS, 0)}, normal scheduling'
+
+
+def pin_process_to_cpu(cpu: int) -> tuple[bool, str]:
+    """Pin every thread of this process to one CPU (``rt.cpu``); return (ok, the line to log).
+
+    Why the driver and the simulated drives share one CPU: they are one loop (the
+    driver's SYNC, each drive's TPDO1 back before the next SYNC). On a virtual machine
+    the host takes a vCPU away for ms at a time (steal time); with the two on different
+    CPUs, a drive on a stolen vCPU stays silent while the driver's SYNCs go on, and three
+    unanswered SYNCs quick-stop the platform (the loaded bench: 11 TPDO1s missed in 60
+    s, all 11 in a stall of a vCPU). On one CPU a stall holds both: the drives see one
+    late SYNC, as real drives, with processors of their own, see a late master (the
+    same bench pinned: 0 missed with 194 stalls). On a real platform it is the driver's
+    CPU alone, one to isolate (docs/realtime.md). Threads started later inherit the
+    mask from the thread that starts them.
+
+    ``cpu``: a CPU number, :data:`CPU_LAST` or :data:`CPU_ANY` (nothing is pinned). A
+    CPU the process may not use, or a refusal, pins nothing and says so (ok False).
+    """
+    allowed = sorted(os.sched_getaffinity(0))
+    if cpu == CPU_ANY:
+        return True, f'CPU affinity: not pinned (rt.cpu {CPU_ANY}), CPUs {allowed}'
+    target = allowed[-1] if cpu == CPU_LAST else cpu
+    if target not in allowed:
+        return False, f'CPU affinity: rt.cpu {cpu} is not one of CPUs {allowed}; not pinned'
+    threads = 0
+    for _ in range(2):  # a thread started while the first pass ran has its creator's mask
+        threads = 0
+        for entry in os.listdir('/proc/self/task'):
+            try:
+                os.sched_setaffinity(int(entry), {target})
+            except ProcessLookupError:
+                continue  # the thread ended meanwhile
+            except OSError as exc:
+                return False, f'CPU affinity: pinning to CPU {target} refused: {exc.strerror}'
+            threads += 1
+    return True, f'CPU affinity: {threads} threads pinned to CPU {target} (rt.cpu {cpu})'
 
 
 def current_policy() -> tuple[str, int]:

@@ -79,7 +79,11 @@ from spheroplat_ros.core.motion.joint_scaling import SCALING_PARAMETERS
 from spheroplat_ros.core.motion.kinematics import ACTIVE_JOINTS, GEOMETRY_PARAMETERS
 from spheroplat_ros.core.motion.limits import JOINT_LIMIT_PARAMETERS
 from spheroplat_ros.core.parameters import by_name, expand
-from spheroplat_ros.core.realtime import CONTROL_EXECUTOR_PRIORITY, RT_PARAMETERS
+from spheroplat_ros.core.realtime import (
+    CONTROL_EXECUTOR_PRIORITY,
+    CYCLE_CPU_PARAMETERS,
+    RT_PARAMETERS,
+)
 from spheroplat_ros.nodes import logging_bridge
 from spheroplat_ros.nodes.executor import QueueOnceMultiThreadedExecutor
 from spheroplat_ros.nodes.lifecycle_guard import GuardedLifecycleNode
@@ -129,6 +133,7 @@ PARAMETERS = by_name(
         ),
         *DRIVER_PARAMETERS,
         *RT_PARAMETERS,
+        *CYCLE_CPU_PARAMETERS,
     )
 )
 
@@ -546,7 +551,8 @@ def main(args: list[str] | None = None) -> None:
     executor = QueueOnceMultiThreadedExecutor(num_threads=4)
     executor.add_node(node)
     try:
-        claim_process_priority(node, CONTROL_EXECUTOR_PRIORITY)  # before the executor's threads
+        # before the executor's threads; the process on rt.cpu, with the drives / driver
+        claim_process_priority(node, CONTROL_EXECUTOR_PRIORITY, cycle_cpu=True)
         spin_until_shutdown(node, executor.spin)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass  # before the spin: during the scheduling claim

@@ -8,7 +8,12 @@ import signal
 import sys
 from typing import Any
 
-from spheroplat_ros.core.realtime import RealtimeGrant, freeze_heap, make_process_realtime
+from spheroplat_ros.core.realtime import (
+    RealtimeGrant,
+    freeze_heap,
+    make_process_realtime,
+    pin_process_to_cpu,
+)
 from spheroplat_ros.nodes import logging_bridge
 
 
@@ -59,20 +64,27 @@ def freeze_start_up(node: Any) -> None:
     node.get_logger().info(f'garbage collector: {freeze_heap()} objects of the start-up frozen')
 
 
-def claim_process_priority(node: Any, executor_priority: int) -> None:
+def claim_process_priority(node: Any, executor_priority: int, cycle_cpu: bool = False) -> None:
     """In ``main()``: stack dumps on a signal, the heap frozen, the executor at SCHED_FIFO.
 
     The scheduling only when ``rt.priority`` is on (``executor_priority``). See
     :data:`spheroplat_ros.core.realtime.CONTROL_EXECUTOR_PRIORITY` for why the rest of
     the process follows the cycle threads into real-time scheduling, and at which level.
     The heap is frozen either way: a full garbage collection stops every thread.
+    ``cycle_cpu`` (the driver, the simulated drives): once real-time is granted, every
+    thread of the process goes to the CPU ``rt.cpu`` names
+    (:func:`~spheroplat_ros.core.realtime.pin_process_to_cpu` says why); under normal
+    scheduling a pinned process would only lose the other CPUs.
     """
     enable_stack_dump()
     freeze_start_up(node)
     priority = int(node.get_parameter('rt.priority').value)
-    log_grant(
-        node.get_logger(),
-        make_process_realtime(priority, executor_priority),
-        'the executor thread',
-    )
+    grant = make_process_realtime(priority, executor_priority)
+    log_grant(node.get_logger(), grant, 'the executor thread')
+    if cycle_cpu:
+        if grant.realtime:
+            pinned, line = pin_process_to_cpu(int(node.get_parameter('rt.cpu').value))
+        else:
+            pinned, line = True, 'CPU affinity: not pinned (normal scheduling)'
+        (node.get_logger().info if pinned else node.get_logger().warning)(line)
     logging_bridge.follow_scheduling()  # it holds the interpreter lock inside rclpy

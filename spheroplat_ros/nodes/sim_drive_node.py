@@ -45,7 +45,11 @@ from spheroplat_ros.core.can.device_description import DEVICE_PARAMETERS
 from spheroplat_ros.core.motion.joint_scaling import SCALING_PARAMETERS
 from spheroplat_ros.core.motion.kinematics import ACTIVE_JOINTS
 from spheroplat_ros.core.parameters import by_name, expand
-from spheroplat_ros.core.realtime import CONTROL_EXECUTOR_PRIORITY, RT_PARAMETERS
+from spheroplat_ros.core.realtime import (
+    CONTROL_EXECUTOR_PRIORITY,
+    CYCLE_CPU_PARAMETERS,
+    RT_PARAMETERS,
+)
 from spheroplat_ros.core.sim.drive import (
     CLEAR_FAULTS,
     MOTOR_LIMIT_PARAMETERS,
@@ -77,6 +81,7 @@ PARAMETERS = by_name(
         *CAN_BUS_PARAMETERS,
         *SIM_PARAMETERS,
         *RT_PARAMETERS,
+        *CYCLE_CPU_PARAMETERS,
         *expand(
             (
                 *DRIVE_NODE_ID_PARAMETERS,
@@ -215,7 +220,8 @@ def main(args: list[str] | None = None) -> None:
     node = SimDriveNode()
     wake_for_signals(node)
     try:
-        claim_process_priority(node, CONTROL_EXECUTOR_PRIORITY)  # before the executor's threads
+        # before the executor's threads; the process on rt.cpu, with the drives / driver
+        claim_process_priority(node, CONTROL_EXECUTOR_PRIORITY, cycle_cpu=True)
         spin_until_shutdown(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass  # before the spin: during the scheduling claim

@@ -137,3 +137,74 @@ def test_an_observer_thread_is_favoured_by_the_fair_scheduler_and_says_so():
     assert seen['nice'] == -5
     assert seen['line'] == 'observer-test: nice -5, normal scheduling'
     assert os.getpriority(os.PRIO_PROCESS, 0) == 0  # the test's own thread is untouched
+
+
+#: Run in a process of its own (pinning is per process): threads started before and
+#: after ``pin_process_to_cpu``, then every thread's mask as the kernel lists it.
+_PIN_SCRIPT = """
+import json, os, sys, threading
+from spheroplat_ros.core.realtime import pin_process_to_cpu
+release = threading.Event()
+before = [threading.Thread(target=release.wait) for _ in range(3)]
+for t in before: t.start()
+ok, line = pin_process_to_cpu(int(sys.argv[1]))
+after = threading.Thread(target=release.wait); after.start()
+masks = {}
+for tid in os.listdir('/proc/self/task'):
+    status = open(f'/proc/self/task/{tid}/status').read()
+    masks[tid] = [l.split(':')[1].strip() for l in status.splitlines()
+                  if l.startswith('Cpus_allowed_list')][0]
+release.set()
+print(json.dumps({'ok': ok, 'line': line, 'masks': masks}))
+"""
+
+
+def _pin_in_a_process(cpu: int) -> dict:
+    import json
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, '-c', _PIN_SCRIPT, str(cpu)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    )
+    return json.loads(done.stdout)
+
+
+def _cpu_list(cpus) -> str:
+    """The kernel's Cpus_allowed_list for a set of CPUs, ranges as 'a-b'."""
+    cpus, ranges = sorted(cpus), []
+    for cpu in cpus:
+        if ranges and ranges[-1][1] == cpu - 1:
+            ranges[-1][1] = cpu
+        else:
+            ranges.append([cpu, cpu])
+    return ','.join(str(a) if a == b else f'{a}-{b}' for a, b in ranges)
+
+
+def test_pinning_puts_every_thread_before_and_after_it_on_the_last_cpu():
+    from spheroplat_ros.core.realtime import CPU_LAST
+
+    last = max(os.sched_getaffinity(0))
+    seen = _pin_in_a_process(CPU_LAST)
+    assert seen['ok'], seen['line']
+    assert len(seen['masks']) == 5  # main, 3 before, 1 after
+    assert set(seen['masks'].values()) == {str(last)}, seen['masks']
+    assert seen['line'] == f'CPU affinity: 4 threads pinned to CPU {last} (rt.cpu -1)'
+
+
+def test_a_cpu_the_process_may_not_use_or_none_pins_nothing_and_says_so():
+    from spheroplat_ros.core.realtime import CPU_ANY
+
+    allowed = _cpu_list(os.sched_getaffinity(0))
+    absent = max(os.sched_getaffinity(0)) + 1
+    refused = _pin_in_a_process(absent)
+    assert not refused['ok']
+    assert refused['line'].startswith(f'CPU affinity: rt.cpu {absent} is not one of CPUs ')
+    assert set(refused['masks'].values()) == {allowed}
+    unpinned = _pin_in_a_process(CPU_ANY)
+    assert unpinned['ok'] and unpinned['line'].startswith('CPU affinity: not pinned (rt.cpu -2)')
+    assert set(unpinned['masks'].values()) == {allowed}

@@ -7,6 +7,7 @@ platform's own supervision (no fault, no recovery)."""
 
 import itertools
 import json
+import os
 import re
 import socket
 import subprocess
@@ -150,6 +151,15 @@ def test_every_process_logged_into_the_run_folder_and_ended_cleanly(demo_run):
             rf'{thread}: (SCHED_FIFO priority {priority},|normal scheduling \()',
             folder.file(f'logs/{name}.log').read_text(),
         ), (name, thread)
+    # The driver and the drives, the two ends of one SYNC-TPDO1 loop, share one CPU once
+    # real-time (core/realtime.pin_process_to_cpu): the same one, rt.cpu -1 the last.
+    for name in ('driver', 'sim_drive'):
+        log = folder.file(f'logs/{name}.log').read_text()
+        pinned = re.search(r'CPU affinity: \d+ threads pinned to CPU (\d+) \(rt\.cpu -1\)', log)
+        if re.search(r'MainThread: SCHED_FIFO priority', log):
+            assert pinned and int(pinned.group(1)) == max(os.sched_getaffinity(0)), name
+        else:
+            assert 'CPU affinity: not pinned (normal scheduling)' in log, name
 
 
 def test_measured_joints_follow_the_setpoints(demo_run):
