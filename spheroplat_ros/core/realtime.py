@@ -289,14 +289,14 @@ def pin_process_to_cpu(cpu: int) -> tuple[bool, str]:
     mask from the thread that starts them.
 
     ``cpu``: a CPU number, :data:`CPU_LAST` or :data:`CPU_ANY` (nothing is pinned). A
-    CPU the process may not use, or a refusal, pins nothing and says so (ok False).
+    number may name a CPU outside the process's mask (one isolated with ``isolcpus``);
+    one the kernel refuses (offline, absent, outside the cgroup's cpuset) pins nothing
+    and says so (ok False).
     """
     allowed = sorted(os.sched_getaffinity(0))
     if cpu == CPU_ANY:
         return True, f'CPU affinity: not pinned (rt.cpu {CPU_ANY}), CPUs {allowed}'
     target = allowed[-1] if cpu == CPU_LAST else cpu
-    if target not in allowed:
-        return False, f'CPU affinity: rt.cpu {cpu} is not one of CPUs {allowed}; not pinned'
     threads = 0
     for _ in range(2):  # a thread started while the first pass ran has its creator's mask
         threads = 0
@@ -305,8 +305,11 @@ def pin_process_to_cpu(cpu: int) -> tuple[bool, str]:
                 os.sched_setaffinity(int(entry), {target})
             except ProcessLookupError:
                 continue  # the thread ended meanwhile
-            except OSError as exc:
-                return False, f'CPU affinity: pinning to CPU {target} refused: {exc.strerror}'
+            except OSError as exc:  # the first thread already: every one has the same limits
+                return False, (
+                    f'CPU affinity: pinning to CPU {target} refused ({exc.strerror}); '
+                    f'not pinned, CPUs {allowed}'
+                )
             threads += 1
     return True, f'CPU affinity: {threads} threads pinned to CPU {target} (rt.cpu {cpu})'
 

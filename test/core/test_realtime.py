@@ -196,14 +196,14 @@ def test_pinning_puts_every_thread_before_and_after_it_on_the_last_cpu():
     assert seen['line'] == f'CPU affinity: 4 threads pinned to CPU {last} (rt.cpu -1)'
 
 
-def test_a_cpu_the_process_may_not_use_or_none_pins_nothing_and_says_so():
+def test_a_cpu_the_kernel_refuses_or_none_pins_nothing_and_says_so():
     from spheroplat_ros.core.realtime import CPU_ANY
 
     allowed = _cpu_list(os.sched_getaffinity(0))
-    absent = max(os.sched_getaffinity(0)) + 1
+    absent = os.cpu_count() + 1  # no such CPU
     refused = _pin_in_a_process(absent)
     assert not refused['ok']
-    assert refused['line'].startswith(f'CPU affinity: rt.cpu {absent} is not one of CPUs ')
+    assert refused['line'].startswith(f'CPU affinity: pinning to CPU {absent} refused (')
     assert set(refused['masks'].values()) == {allowed}
     unpinned = _pin_in_a_process(CPU_ANY)
     assert unpinned['ok'] and unpinned['line'].startswith('CPU affinity: not pinned (rt.cpu -2)')
