@@ -551,7 +551,7 @@ def main(args: list[str] | None = None) -> None:
     executor = QueueOnceMultiThreadedExecutor(num_threads=4)
     executor.add_node(node)
     try:
-        # before the executor's threads; the process on rt.cpu, with the drives / driver
+        # before the executor's threads start; real-time, on rt.cpu beside the simulated drives
         claim_process_priority(node, CONTROL_EXECUTOR_PRIORITY, cycle_cpu=True)
         spin_until_shutdown(node, executor.spin)
     except (KeyboardInterrupt, ExternalShutdownException):

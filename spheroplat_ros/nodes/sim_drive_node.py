@@ -220,7 +220,7 @@ def main(args: list[str] | None = None) -> None:
     node = SimDriveNode()
     wake_for_signals(node)
     try:
-        # before the executor's threads; the process on rt.cpu, with the drives / driver
+        # before the executor's threads start; real-time, on rt.cpu beside the driver
         claim_process_priority(node, CONTROL_EXECUTOR_PRIORITY, cycle_cpu=True)
         spin_until_shutdown(node)
     except (KeyboardInterrupt, ExternalShutdownException):
