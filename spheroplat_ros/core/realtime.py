@@ -297,7 +297,6 @@ def pin_process_to_cpu(cpu: int) -> tuple[bool, str]:
     if cpu == CPU_ANY:
         return True, f'CPU affinity: not pinned (rt.cpu {CPU_ANY}), CPUs {allowed}'
     target = allowed[-1] if cpu == CPU_LAST else cpu
-    threads = 0
     for _ in range(2):  # a thread started while the first pass ran has its creator's mask
         threads = 0
         for entry in os.listdir('/proc/self/task'):

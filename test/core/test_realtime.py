@@ -1,12 +1,18 @@
 """Real-time scheduling of the cycle threads: what is asked, what the kernel says it got."""
 
+import json
 import os
+import subprocess
+import sys
 import threading
+from pathlib import Path
 
 import pytest
 
 from spheroplat_ros.core.realtime import (
     BACKGROUND_PRIORITY,
+    CPU_ANY,
+    CPU_LAST,
     PeriodicLoop,
     RealtimeThread,
     check_priority,
@@ -160,10 +166,6 @@ print(json.dumps({'ok': ok, 'line': line, 'masks': masks}))
 
 
 def _pin_in_a_process(cpu: int) -> dict:
-    import json
-    import subprocess
-    import sys
-
     done = subprocess.run(
         [sys.executable, '-c', _PIN_SCRIPT, str(cpu)],
         capture_output=True,
@@ -174,20 +176,15 @@ def _pin_in_a_process(cpu: int) -> dict:
     return json.loads(done.stdout)
 
 
-def _cpu_list(cpus) -> str:
-    """The kernel's Cpus_allowed_list for a set of CPUs, ranges as 'a-b'."""
-    cpus, ranges = sorted(cpus), []
-    for cpu in cpus:
-        if ranges and ranges[-1][1] == cpu - 1:
-            ranges[-1][1] = cpu
-        else:
-            ranges.append([cpu, cpu])
-    return ','.join(str(a) if a == b else f'{a}-{b}' for a, b in ranges)
+def _own_cpu_list() -> str:
+    """This process's Cpus_allowed_list, as the kernel writes it (what a child inherits)."""
+    status = Path('/proc/self/status').read_text().splitlines()
+    return next(
+        line.split(':')[1].strip() for line in status if line.startswith('Cpus_allowed_list')
+    )
 
 
 def test_pinning_puts_every_thread_before_and_after_it_on_the_last_cpu():
-    from spheroplat_ros.core.realtime import CPU_LAST
-
     last = max(os.sched_getaffinity(0))
     seen = _pin_in_a_process(CPU_LAST)
     assert seen['ok'], seen['line']
@@ -197,9 +194,7 @@ def test_pinning_puts_every_thread_before_and_after_it_on_the_last_cpu():
 
 
 def test_a_cpu_the_kernel_refuses_or_none_pins_nothing_and_says_so():
-    from spheroplat_ros.core.realtime import CPU_ANY
-
-    allowed = _cpu_list(os.sched_getaffinity(0))
+    allowed = _own_cpu_list()
     absent = os.cpu_count() + 1  # no such CPU
     refused = _pin_in_a_process(absent)
     assert not refused['ok']
