@@ -284,9 +284,9 @@ def pin_process_to_cpu(cpu: int) -> tuple[bool, str]:
     unanswered SYNCs quick-stop the platform (the loaded bench: 11 TPDO1s missed in 60
     s, all 11 in a stall of a vCPU). On one CPU a stall holds both: the drives see one
     late SYNC, as real drives, with processors of their own, see a late master (the
-    same bench pinned: 0 missed with 194 stalls). On a real platform it is the driver's
-    CPU alone, one to isolate (docs/realtime.md). Threads started later inherit the
-    mask from the thread that starts them.
+    same bench with both pinned so: 0 missed, through 194 stalls in one run). On a real
+    platform it is the driver's CPU alone, one to isolate (docs/realtime.md). Threads
+    started later inherit the mask from the thread that starts them.
 
     ``cpu``: a CPU number, :data:`CPU_LAST` or :data:`CPU_ANY` (nothing is pinned). A
     number may name a CPU outside the process's mask (one isolated with ``isolcpus``);
