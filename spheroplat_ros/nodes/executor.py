@@ -27,6 +27,16 @@ seen in a fresh-clone run of ``bench/bench_state.py --tiny``, whose smoke test f
 a traceback). :class:`ExecutorThread` spins an executor on a thread of its own and, on
 :meth:`~ExecutorThread.stop`, ends that spin and joins the thread before the executor
 shuts down.
+
+A third: rclpy 7.1.6's ``MultiThreadedExecutor.shutdown()`` leaves its thread pool up.
+Its workers are not daemons; the interpreter's exit joins them after an exit hook wakes
+each registered one. A stop signal whose ``KeyboardInterrupt`` lands in the pool's
+``submit`` between a worker's start and its registration leaves that worker waiting for
+work forever, and the process never exits: the driver, sent SIGINT as it logged its
+ready line (its first hand-out starts the first worker), hung in CI until killed, and
+here in 2 of 55 such stops once its threads shared one CPU.
+:meth:`QueueOnceMultiThreadedExecutor.shutdown` shuts the pool down too, which wakes
+every worker, registered or not.
 """
 
 from __future__ import annotations
@@ -62,6 +72,16 @@ class QueueOnceMultiThreadedExecutor(MultiThreadedExecutor):
         super().__init__(num_threads, context=context)
         self._waiting_changed = threading.Condition()
         self._waiting: set[Task] = set()  # handed to the pool, not returned from it yet
+
+    def shutdown(self, timeout_sec: float | None = None) -> bool:
+        """Shut down as rclpy's does, then the pool: every worker thread ends (see above).
+
+        Returns rclpy's answer: whether the callbacks in progress finished in time. The
+        pool is joined only then; otherwise its workers end as their callbacks return.
+        """
+        finished = super().shutdown(timeout_sec)
+        self._executor.shutdown(wait=finished)
+        return finished
 
     def _run(self, task: Task) -> None:
         """Pool thread: run the task; once it returned, a later yield may queue it again.

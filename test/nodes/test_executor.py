@@ -5,8 +5,11 @@ callback that waits on an event. Whatever becomes ready meanwhile must wait in t
 which is the state in which rclpy 7.1 hands the same task out again (ros2/rclpy#1452).
 """
 
+import inspect
+import sys
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 import rclpy
@@ -229,3 +232,73 @@ def test_an_executor_thread_hands_a_callback_exception_to_stop(context):
             spinner.stop()
     finally:
         node.destroy_node()
+
+
+def _interrupt_after_a_pool_thread_starts():
+    """A tracer that raises ``KeyboardInterrupt`` where a stop signal can land in ``submit``.
+
+    Right after ``ThreadPoolExecutor._adjust_thread_count`` started a worker and before it
+    registered it (``self._threads.add(t)``, then the module's ``_threads_queues``, which
+    the interpreter's exit hook wakes). A SIGINT's handler runs between two bytecodes of
+    the main thread, so this is a place a real signal reaches; the tracer puts it there
+    every time. Returns the tracer and the list it appends the raised interrupt to.
+    """
+    source, first = inspect.getsourcelines(ThreadPoolExecutor._adjust_thread_count)
+    lines = [first + i for i, text in enumerate(source) if 'self._threads.add(t)' in text]
+    assert len(lines) == 1, 'this Python registers a pool thread elsewhere'
+    code = ThreadPoolExecutor._adjust_thread_count.__code__
+    raised: list[KeyboardInterrupt] = []
+
+    def line_tracer(frame, event, _arg):
+        if event == 'line' and frame.f_lineno == lines[0] and not raised:
+            raised.append(KeyboardInterrupt('SIGINT'))
+            raise raised[-1]
+        return line_tracer
+
+    def tracer(frame, _event, _arg):
+        return line_tracer if frame.f_code is code else None
+
+    return tracer, raised
+
+
+def _pool_threads_alive(pool) -> list[threading.Thread]:
+    prefix = pool._thread_name_prefix or 'ThreadPoolExecutor-'
+    return [t for t in threading.enumerate() if t.name.startswith(prefix) and t.is_alive()]
+
+
+@pytest.mark.parametrize('executor_type', [QueueOnceMultiThreadedExecutor, MultiThreadedExecutor])
+def test_a_stop_signal_in_the_pools_first_submit_leaves_no_thread_behind(context, executor_type):
+    """After ``shutdown()`` no pool thread lives on to hold the interpreter's exit.
+
+    Seen in CI: the driver, sent SIGINT as it logged its ready line, never exited
+    (``threading._shutdown`` joining a pool thread that waited for work forever). The
+    signal had landed in the executor's first ``submit``, between the worker's start and
+    its registration, so the exit hook never woke it, and rclpy 7.1.6's
+    ``MultiThreadedExecutor.shutdown()`` does not shut its pool down (the reference
+    case: its thread is still alive).
+    """
+    node = rclpy.create_node('interrupted', context=context)
+    node.create_timer(0.001, lambda: None)
+    executor = executor_type(num_threads=2, context=context)
+    executor.add_node(node)
+    pool = executor._executor
+    tracer, raised = _interrupt_after_a_pool_thread_starts()
+    previous = sys.gettrace()
+    sys.settrace(tracer)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            executor.spin()
+    finally:
+        sys.settrace(previous)
+    assert raised, 'the interrupt never came'
+    executor.shutdown()
+    node.destroy_node()
+    end = time.monotonic() + 2.0
+    while _pool_threads_alive(pool) and time.monotonic() < end:
+        time.sleep(0.01)
+    left = _pool_threads_alive(pool)
+    pool.shutdown()  # the reference case's thread must not hold pytest's own exit
+    if executor_type is QueueOnceMultiThreadedExecutor:
+        assert left == []
+    else:
+        assert len(left) == 1  # the wheel's defect, which ours must not have

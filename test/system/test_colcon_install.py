@@ -160,7 +160,10 @@ def test_node_starts_from_the_install_and_stops_cleanly(colcon_install, executab
             assert time.monotonic() < deadline, f'{executable} never ready:\n{"".join(lines)}'
             time.sleep(0.1)
         proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=20)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f'{executable} still running 20 s after SIGINT:\n{"".join(lines)}')
         reader.join(5.0)
         output = ''.join(lines)
     finally:
