@@ -34,7 +34,7 @@ each registered one. A stop signal whose ``KeyboardInterrupt`` lands in the pool
 ``submit`` between a worker's start and its registration leaves that worker waiting for
 work forever, and the process never exits: the driver, sent SIGINT as it logged its
 ready line (its first hand-out starts the first worker), hung in CI until killed, and
-here in 2 of 55 such stops once its threads shared one CPU.
+here in 2 of 55 such stops.
 :meth:`QueueOnceMultiThreadedExecutor.shutdown` shuts the pool down too, which wakes
 every worker, registered or not.
 """
