@@ -293,12 +293,10 @@ def test_a_stop_signal_in_the_pools_first_submit_leaves_no_thread_behind(context
     assert raised, 'the interrupt never came'
     executor.shutdown()
     node.destroy_node()
-    end = time.monotonic() + 2.0
-    while _pool_threads_alive(pool) and time.monotonic() < end:
-        time.sleep(0.01)
-    left = _pool_threads_alive(pool)
-    pool.shutdown()  # the reference case's thread must not hold pytest's own exit
     if executor_type is QueueOnceMultiThreadedExecutor:
-        assert left == []
-    else:
-        assert len(left) == 1  # the wheel's defect, which ours must not have
+        wait_for(lambda: not _pool_threads_alive(pool), 'every pool thread to end')
+    else:  # the wheel's defect, which ours must not have: nothing will ever wake it
+        time.sleep(0.2)
+        left = _pool_threads_alive(pool)
+        pool.shutdown()  # so that it does not hold pytest's own exit
+        assert len(left) == 1
