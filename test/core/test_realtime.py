@@ -5,7 +5,6 @@ import os
 import subprocess
 import sys
 import threading
-from pathlib import Path
 
 import pytest
 
@@ -145,23 +144,24 @@ def test_an_observer_thread_is_favoured_by_the_fair_scheduler_and_says_so():
     assert os.getpriority(os.PRIO_PROCESS, 0) == 0  # the test's own thread is untouched
 
 
-#: Run in a process of its own (pinning is per process): threads started before and
-#: after ``pin_process_to_cpu``, then every thread's mask as the kernel lists it.
+#: Run in a process of its own (pinning is per process): the mask it inherited, threads
+#: started before and after ``pin_process_to_cpu``, then every thread's mask, each as
+#: the kernel lists it.
 _PIN_SCRIPT = """
 import json, os, sys, threading
 from spheroplat_ros.core.realtime import pin_process_to_cpu
+def cpu_list(status):
+    return [l.split(':')[1].strip() for l in open(status).read().splitlines()
+            if l.startswith('Cpus_allowed_list')][0]
+inherited = cpu_list('/proc/self/status')
 release = threading.Event()
 before = [threading.Thread(target=release.wait) for _ in range(3)]
 for t in before: t.start()
 ok, line = pin_process_to_cpu(int(sys.argv[1]))
 after = threading.Thread(target=release.wait); after.start()
-masks = {}
-for tid in os.listdir('/proc/self/task'):
-    status = open(f'/proc/self/task/{tid}/status').read()
-    masks[tid] = [l.split(':')[1].strip() for l in status.splitlines()
-                  if l.startswith('Cpus_allowed_list')][0]
+masks = {tid: cpu_list(f'/proc/self/task/{tid}/status') for tid in os.listdir('/proc/self/task')}
 release.set()
-print(json.dumps({'ok': ok, 'line': line, 'masks': masks}))
+print(json.dumps({'ok': ok, 'line': line, 'inherited': inherited, 'masks': masks}))
 """
 
 
@@ -176,14 +176,6 @@ def _pin_in_a_process(cpu: int) -> dict:
     return json.loads(done.stdout)
 
 
-def _own_cpu_list() -> str:
-    """This process's Cpus_allowed_list, as the kernel writes it (what a child inherits)."""
-    status = Path('/proc/self/status').read_text().splitlines()
-    return next(
-        line.split(':')[1].strip() for line in status if line.startswith('Cpus_allowed_list')
-    )
-
-
 def test_pinning_puts_every_thread_before_and_after_it_on_the_last_cpu():
     last = max(os.sched_getaffinity(0))
     seen = _pin_in_a_process(CPU_LAST)
@@ -194,12 +186,11 @@ def test_pinning_puts_every_thread_before_and_after_it_on_the_last_cpu():
 
 
 def test_a_cpu_the_kernel_refuses_or_none_pins_nothing_and_says_so():
-    allowed = _own_cpu_list()
     absent = os.cpu_count() + 1  # no such CPU
     refused = _pin_in_a_process(absent)
     assert not refused['ok']
     assert refused['line'].startswith(f'CPU affinity: pinning to CPU {absent} refused (')
-    assert set(refused['masks'].values()) == {allowed}
+    assert set(refused['masks'].values()) == {refused['inherited']}
     unpinned = _pin_in_a_process(CPU_ANY)
     assert unpinned['ok'] and unpinned['line'].startswith('CPU affinity: not pinned (rt.cpu -2)')
-    assert set(unpinned['masks'].values()) == {allowed}
+    assert set(unpinned['masks'].values()) == {unpinned['inherited']}
