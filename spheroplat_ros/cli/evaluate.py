@@ -187,7 +187,6 @@ def run(args: argparse.Namespace) -> int:
     from spheroplat_ros.core.runs.evaluation import evaluate
     from spheroplat_ros.core.runs.manoeuvres import (
         MANOEUVRES,
-        RECORDED_DRIVES,
         DriveFormatError,
         load_drive,
         manoeuvre,
@@ -232,8 +231,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if algorithms:
         if args.manoeuvre == 'all' and not args.input:  # the standard set: and both drives
-            shared = Path(__file__).resolve().parents[2].parent / 'shared' / 'extdata'
-            motions += [load_drive(shared / d) for d in RECORDED_DRIVES if (shared / d).exists()]
+            motions += recorded_drives()
         return _compare(args, params, config, algorithms, motions)
     summaries = []
     for motion in motions:
@@ -261,6 +259,17 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         _write_json(args.json, summaries if len(summaries) > 1 else summaries[0])
     return 0 if all(s['within_workspace'] for s in summaries) else 1
+
+
+def recorded_drives() -> list[Any]:
+    """Load the standard set's recorded drives (:data:`RECORDED_DRIVES`) that exist here.
+
+    They live in ``../shared/extdata`` beside the repository, not in it.
+    """
+    from spheroplat_ros.core.runs.manoeuvres import RECORDED_DRIVES, load_drive
+
+    shared = Path(__file__).resolve().parents[2].parent / 'shared' / 'extdata'
+    return [load_drive(shared / d) for d in RECORDED_DRIVES if (shared / d).exists()]
 
 
 def _compare(

@@ -14,6 +14,7 @@ import sys
 SUBCOMMANDS = {
     'synth': 'synthesise the four-bar linkage for the head-sphere and tilt requirements',
     'evaluate': 'score the motion cueing with a vestibular perception model',
+    'bound': 'the least perceived f_x error any cueing controller can reach (lower bounds)',
     'demo': 'run the whole chain (drive, cueing, driver, simulated drives, state)',
     'record': 'record the CAN bus and the ROS side of a run into a run folder',
     'replay': 'put a recorded CAN log back on a bus',

@@ -287,11 +287,13 @@ def demo_drive() -> VehicleMotion:
     )
 
 
-def step(peak: float = 2.0, speed: float = 5.0) -> VehicleMotion:
-    """Step ``peak`` m/s² forward (0.05 s rise) held 8 s from ``speed`` m/s, then off."""
-    t = _grid(2.0 + 8.1 + 8.0)
-    accel = _trapezoid(t, 2.0, 0.05, 8.0, 0.05, peak)
-    return _from_path('step', f'step of {peak:g} m/s² for 8 s', t, accel, np.zeros_like(t), speed)
+def step(peak: float = 2.0, speed: float = 5.0, hold: float = 8.0) -> VehicleMotion:
+    """Step ``peak`` m/s² forward (0.05 s rise) held ``hold`` s from ``speed`` m/s, then off."""
+    t = _grid(2.0 + hold + 0.1 + 8.0)
+    accel = _trapezoid(t, 2.0, 0.05, hold, 0.05, peak)
+    return _from_path(
+        'step', f'step of {peak:g} m/s² for {hold:g} s', t, accel, np.zeros_like(t), speed
+    )
 
 
 #: Multi-sine components: (frequency Hz, longitudinal amplitude m/s², yaw-rate amplitude rad/s).
