@@ -13,8 +13,8 @@ computes it, as one convex QP (OSQP) per question:
 * **causal over a family** (:func:`least_causal_error`): motions that agree up to some
   time and then differ (a step held 2, 4, …, 16 s; brakings from different speeds).
   A controller that cannot see the future must make the same plan for all of them as
-  long as their inputs agree: the plans are tied together up to the last sample where
-  the inputs are equal (non-anticipativity, as in multi-stage stochastic programming).
+  long as their inputs agree: the plans are tied together up to the moment their inputs
+  first differ (non-anticipativity, as in multi-stage stochastic programming).
   The optimum is the best that any controller can do on that family, averaged over it.
 
 **The relaxation.** The decision variable is the force F (m/s²) at knots
@@ -24,19 +24,22 @@ computes it, as one convex QP (OSQP) per question:
 
 (α = ``limits.tilt``, θ̇_max, θ̈_max = ``cueing.tilt_rate_limit``,
 ``cueing.tilt_acceleration_limit``). Every tilt trajectory within the cueing's limits
-gives an F within these (Ḟ = −g·cos θ·θ̇, F̈ = −g·(cos θ·θ̈ − sin θ·θ̇²)), so the optimum
-is a lower bound on every real controller's error, up to the head's own acceleration on
-the platform, which it leaves out (below 0.02 m/s² in the built-in manoeuvres, see
-docs/cueing.md). The ties hold up to the moment the inputs first differ: the
-controller is credited with reacting at once (the node reacts an output period later,
-through an interpolation over one input interval), which can only lower the bound.
+gives an F within these (Ḟ = −g·cos θ·θ̇, F̈ = −g·(cos θ·θ̈ − sin θ·θ̇²)), and its
+samples at the knots are such a plan, so the optimum is a lower bound on every real
+controller's error, up to a few thousandths of a m/s²: between two knots a real F
+leaves the chord by at most F̈_max·h²/8 (0.0007 m/s² at h = 40 ms), the error is
+sampled at the knots, and the head's own acceleration on the platform is left out
+(below 0.02 m/s² in the built-in manoeuvres, see docs/cueing.md); together they put
+the model's score of the washout's own tilt within 0.0021 m/s² of the evaluator's on
+every motion of the standard set (tested to 0.005 m/s²). The ties hold up to the moment the inputs first differ: the controller is
+credited with reacting at once (the node reacts an output period later, through an
+interpolation over one input interval), which can only lower the bound.
 
 The error is the evaluator's: the otolith model (:data:`OTOLITH`, Young & Meiry) of F
 minus the perceived vehicle f_x, the latter computed exactly as the evaluator does (the
 vehicle held on the output grid, filtered at the output rate), both sampled at the
 knots; the otolith's first-order-hold discretisation is exact for F linear between
-knots. :func:`model_error` scores any given tilt through the same model, so the model
-can be checked against the evaluator (tested: the washout's tilt gives its RMSE).
+knots. :func:`model_error` scores any given force plan through the same model.
 
 >>> from spheroplat_ros.core.config import load_parameters
 >>> from spheroplat_ros.core.runs.manoeuvres import step
