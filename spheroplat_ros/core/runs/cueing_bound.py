@@ -31,9 +31,10 @@ leaves the chord by at most F̈_max·h²/8 (0.0007 m/s² at h = 40 ms), the erro
 sampled at the knots, and the head's own acceleration on the platform is left out
 (below 0.02 m/s² in the built-in manoeuvres, see docs/cueing.md); together they put
 the model's score of the washout's own tilt within 0.0021 m/s² of the evaluator's on
-every motion of the standard set (tested to 0.005 m/s²). The ties hold up to the moment the inputs first differ: the controller is
-credited with reacting at once (the node reacts an output period later, through an
-interpolation over one input interval), which can only lower the bound.
+every motion of the standard set (tested to 0.005 m/s²). The ties hold up to the
+moment the inputs first differ: the controller is credited with reacting at once (the
+node reacts an output period later, through an interpolation over one input
+interval), which can only lower the bound.
 
 The error is the evaluator's: the otolith model (:data:`OTOLITH`, Young & Meiry) of F
 minus the perceived vehicle f_x, the latter computed exactly as the evaluator does (the
