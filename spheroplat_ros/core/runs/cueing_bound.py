@@ -67,6 +67,7 @@ from scipy import signal, sparse
 from spheroplat_ros.core.cueing.perception import OTOLITH, perceived_specific_force
 from spheroplat_ros.core.cueing.washout import CueingConfig
 from spheroplat_ros.core.physics import STANDARD_GRAVITY
+from spheroplat_ros.core.runs.evaluation import vehicle_on_grid
 from spheroplat_ros.core.runs.manoeuvres import VehicleMotion, braking_stop, step
 
 logger = logging.getLogger(__name__)
@@ -133,9 +134,9 @@ class Bound:
 def _vehicle_on_output_grid(motion: VehicleMotion, envelope: TiltEnvelope) -> FloatArray:
     """Hold the vehicle's specific force (N, 3; m/s²) on the output grid, as the cueing does."""
     dt = envelope.output_period_s
-    grid = np.arange(round(motion.duration / dt) + 1) * dt
-    index = np.clip(np.searchsorted(motion.time, grid + 1e-9, side='right') - 1, 0, None)
-    return np.asarray(motion.specific_force[index], dtype=np.float64)
+    grid = np.arange(round(motion.duration / dt) + 1, dtype=np.float64) * dt
+    force, _ = vehicle_on_grid(motion, grid)
+    return np.asarray(force, dtype=np.float64)
 
 
 def perceived_vehicle(motion: VehicleMotion, envelope: TiltEnvelope) -> FloatArray:
